@@ -1,0 +1,1 @@
+"""The ``gatgs`` command-line tool: one module per subcommand."""

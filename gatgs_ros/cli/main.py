@@ -1,0 +1,55 @@
+"""Entry point of ``gatgs``: collects the subcommands and maps errors to exit codes.
+
+Each subcommand module exposes ``register(subparsers)`` which adds its parser and
+sets ``func`` (called with the parsed namespace, returns an exit code).  Bad input
+raises :class:`UsageError`; it is printed as one line and exits 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Subcommand modules under gatgs_ros.cli, in the order --help lists them.
+SUBCOMMANDS = (
+    "version",
+)
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class UsageError(Exception):
+    """Bad input from the user: reported as ``gatgs: error: <message>``, exit 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser with every registered subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="gatgs",
+        description="GAT-GS decentralized multi-robot path planning: "
+        "cases, expert, policy, training, evaluation.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    subparsers.required = True
+    for name in SUBCOMMANDS:
+        importlib.import_module(f"gatgs_ros.cli.{name}").register(subparsers)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Run ``gatgs`` with ``argv`` and return its exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or EXIT_OK)
+    except UsageError as err:
+        print(f"gatgs: error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("gatgs: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

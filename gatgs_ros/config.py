@@ -1,0 +1,74 @@
+"""Find and load the YAML files under ``config/``.
+
+The same files serve a source checkout (``<repo>/config``) and an installed
+package (``<prefix>/share/gatgs_ros/config``), so every default lives in YAML and
+nowhere in code.  ``GATGS_CONFIG_DIR`` overrides the search.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import sys
+from pathlib import Path
+
+import yaml
+
+PACKAGE = "gatgs_ros"
+
+
+def _candidates():
+    env = os.environ.get("GATGS_CONFIG_DIR")
+    if env:
+        yield Path(env)
+    yield Path(__file__).resolve().parent.parent / "config"
+    yield Path(sys.prefix) / "share" / PACKAGE / "config"
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            yield Path(prefix) / "share" / PACKAGE / "config"
+
+
+def config_dir() -> Path:
+    """The first existing config folder: env override, source tree, install prefix."""
+    for path in _candidates():
+        if path.is_dir():
+            return path
+    raise FileNotFoundError("no gatgs_ros config folder found (set GATGS_CONFIG_DIR)")
+
+
+def share_dir() -> Path:
+    """The folder holding ``config/`` and ``models/`` (source root or share/gatgs_ros)."""
+    return config_dir().parent
+
+
+def deep_update(base: dict, overrides: dict) -> dict:
+    """Return a copy of ``base`` with ``overrides`` merged in, nested dicts recursively."""
+    out = copy.deepcopy(base)
+    for key, value in (overrides or {}).items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = deep_update(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def load_yaml(path) -> dict:
+    """Read one YAML mapping, with a clear error for a missing or malformed file."""
+    path = Path(path)
+    try:
+        with path.open() as fh:
+            data = yaml.safe_load(fh)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"config file not found: {path}") from None
+    except yaml.YAMLError as err:
+        raise ValueError(f"malformed YAML in {path}: {err}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} must hold a mapping at the top level")
+    return data
+
+
+def load_config(name: str, overrides: dict = None) -> dict:
+    """Load ``config/<name>.yaml`` and merge ``overrides`` into it."""
+    return deep_update(load_yaml(config_dir() / f"{name}.yaml"), overrides or {})

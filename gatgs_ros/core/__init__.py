@@ -1,0 +1,1 @@
+"""Pure-Python MAPF engine: nothing in this package imports ROS or torch."""

@@ -1,0 +1,134 @@
+"""Single-agent planning on the static map: A* and true-distance fields.
+
+Other agents are ignored here (paper section 4.2, channel 3).  The same functions
+serve the observation's path channel, the strategy switch, and the heuristics of
+ECBS.  Written by hand because the field's graph libraries (networkx) are far
+slower on grids and cannot give the deterministic tie-break the simulator and the
+ROS agents must share.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections import deque
+from typing import Callable, List, Optional
+
+import numpy as np
+
+from .grid import Cell, GridMap, MOVE_ACTIONS, apply_action
+
+UNREACHABLE = -1
+
+
+def manhattan(a: Cell, b: Cell) -> int:
+    """Manhattan distance, the admissible heuristic on a 4-connected grid."""
+    return abs(a[0] - b[0]) + abs(a[1] - b[1])
+
+
+def bfs_distances(gmap: GridMap, goal: Cell) -> np.ndarray:
+    """Return the true distance of every cell to ``goal`` (reverse BFS).
+
+    Unreachable cells and obstacles hold ``UNREACHABLE``.  Since moves are
+    symmetric, distance to the goal equals distance from it.
+    """
+    dist = np.full(gmap.grid.shape, UNREACHABLE, dtype=np.int32)
+    if not gmap.is_free(goal):
+        return dist
+    dist[goal] = 0
+    queue = deque([goal])
+    while queue:
+        cell = queue.popleft()
+        d = dist[cell] + 1
+        for nxt in gmap.neighbours(cell):
+            if dist[nxt] == UNREACHABLE:
+                dist[nxt] = d
+                queue.append(nxt)
+    return dist
+
+
+class DistanceCache:
+    """Reverse-BFS distance fields per goal on one map, computed once each."""
+
+    def __init__(self, gmap: GridMap):
+        self.gmap = gmap
+        self._fields = {}
+
+    def field(self, goal: Cell) -> np.ndarray:
+        """The distance field of ``goal`` (cached)."""
+        goal = (int(goal[0]), int(goal[1]))
+        found = self._fields.get(goal)
+        if found is None:
+            found = bfs_distances(self.gmap, goal)
+            self._fields[goal] = found
+        return found
+
+    def distance(self, start: Cell, goal: Cell) -> int:
+        """True shortest-path length, or ``UNREACHABLE``."""
+        return int(self.field(goal)[start[0], start[1]])
+
+
+def astar(
+    gmap: GridMap,
+    start: Cell,
+    goal: Cell,
+    heuristic: Optional[Callable[[Cell], int]] = None,
+) -> Optional[List[Cell]]:
+    """Shortest path from ``start`` to ``goal`` inclusive, or ``None`` if unreachable.
+
+    Ties on ``f`` go to the larger ``g`` (deeper node), then to the order of
+    insertion, with neighbours expanded in the fixed action order up, down, left,
+    right: the result is deterministic for given inputs.
+    """
+    start = (int(start[0]), int(start[1]))
+    goal = (int(goal[0]), int(goal[1]))
+    if not (gmap.is_free(start) and gmap.is_free(goal)):
+        return None
+    h = heuristic or (lambda cell: manhattan(cell, goal))
+    counter = 0
+    open_heap = [(h(start), 0, counter, start)]
+    g_best = {start: 0}
+    parent = {start: None}
+    while open_heap:
+        _, neg_g, _, cell = heapq.heappop(open_heap)
+        g = -neg_g
+        if g > g_best[cell]:
+            continue
+        if cell == goal:
+            path = []
+            while cell is not None:
+                path.append(cell)
+                cell = parent[cell]
+            return path[::-1]
+        for action in MOVE_ACTIONS:
+            nxt = apply_action(cell, action)
+            if not gmap.is_free(nxt):
+                continue
+            ng = g + 1
+            if ng < g_best.get(nxt, ng + 1):
+                g_best[nxt] = ng
+                parent[nxt] = cell
+                counter += 1
+                heapq.heappush(open_heap, (ng + h(nxt), -ng, counter, nxt))
+    return None
+
+
+def path_along_field(field: np.ndarray, start: Cell) -> Optional[List[Cell]]:
+    """Follow a distance field downhill from ``start``: a shortest path to its goal.
+
+    Equivalent to A* with the perfect heuristic; the first action (up, down,
+    left, right) that lowers the distance wins, so the path is deterministic.
+    """
+    cell = (int(start[0]), int(start[1]))
+    h, w = field.shape
+    if not (0 <= cell[0] < h and 0 <= cell[1] < w) or field[cell] == UNREACHABLE:
+        return None
+    path = [cell]
+    while field[cell] > 0:
+        d = field[cell]
+        for action in MOVE_ACTIONS:
+            nxt = apply_action(cell, action)
+            if 0 <= nxt[0] < h and 0 <= nxt[1] < w and field[nxt] == d - 1:
+                cell = nxt
+                break
+        path.append(cell)
+    return path
