@@ -29,7 +29,7 @@ def _candidates():
 
 
 def config_dir() -> Path:
-    """The first existing config folder: env override, source tree, install prefix."""
+    """Return the first existing config folder: env override, source tree, prefix."""
     for path in _candidates():
         if path.is_dir():
             return path
@@ -37,7 +37,7 @@ def config_dir() -> Path:
 
 
 def share_dir() -> Path:
-    """The folder holding ``config/`` and ``models/`` (source root or share/gatgs_ros)."""
+    """Return the folder holding ``config/`` and ``models/`` (source or share)."""
     return config_dir().parent
 
 

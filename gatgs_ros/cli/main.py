@@ -24,7 +24,7 @@ class UsageError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser with every registered subcommand."""
+    """Build the argument parser with every registered subcommand."""
     parser = argparse.ArgumentParser(
         prog="gatgs",
         description="GAT-GS decentralized multi-robot path planning: "

@@ -54,7 +54,7 @@ class DistanceCache:
         self._fields = {}
 
     def field(self, goal: Cell) -> np.ndarray:
-        """The distance field of ``goal`` (cached)."""
+        """Return the distance field of ``goal`` (cached)."""
         goal = (int(goal[0]), int(goal[1]))
         found = self._fields.get(goal)
         if found is None:
@@ -63,7 +63,7 @@ class DistanceCache:
         return found
 
     def distance(self, start: Cell, goal: Cell) -> int:
-        """True shortest-path length, or ``UNREACHABLE``."""
+        """Return the true shortest-path length, or ``UNREACHABLE``."""
         return int(self.field(goal)[start[0], start[1]])
 
 

@@ -1,0 +1,15 @@
+cmake_minimum_required(VERSION 3.8)
+project(gatgs_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/RobotSense.msg"
+  "msg/RobotAction.msg"
+  "msg/EpisodeStatus.msg"
+  "srv/GetFeatures.srv"
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

@@ -1,0 +1,17 @@
+# What one robot's sensor reports at the start of a step: nothing beyond its FOV.
+# Published by grid_sim on /robot_<id>/sense.  Cells are (row, col), row 0 at the top.
+uint32 step
+uint32 robot_id
+int32 row
+int32 col
+# The field of view, fov_height x fov_width, row-major, centred on the robot:
+# 0 free, 1 obstacle or off the map.
+uint16 fov_height
+uint16 fov_width
+uint8[] fov_obstacles
+# Robots the FOV sees (the robot itself excluded), with their offsets from it.
+uint32[] visible_ids
+int32[] visible_drow
+int32[] visible_dcol
+# Wall-clock time the simulator waits for this step's action, in seconds.
+float64 deadline_s
