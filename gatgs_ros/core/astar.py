@@ -29,20 +29,30 @@ def bfs_distances(gmap: GridMap, goal: Cell) -> np.ndarray:
     """Return the true distance of every cell to ``goal`` (reverse BFS).
 
     Unreachable cells and obstacles hold ``UNREACHABLE``.  Since moves are
-    symmetric, distance to the goal equals distance from it.
+    symmetric, distance to the goal equals distance from it.  The search runs
+    on flat Python lists over the map framed by a border of obstacles (no
+    bounds checks): ECBS needs one field per agent, on maps up to 65x65 and
+    beyond, and this is an order of magnitude faster than cell tuples.
     """
     dist = np.full(gmap.grid.shape, UNREACHABLE, dtype=np.int32)
     if not gmap.is_free(goal):
         return dist
-    dist[goal] = 0
-    queue = deque([goal])
-    while queue:
-        cell = queue.popleft()
-        d = dist[cell] + 1
-        for nxt in gmap.neighbours(cell):
-            if dist[nxt] == UNREACHABLE:
-                dist[nxt] = d
+    height, width = gmap.grid.shape
+    stride = width + 2
+    framed = np.zeros((height + 2, stride), dtype=bool)
+    framed[1:-1, 1:-1] = gmap.grid == 0
+    free = framed.ravel().tolist()
+    flat = [UNREACHABLE] * len(free)
+    source = (goal[0] + 1) * stride + goal[1] + 1
+    flat[source] = 0
+    queue = [source]
+    for cell in queue:  # the list grows while it is read: a FIFO queue
+        d = flat[cell] + 1
+        for nxt in (cell - stride, cell + stride, cell - 1, cell + 1):
+            if free[nxt] and flat[nxt] == UNREACHABLE:
+                flat[nxt] = d
                 queue.append(nxt)
+    dist[:, :] = np.asarray(flat, dtype=np.int32).reshape(height + 2, stride)[1:-1, 1:-1]
     return dist
 
 
