@@ -10,7 +10,6 @@ ROS agents must share.
 from __future__ import annotations
 
 import heapq
-from collections import deque
 from typing import Callable, List, Optional
 
 import numpy as np
