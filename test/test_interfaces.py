@@ -41,7 +41,8 @@ def _round_trip(context, msg_type, topic, message):
 def test_robot_sense_round_trip(rclpy_context):
     msg = RobotSense(step=7, robot_id=3, row=4, col=5, fov_height=3, fov_width=3,
                      fov_obstacles=[0, 1, 0, 0, 0, 0, 1, 1, 1], visible_ids=[1, 9],
-                     visible_drow=[-1, 2], visible_dcol=[0, -3], deadline_s=0.5)
+                     visible_drow=[-1, 2], visible_dcol=[0, -3], deadline_s=0.5,
+                     final=True)
     got = _round_trip(rclpy_context, RobotSense, "/test/sense", msg)
     assert got == msg
     assert list(got.visible_ids) == [1, 9]
@@ -49,7 +50,8 @@ def test_robot_sense_round_trip(rclpy_context):
 
 def test_robot_action_round_trip(rclpy_context):
     msg = RobotAction(step=2, robot_id=1, action=3, mode=RobotAction.MODE_EXPERT,
-                      received_from=[4, 5], requests_failed=1, requests_served=2,
+                      received_from=[4, 5], requests_sent=3, requests_failed=1,
+                      requests_timed_out=1, served_to=[0, 7], decide_s=0.25,
                       instance_id="abc")
     assert _round_trip(rclpy_context, RobotAction, "/test/action", msg) == msg
 

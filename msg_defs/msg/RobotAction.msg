@@ -1,5 +1,5 @@
 # A robot's decision for one step and what it spent on communication.
-# Published by each agent on /robot_<id>/action.
+# Published by each agent on /robot_<id>/action (reliable).
 uint32 step
 uint32 robot_id
 # 0 up, 1 down, 2 left, 3 right, 4 stay (gatgs_ros.core.grid).
@@ -7,11 +7,18 @@ uint8 action
 uint8 MODE_LEARNED=0
 uint8 MODE_EXPERT=1
 uint8 mode
-# Ids whose features this robot requested and received this step.
+# Ids whose features this robot requested and received for this step: the feature
+# transfers j -> i of the paper's communication count.
 uint32[] received_from
-# Requests sent that timed out or were refused.
+# Feature requests sent for this step, and how many of them failed (refused with
+# ok=false, or dropped after the request timeout; the timed-out ones are a subset).
+uint32 requests_sent
 uint32 requests_failed
-# Requests this robot served for others during this step.
-uint32 requests_served
+uint32 requests_timed_out
+# Requesters this robot served features to for step - 1.  Reported one step late:
+# only once the next step's sense has arrived can no request for step - 1 be served.
+uint32[] served_to
+# Seconds from the sense message to this action, as the robot measured them.
+float32 decide_s
 # Identifies one agent process instance, so a second node claiming the id is caught.
 string instance_id

@@ -1,5 +1,6 @@
 # What one robot's sensor reports at the start of a step: nothing beyond its FOV.
-# Published by grid_sim on /robot_<id>/sense.  Cells are (row, col), row 0 at the top.
+# Published by grid_sim on /robot_<id>/sense (reliable).  Cells are (row, col), row 0
+# at the top, as in gatgs_ros.core.grid.
 uint32 step
 uint32 robot_id
 int32 row
@@ -9,9 +10,13 @@ int32 col
 uint16 fov_height
 uint16 fov_width
 uint8[] fov_obstacles
-# Robots the FOV sees (the robot itself excluded), with their offsets from it.
+# Robots the FOV sees (the robot itself excluded), ids ascending, with their offsets
+# (row, col) from this robot.
 uint32[] visible_ids
 int32[] visible_drow
 int32[] visible_dcol
 # Wall-clock time the simulator waits for this step's action, in seconds.
 float64 deadline_s
+# True on the round after the episode ended: the robot decides nothing and only
+# reports what it served for the previous step (the counts cross-check).
+bool final
