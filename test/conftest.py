@@ -26,13 +26,13 @@ sys.path.insert(0, str(REPO))
 
 @pytest.fixture(scope="session")
 def ros_prefix() -> Path:
-    """The ROS prefix holding the built packages (the project venv)."""
+    """Return the ROS prefix holding the built packages (the project venv)."""
     return VENV
 
 
 @pytest.fixture
 def rclpy_context():
-    """An initialised rclpy context of its own, shut down after the test."""
+    """Yield an initialised rclpy context of its own, shut down after the test."""
     rclpy = pytest.importorskip("rclpy")
     context = rclpy.context.Context()
     rclpy.init(context=context)

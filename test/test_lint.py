@@ -5,7 +5,7 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-TARGETS = ["gatgs_ros", "setup.py", "bench", "tools"]
+TARGETS = [t for t in ("gatgs_ros", "setup.py", "bench", "tools", "test") if (REPO / t).exists()]
 MAX_LINE = 99
 # The checks ament_pep257 leaves off (missing docstrings in modules, packages, magic
 # methods and __init__; the conflicting blank-line and summary-line placements).
