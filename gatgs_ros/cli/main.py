@@ -14,6 +14,8 @@ import sys
 # Subcommand modules under gatgs_ros.cli, in the order --help lists them.
 SUBCOMMANDS = (
     "version",
+    "cases",
+    "solve",
 )
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
