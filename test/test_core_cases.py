@@ -101,6 +101,10 @@ def test_generate_cases_is_reproducible_and_valid():
         validate_case(case)
 
 
+def test_a_smaller_count_gives_the_first_cases_of_a_bigger_one():
+    assert generate_cases("28x28_20", 3, seed=7) == generate_cases("28x28_20", 5, seed=7)[:3]
+
+
 def test_generate_cases_rejects_duplicates():
     # A 1x4 corridor with one agent has few distinct cases: all must differ.
     tiny = Preset("tiny", 1, 4, 1, 0.0)

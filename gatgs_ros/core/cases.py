@@ -221,7 +221,8 @@ def generate_cases(preset: Union[str, Preset], count: int, seed: int) -> List[Ca
     """``count`` cases of ``preset``, each on a fresh random map, reproducible from ``seed``.
 
     Cases are named ``<preset>_<index>``; a draw identical to an earlier case is
-    rejected and drawn again.
+    rejected and drawn again.  Cases are drawn in order from one stream, so the
+    first ``n`` cases of a bigger count are the cases of count ``n``.
     """
     preset = get_preset(preset)
     if count < 0:
