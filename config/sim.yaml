@@ -1,0 +1,26 @@
+# The in-process simulator (gatgs_ros.policy.simulator) and collision shielding
+# (gatgs_ros.core.shielding).  The grid_sim ROS node reads the same keys.
+
+# Episode time limit = time_limit_factor x the expert's makespan (paper 5.3).
+time_limit_factor: 3
+# When the expert finds no solution within its limits, the limit becomes
+# fallback_factor x the largest single-agent shortest-path length (a lower
+# bound of the makespan); the result records which limit was used.
+fallback_factor: 3
+# Wall-clock budget of the expert solve that sets the limit, seconds
+# (null: config/expert.yaml's ecbs.time_limit_s).
+expert_time_limit_s: null
+
+shielding:
+  # Two or more agents that want the same free cell nobody holds:
+  #   lowest_id: the lowest agent id moves, the others stay;
+  #   all_stay:  all of them stay (Li et al. 2020).
+  vertex_tie: lowest_id
+
+# Check every finished episode with gatgs_ros.core.validate (cheap; a failed
+# check is a bug and raises).
+validate: true
+
+# torch intra-op threads for `gatgs eval` and the benchmarks (the policy's
+# results do not depend on it; on a small shared machine one thread is fastest).
+torch_threads: 1

@@ -1,0 +1,416 @@
+"""The public step API: drive the policy from any simulator, one step at a time.
+
+Two levels, one implementation:
+
+* :class:`AgentBrain` is **one robot**: it knows the static map, its goal, its
+  own cell and the ``(id, dr, dc)`` of the agents in its FOV, and keeps its own
+  state (visit counter, mode, cached A* path).  A ROS agent node uses it::
+
+      brain = AgentBrain(policy, gmap, goal, agent_id=3)
+      requests = brain.think(position, neighbours)  # obs -> embedding -> selection
+      serve(brain.feature)                          # float32-exact, for requesters
+      replies = {j: ask(j) for j in requests}       # the features of S_i
+      action = brain.decide(replies)                # GAT step + MLP, or the A* switch
+
+  (The GNN baseline exchanges ``brain.rounds`` times: ``brain.receive(r, msgs)``
+  with the neighbours' ``brain.message(r)``, then ``brain.decide()``.)
+
+* :class:`Planner` is **all robots of one case** for an in-process simulator::
+
+      policy = Policy.load("models/gat_gs.pt")      # or Policy.untrained("gat_gs", seed=0)
+      planner = Planner(policy, gmap, goals)
+      positions = list(starts)
+      while not all(p == g for p, g in zip(positions, goals)):
+          step = planner.step(positions)            # shielded actions + communication
+          positions = apply_actions(positions, step.actions)
+
+  It calls the very same per-agent methods and batches only the network
+  evaluations (:class:`~gatgs_ros.policy.exact.ExactEngine` is exact, so a
+  batched row equals the single-agent evaluation bit for bit; the tests check
+  actions, features and transfers against independent brains).
+
+Per step and agent, in order: the strategy switch updates (``learned`` /
+``expert``); the observation is built; a learned agent not at its goal selects
+its communication set ``S_i`` (quadrants + counterfactuals for GAT-GS/GAT-S,
+every FOV agent for GAT-G, every agent within ``comm_range`` for GNN/MAGAT-B);
+features ``j -> i`` are transferred for ``j`` in ``S_i`` (one transfer each,
+``rounds`` transfers each for the GNN); the agent decides.  An agent at its
+goal outputs STAY, requests nothing and is still seen by, and still serves its
+feature to, the others (in the GNN it also relays: it takes part in every
+round, requesting from its comm-range neighbours).  An agent in expert mode
+requests nothing and follows its static A* path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import torch
+
+from gatgs_ros.config import load_config
+from gatgs_ros.core.astar import DistanceCache, path_along_field
+from gatgs_ros.core.grid import STAY, Cell, GridMap
+from gatgs_ros.core.shielding import shield
+
+from .exact import DT, ExactEngine, argmax_actions
+from .model import PolicyNet, build_net
+from .observation import (
+    Neighbour, ObstacleWindows, build_observations, goal_projection, half_widths,
+    intercepted_path, visible_neighbours,
+)
+from .selection import (
+    counterfactual_observations, quadrant_candidates, request_set, selected_quadrants,
+    within_range,
+)
+from .switching import EXPERT, LEARNED, StrategySwitch
+from .variants import VariantConfig, load_variant
+
+
+class Policy:
+    """A trained (or untrained) net bound to one variant, ready for inference."""
+
+    def __init__(self, net: PolicyNet, variant: Union[str, VariantConfig]):
+        self.variant = load_variant(variant) if isinstance(variant, str) else variant
+        if net.architecture != self.variant.architecture():
+            raise ValueError(f"the net's architecture does not match variant "
+                             f"{self.variant.name!r}")
+        self.net = net.eval()
+        self.engine = ExactEngine(self.net, self.variant.exact)
+
+    @classmethod
+    def untrained(cls, variant: Union[str, VariantConfig] = "gat_gs", seed: int = 0,
+                  gain: float = 1.0) -> "Policy":
+        """Random but reproducible weights, for smoke tests and benchmarks (see ``build_net``)."""
+        v = load_variant(variant) if isinstance(variant, str) else variant
+        return cls(build_net(v.architecture(), seed, gain), v)
+
+    @classmethod
+    def load(cls, path, variant: Union[str, VariantConfig, None] = None) -> "Policy":
+        """Load a checkpoint; ``variant`` defaults to the one it was trained as."""
+        from .checkpoint import load_checkpoint  # noqa: PLC0415 (avoid an import cycle)
+
+        net, meta = load_checkpoint(path, variant)
+        return cls(net, variant if variant is not None else meta["variant"])
+
+    # The four model calls of a step, for any batch (one agent or all of them).
+    def embed(self, obs) -> torch.Tensor:
+        """CNN features ``[B, H]`` of observations ``[B, 4, r_h, r_w]``."""
+        return self.engine.embed(obs)
+
+    def skip_actions(self, features) -> List[int]:
+        """Arg-max actions of the MLP fed the CNN feature directly (the counterfactual test)."""
+        return argmax_actions(self.engine.skip_logits(features))
+
+    def aggregate_and_decide(self, own_feature, neighbour_features: Sequence) -> int:
+        """One GAT/MAGAT agent: its feature ``[H]`` and those of ``S_i`` (in ``S_i`` order)."""
+        return self.aggregate_and_decide_batch([own_feature], [neighbour_features])[0]
+
+    def aggregate_and_decide_batch(self, own_features: Sequence,
+                                   neighbour_features: Sequence[Sequence]) -> List[int]:
+        """:meth:`aggregate_and_decide` for many agents at once (same bits per agent)."""
+        own = torch.stack([_as_feature(f) for f in own_features])
+        neigh = _stack_neighbours(neighbour_features, own.shape[1])
+        mask = torch.zeros(neigh.shape[:2], dtype=torch.bool)
+        for q, r in enumerate(neighbour_features):
+            mask[q, :len(r)] = True
+        return argmax_actions(self.engine.logits(self.engine.aggregate(own, neigh, mask)))
+
+
+def _stack_neighbours(rows: Sequence[Sequence], width: int) -> torch.Tensor:
+    """Pad per-agent neighbour feature lists to ``[Q, M, H]`` (zeros where missing)."""
+    m = max((len(r) for r in rows), default=0)
+    out = torch.zeros(len(rows), m, width, dtype=DT)
+    for q, r in enumerate(rows):
+        for k, f in enumerate(r):
+            out[q, k] = _as_feature(f)
+    return out
+
+
+def _as_feature(x) -> torch.Tensor:
+    return x.to(DT) if torch.is_tensor(x) else torch.as_tensor(np.asarray(x), dtype=DT)
+
+
+class AgentBrain:
+    """One robot's policy state and per-step logic (see the module doc)."""
+
+    def __init__(self, policy: Policy, gmap: GridMap, goal: Cell, agent_id: int = 0,
+                 distances: Optional[DistanceCache] = None,
+                 windows: Optional[ObstacleWindows] = None):
+        self.policy = policy
+        self.variant = policy.variant
+        self.gmap = gmap
+        self.goal = (int(goal[0]), int(goal[1]))
+        self.agent_id = int(agent_id)
+        self.fov = self.variant.fov
+        self.distances = distances if distances is not None else DistanceCache(gmap)
+        self.windows = windows if windows is not None else ObstacleWindows(gmap, self.fov)
+        sw = self.variant.switching
+        self.switch = StrategySwitch(gmap.grid.shape, sw["delta"], sw["eta"],
+                                     half_widths(self.fov), self.variant.strategy_switch)
+        self._path: List[Cell] = []
+        self._path_index: Dict[Cell, int] = {}
+        self.reset_step()
+
+    @property
+    def rounds(self) -> int:
+        """Feature exchange rounds per step (the GNN's taps, else one)."""
+        return self.variant.rounds
+
+    def reset_step(self) -> None:
+        """Forget the per-step data (called by :meth:`begin_step`)."""
+        self.position: Optional[Cell] = None
+        self.at_goal = False
+        self.mode = LEARNED
+        self.path: Optional[List[Cell]] = None
+        self.neighbours: List[Neighbour] = []
+        self.obs: Optional[np.ndarray] = None
+        self.candidates: List[Neighbour] = []
+        self.requests: Tuple[int, ...] = ()
+        self.feature: Optional[torch.Tensor] = None
+        self._received: Dict[int, List[torch.Tensor]] = {}
+        self._taps: List[torch.Tensor] = []
+
+    # -- phase 1: state, path, observation, what to evaluate ---------------------
+    def static_path(self, position: Cell) -> List[Cell]:
+        """Return the static-map shortest path from ``position`` (cached; suffixes reused).
+
+        :func:`path_along_field` is greedy on a fixed field, so the path from a
+        cell of the cached path is that path's suffix: reuse is exact.
+        """
+        k = self._path_index.get(position)
+        if k is None:
+            path = path_along_field(self.distances.field(self.goal), position) or [position]
+            self._path = path
+            self._path_index = {c: i for i, c in enumerate(path)}
+            k = 0
+        return self._path[k:]
+
+    def begin_step(self, position: Cell) -> str:
+        """Start a step in ``position``: update the switch, the path; return the mode."""
+        self.reset_step()
+        self.position = (int(position[0]), int(position[1]))
+        self.at_goal = self.position == self.goal
+        self.mode = self.switch.begin_step(self.position, self.at_goal)
+        if self.variant.use_path_channel or self.mode == EXPERT:
+            self.path = self.static_path(self.position)
+        return self.mode
+
+    @property
+    def deciding(self) -> bool:
+        """Whether the learned policy decides this step (not at the goal, not in expert mode)."""
+        return self.mode == LEARNED and not self.at_goal
+
+    def observe(self, neighbours: Sequence[Neighbour],
+                observation: Optional[np.ndarray] = None) -> np.ndarray:
+        """Record what the sensor sees and build (or accept a batch-built) observation."""
+        self.neighbours = sorted((int(j), int(dr), int(dc)) for j, dr, dc in neighbours)
+        if observation is None:
+            observation = build_observations(
+                self.gmap, [self.position], [self.goal], [self.path], [self.neighbours],
+                self.fov, self.variant.use_path_channel, self.windows)[0]
+        self.obs = observation
+        return observation
+
+    def plan(self) -> np.ndarray:
+        """Choose candidates; return the counterfactual observations to embed (maybe none).
+
+        For the selections without counterfactuals the request set is final here.
+        """
+        v = self.variant
+        self.candidates, self.requests = [], ()
+        shape = (0,) + self.obs.shape
+        relays = v.aggregator == "graph_filter"
+        if not (self.deciding or relays):
+            return np.zeros(shape, dtype=np.uint8)
+        if v.selection == "all_fov":
+            self.requests = tuple(j for j, _, _ in self.neighbours)
+        elif v.selection == "comm_range":
+            self.requests = tuple(j for j, _, _ in within_range(self.neighbours, v.comm_range))
+        else:
+            gr, gc = self.goal[0] - self.position[0], self.goal[1] - self.position[1]
+            goal = goal_projection(gr, gc, self.fov)
+            path = intercepted_path(self.path, self.position, self.fov) \
+                if v.quadrants_from == "goal_and_path" else []
+            self.candidates = quadrant_candidates(self.neighbours,
+                                                  selected_quadrants(goal, path))
+            if self.candidates:
+                return counterfactual_observations(self.obs, self.candidates, self.fov)
+        return np.zeros(shape, dtype=np.uint8)
+
+    # -- phase 2: the embedding and the counterfactual test ----------------------
+    def set_embedding(self, feature: torch.Tensor, own_action: Optional[int] = None,
+                      counterfactual_actions: Sequence[int] = ()) -> Tuple[int, ...]:
+        """Store the own feature; with candidates, turn the skip actions into ``S_i``."""
+        self.feature = feature
+        self._taps = [feature]
+        if self.candidates:
+            self.requests = request_set(own_action, counterfactual_actions, self.candidates)
+        return self.requests
+
+    def think(self, position: Cell, neighbours: Sequence[Neighbour]) -> Tuple[int, ...]:
+        """Phases 1-2 for this agent alone: returns ``S_i``, the ids to request from."""
+        self.begin_step(position)
+        self.observe(neighbours)
+        _embed_and_select(self.policy, [self])
+        return self.requests
+
+    # -- phase 3: exchange and decision -------------------------------------------
+    @property
+    def feature_array(self) -> np.ndarray:
+        """The own feature as ``float32`` (exact: the engine puts it on a 24-bit grid)."""
+        return self.feature.numpy().astype(np.float32)
+
+    def message(self, round_: int = 0) -> torch.Tensor:
+        """Return what this agent serves in exchange round ``round_`` (feature or ``x^(r)``)."""
+        return self._taps[round_]
+
+    def receive(self, round_: int, messages: Mapping[int, object]) -> None:
+        """Take the messages of round ``round_`` from the agents in ``requests``."""
+        missing = [j for j in self.requests if j not in messages]
+        if missing:
+            raise KeyError(f"agent {self.agent_id}: no message from {missing}")
+        self._received[round_] = [_as_feature(messages[j]) for j in self.requests]
+        if self.variant.aggregator == "graph_filter":
+            _shift([self], round_, self.policy)
+
+    def decide(self, messages: Optional[Mapping[int, object]] = None) -> int:
+        """Return this step's action (``messages``: the round-0 replies, if not received yet)."""
+        if messages is not None and 0 not in self._received:
+            self.receive(0, messages)
+        return _decide(self.policy, [self])[0]
+
+    @property
+    def transfers(self) -> int:
+        """Features received this step: ``rounds * |S_i|``."""
+        return self.rounds * len(self.requests)
+
+
+def _embed_and_select(policy: Policy, brains: Sequence[AgentBrain]) -> None:
+    """Phase 2 for any set of brains in one batch: own + counterfactual embeddings, ``S_i``."""
+    groups = [b.plan() for b in brains]
+    rows = [b.obs[None] for b in brains] + [g for g in groups if len(g)]
+    feats = policy.embed(np.concatenate(rows))
+    n = len(brains)
+    need = [i for i, g in enumerate(groups) if len(g)]
+    if not need:
+        for i, b in enumerate(brains):
+            b.set_embedding(feats[i])
+        return
+    cf_start = n
+    sel_rows, spans = [], []
+    for i in need:
+        sel_rows.append(feats[i:i + 1])
+        k = len(groups[i])
+        sel_rows.append(feats[cf_start:cf_start + k])
+        spans.append((i, k))
+        cf_start += k
+    actions = policy.skip_actions(torch.cat(sel_rows))
+    at = 0
+    chosen = {}
+    for i, k in spans:
+        chosen[i] = (actions[at], actions[at + 1:at + 1 + k])
+        at += 1 + k
+    for i, b in enumerate(brains):
+        own, cf = chosen.get(i, (None, ()))
+        b.set_embedding(feats[i], own, cf)
+
+
+def _shift(brains: Sequence[AgentBrain], round_: int, policy: Policy) -> None:
+    """One graph-filter round for ``brains`` (their received round messages) in one batch."""
+    h = brains[0].feature.shape[0]
+    neigh = _stack_neighbours([b._received[round_] for b in brains], h)
+    mask = torch.zeros(neigh.shape[:2], dtype=torch.bool)
+    for q, b in enumerate(brains):
+        mask[q, :len(b._received[round_])] = True
+    shifted = policy.engine.shift(neigh, mask)
+    for q, b in enumerate(brains):
+        b._taps.append(shifted[q])
+
+
+def _decide(policy: Policy, brains: Sequence[AgentBrain]) -> List[int]:
+    """Phase 3 for any set of brains: the learned ones in one batch, the rest by rule."""
+    actions = [STAY] * len(brains)
+    learned = [q for q, b in enumerate(brains) if b.deciding]
+    for q, b in enumerate(brains):
+        if b.mode == EXPERT and not b.at_goal:
+            actions[q] = b.switch.expert_action(b.path)
+    if not learned:
+        return actions
+    group = [brains[q] for q in learned]
+    engine = policy.engine
+    if policy.variant.aggregator == "graph_filter":
+        taps = [torch.stack([b._taps[k] for b in group]) for k in range(policy.variant.rounds + 1)]
+        logits = engine.logits(engine.graph_filter(taps))
+    else:
+        chosen = policy.aggregate_and_decide_batch(
+            [b.feature for b in group], [b._received.get(0, []) for b in group])
+        for q, a in zip(learned, chosen):
+            actions[q] = a
+        return actions
+    for q, a in zip(learned, argmax_actions(logits)):
+        actions[q] = a
+    return actions
+
+
+@dataclass
+class StepResult:
+    """One step of all agents.
+
+    ``proposed``: what each agent chose; ``actions``: after collision shielding
+    (equal to ``proposed`` when shielding is off); ``transfers[i]``: features
+    agent ``i`` received; ``requests[i]``: from whom (``S_i``); ``modes[i]``:
+    ``"learned"`` or ``"expert"``.
+    """
+
+    actions: List[int]
+    proposed: List[int]
+    transfers: List[int]
+    requests: List[Tuple[int, ...]]
+    modes: List[str]
+
+
+class Planner:
+    """All agents of one case, stepped together through the per-agent API."""
+
+    def __init__(self, policy: Policy, gmap: GridMap, goals: Sequence[Cell],
+                 distances: Optional[DistanceCache] = None, vertex_tie: Optional[str] = None):
+        self.policy = policy
+        self.gmap = gmap
+        self.goals = [(int(g[0]), int(g[1])) for g in goals]
+        self.distances = distances if distances is not None else DistanceCache(gmap)
+        self.windows = ObstacleWindows(gmap, policy.variant.fov)
+        self.vertex_tie = vertex_tie or load_config("sim")["shielding"]["vertex_tie"]
+        self.brains = [AgentBrain(policy, gmap, g, i, self.distances, self.windows)
+                       for i, g in enumerate(self.goals)]
+        self.features: Optional[np.ndarray] = None
+
+    def step(self, positions: Sequence[Cell], shielding: bool = True) -> StepResult:
+        """Decide one step for every agent from their current ``positions``."""
+        positions = [(int(p[0]), int(p[1])) for p in positions]
+        if len(positions) != len(self.brains):
+            raise ValueError(f"{len(positions)} positions for {len(self.brains)} agents")
+        v = self.policy.variant
+        modes = [b.begin_step(p) for b, p in zip(self.brains, positions)]
+        seen = visible_neighbours(positions, v.fov)
+        obs = build_observations(self.gmap, positions, self.goals,
+                                 [b.path for b in self.brains], seen, v.fov,
+                                 v.use_path_channel, self.windows)
+        for b, s, o in zip(self.brains, seen, obs):
+            b.observe(s, o)
+        _embed_and_select(self.policy, self.brains)
+        for r in range(v.rounds):
+            talking = [b for b in self.brains if b.requests or
+                       (v.aggregator == "graph_filter")]
+            for b in talking:
+                b._received[r] = [self.brains[j].message(r) for j in b.requests]
+            if v.aggregator == "graph_filter" and talking:
+                _shift(talking, r, self.policy)
+        proposed = _decide(self.policy, self.brains)
+        self.features = torch.stack([b.feature for b in self.brains]).numpy()
+        actions = shield(self.gmap, positions, proposed, self.vertex_tie) if shielding \
+            else list(proposed)
+        return StepResult(actions=actions, proposed=proposed,
+                          transfers=[b.transfers for b in self.brains],
+                          requests=[b.requests for b in self.brains], modes=modes)

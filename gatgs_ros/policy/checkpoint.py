@@ -1,0 +1,94 @@
+"""Minimal checkpoints: a torch file holding the architecture and the weights.
+
+Layout (a dict saved with :func:`torch.save`)::
+
+    {"format": "gatgs_ros.policy", "version": 1,
+     "variant": "gat_gs",            # the variant it was trained as
+     "architecture": {...},          # VariantConfig.architecture(): sizes, aggregator
+     "state_dict": {...},            # PolicyNet weights (float32)
+     "meta": {...}}                  # free-form: training config, metrics, ...
+
+Loading checks the architecture against the variant asked for, so a mismatch
+is one clear :class:`CheckpointError`, not a shape traceback.  The training
+issue extends ``meta``; this module stays the one reader and writer.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Dict, Optional, Tuple, Union
+
+import torch
+
+from .model import PolicyNet
+from .variants import VariantConfig, load_variant
+
+FORMAT = "gatgs_ros.policy"
+VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupt, or does not fit the requested variant."""
+
+
+def save_checkpoint(path, net: PolicyNet, variant: Union[str, VariantConfig],
+                    meta: Optional[Dict[str, Any]] = None) -> Path:
+    """Write ``net`` (trained as ``variant``) to ``path``; returns the path."""
+    v = load_variant(variant) if isinstance(variant, str) else variant
+    if net.architecture != v.architecture():
+        raise CheckpointError(f"the net does not have variant {v.name!r}'s architecture")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"format": FORMAT, "version": VERSION, "variant": v.name,
+                "architecture": v.architecture(),
+                "state_dict": {k: t.detach().cpu() for k, t in net.state_dict().items()},
+                "meta": dict(meta or {})}, path)
+    return path
+
+
+def _diff(a, b, prefix="") -> str:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for key in sorted(set(a) | set(b), key=str):
+            if key not in a or key not in b:
+                return f"{prefix}{key}"
+            found = _diff(a[key], b[key], f"{prefix}{key}.")
+            if found:
+                return found
+        return ""
+    return "" if a == b else prefix.rstrip(".")
+
+
+def load_checkpoint(path, variant: Union[str, VariantConfig, None] = None
+                    ) -> Tuple[PolicyNet, Dict[str, Any]]:
+    """Read a checkpoint; returns ``(net in eval mode, the whole checkpoint dict)``.
+
+    With ``variant`` the stored architecture must equal that variant's (e.g. a
+    ``gat_gs`` checkpoint serves ``gat_gs_nos``, not ``gat_g`` if sizes differ).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint not found: {path}")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - any unreadable file is "corrupt"
+        raise CheckpointError(f"cannot read checkpoint {path}: {err}") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not a gatgs_ros policy checkpoint")
+    if int(data.get("version", 0)) > VERSION:
+        raise CheckpointError(f"{path} has checkpoint version {data.get('version')}; this "
+                              f"gatgs_ros reads up to {VERSION}")
+    arch = data["architecture"]
+    if variant is not None:
+        v = load_variant(variant) if isinstance(variant, str) else variant
+        want = v.architecture()
+        if arch != want:
+            raise CheckpointError(
+                f"{path} (trained as {data.get('variant')}) does not fit variant {v.name}: "
+                f"'{_diff(arch, want)}' differs")
+    net = PolicyNet(arch)
+    try:
+        net.load_state_dict(data["state_dict"])
+    except (RuntimeError, KeyError) as err:
+        raise CheckpointError(f"{path}: weights do not fit the stored architecture: "
+                              f"{err}") from None
+    return net.eval(), data

@@ -1,0 +1,280 @@
+"""The network (paper sections 4.3-4.5, 5.1) as differentiable torch modules.
+
+``PolicyNet`` = CNN (information extraction) -> aggregator (information
+aggregation) -> MLP (action output, 5 logits; softmax + arg-max outside).
+These float32 modules are what training optimises and what checkpoints store.
+Inference in the simulator and the ROS agents runs the *same weights* through
+:class:`gatgs_ros.policy.exact.ExactEngine`, which reproduces this forward pass
+(to ~1e-6) in exact, batch-invariant arithmetic; the tests check the two agree.
+
+* **CNN**: three ``Conv2d(k, stride, padding) - BatchNorm2d - ReLU - MaxPool2d``
+  modules, then ``Linear(flat, H) - ReLU``.  With the default 7x7 FOV, padding
+  1 and ``MaxPool2d(2, ceil_mode=True)`` the sizes are 7 -> 4 -> 2 -> 1 (the
+  paper's "no padding" cannot survive three poolings; see config/policy.yaml).
+* **GAT** (Eq. 4-10): per head ``k`` a shared ``W^k`` (``H' x H``, no bias),
+  ``e_ij = LeakyReLU(a^k . [h_i ++ h_j])`` with ``a^k`` split into the self and
+  neighbour halves, softmax over ``S_i`` plus the agent itself, then
+  ``sigmoid(sum_j alpha_ij W^k o_j)``; heads concatenated to ``K H' = H``
+  features.  (Eq. 9 of the paper writes ``W^k o_i`` inside the sum; we follow
+  Eq. 8 and the GAT paper: the neighbour's transformed feature.)
+* **Skipping the aggregation layer** (4.4.1): the H-dim CNN feature goes
+  straight into the same MLP (``skip_logits``); defined because ``K H' = H``.
+* **GraphFilter** (GNN baseline): ``x^(0)`` = CNN feature, ``x^(k)`` = the mean
+  of the neighbours' ``x^(k-1)`` (row-normalised adjacency, zero without
+  neighbours), ``relu(Linear(x^(0) ++ ... ++ x^(K)))``.  Li et al. normalise by
+  the spectral radius, which no robot can compute locally; the mean can.
+* **MagatLayer** (MAGAT-B): per head ``q = W_Q o_i``, ``k_j = W_K o_j``,
+  ``v_j = W_V o_j``, ``alpha = softmax_j(q . k_j / sqrt(d))`` over the
+  neighbours plus itself, ``relu(sum alpha v)``; 4 heads x 8 = a 32-feature
+  bottleneck, concatenated with the agent's own CNN feature before the MLP.
+
+Batched training input: ``obs [Q, 4, r_h, r_w]`` for ``Q`` agents (any number
+of cases stacked) and ``neighbours [Q, M]`` long, each row the indexes (into
+``Q``) of that agent's communication set, ``-1`` padding.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Dict, List, Tuple
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from gatgs_ros.core.grid import NUM_ACTIONS
+
+from .observation import NUM_CHANNELS, fov_shape
+
+
+def _pool_out(size: int, kernel: int, ceil_mode: bool) -> int:
+    if ceil_mode:
+        out = -(-(size - kernel) // kernel) + 1
+        if (out - 1) * kernel >= size:
+            out -= 1
+        return out
+    return (size - kernel) // kernel + 1
+
+
+def cnn_sizes(model: Dict[str, Any]) -> List[Tuple[int, int]]:
+    """Spatial size after each CNN module, e.g. ``[(4, 4), (2, 2), (1, 1)]`` for 7x7."""
+    c = model["cnn"]
+    h, w = fov_shape(model["observation"]["fov"])
+    k, s, p = int(c["kernel_size"]), int(c["stride"]), int(c["padding"])
+    pk, ceil = int(c["pool_kernel"]), bool(c["pool_ceil_mode"])
+    sizes = []
+    for _ in c["channels"]:
+        h, w = (h + 2 * p - k) // s + 1, (w + 2 * p - k) // s + 1
+        if h < 1 or w < 1:
+            raise ValueError("the FOV is too small for the convolutions")
+        h, w = _pool_out(h, pk, ceil), _pool_out(w, pk, ceil)
+        if h < 1 or w < 1:
+            raise ValueError("the FOV is too small for the poolings: change padding or "
+                             "pool settings in config/policy.yaml")
+        sizes.append((h, w))
+    return sizes
+
+
+class CNN(nn.Module):
+    """Information extraction: observation ``[B, 4, r_h, r_w]`` -> feature ``[B, H]``."""
+
+    def __init__(self, model: Dict[str, Any]):
+        super().__init__()
+        c = model["cnn"]
+        self.sizes = cnn_sizes(model)
+        layers = []
+        cin = NUM_CHANNELS
+        for cout in c["channels"]:
+            layers += [
+                nn.Conv2d(cin, int(cout), int(c["kernel_size"]), int(c["stride"]),
+                          int(c["padding"])),
+                nn.BatchNorm2d(int(cout)),
+                nn.ReLU(),
+                nn.MaxPool2d(int(c["pool_kernel"]), ceil_mode=bool(c["pool_ceil_mode"])),
+            ]
+            cin = int(cout)
+        self.blocks = nn.Sequential(*layers)
+        h, w = self.sizes[-1]
+        self.fc = nn.Linear(cin * h * w, int(c["features"]))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Return the H-dim feature of each observation."""
+        return F.relu(self.fc(self.blocks(obs).flatten(1)))
+
+
+def _slots(own: torch.Tensor, neigh: torch.Tensor, mask: torch.Tensor):
+    x = torch.cat([own[:, None], neigh], 1)
+    full = torch.cat([torch.ones_like(mask[:, :1]), mask], 1)
+    return x, full
+
+
+class GATLayer(nn.Module):
+    """One multi-head graph-attention layer (Eq. 4-10), ``H -> K * H'``."""
+
+    def __init__(self, in_features: int, heads: int, head_features: int, slope: float):
+        super().__init__()
+        self.heads, self.head_features, self.slope = int(heads), int(head_features), float(slope)
+        self.W = nn.Linear(in_features, self.heads * self.head_features, bias=False)
+        bound = 1.0 / math.sqrt(2 * self.head_features)
+        self.a_self = nn.Parameter(torch.empty(self.heads, self.head_features).uniform_(
+            -bound, bound))
+        self.a_neigh = nn.Parameter(torch.empty(self.heads, self.head_features).uniform_(
+            -bound, bound))
+
+    @property
+    def out_features(self) -> int:
+        """``K * H'``."""
+        return self.heads * self.head_features
+
+    def forward(self, own: torch.Tensor, neigh: torch.Tensor, mask: torch.Tensor,
+                return_attention: bool = False):
+        """``own [Q, H]``, ``neigh [Q, M, H]``, ``mask [Q, M]`` -> ``[Q, K H']``.
+
+        With ``return_attention`` also ``alpha [Q, K, 1 + M]`` (slot 0: the agent).
+        """
+        x, full = _slots(own, neigh, mask)
+        q, m = x.shape[0], x.shape[1]
+        h = self.W(x).view(q, m, self.heads, self.head_features)
+        e = (h[:, :1] * self.a_self).sum(-1) + (h * self.a_neigh).sum(-1)  # [Q, 1+M, K]
+        e = F.leaky_relu(e, self.slope).masked_fill(~full[..., None], float("-inf"))
+        alpha = torch.softmax(e, dim=1)
+        out = torch.sigmoid((alpha[..., None] * h).sum(1)).reshape(q, -1)
+        if return_attention:
+            return out, alpha.permute(0, 2, 1)
+        return out
+
+
+class GraphFilter(nn.Module):
+    """The GNN baseline's K-tap graph filter, ``(K + 1) H -> F``."""
+
+    def __init__(self, in_features: int, taps: int, out_features: int):
+        super().__init__()
+        self.taps = int(taps)
+        self.out_features = int(out_features)
+        self.lin = nn.Linear((self.taps + 1) * in_features, self.out_features)
+
+    @staticmethod
+    def shift(neigh: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """One exchange round: the mean of the neighbours' signals (zero without any)."""
+        m = mask.to(neigh.dtype)[..., None]
+        return (neigh * m).sum(1) / m.sum(1).clamp(min=1)
+
+    def forward(self, taps: List[torch.Tensor]) -> torch.Tensor:
+        """``taps = [x^(0), ..., x^(K)]`` each ``[Q, H]`` -> ``[Q, F]``."""
+        return F.relu(self.lin(torch.cat(taps, -1)))
+
+
+class MagatLayer(nn.Module):
+    """MAGAT-B's key-query attention with a bottleneck and skip concatenation."""
+
+    def __init__(self, in_features: int, heads: int, head_features: int):
+        super().__init__()
+        self.heads, self.head_features = int(heads), int(head_features)
+        width = self.heads * self.head_features
+        self.q = nn.Linear(in_features, width, bias=False)
+        self.k = nn.Linear(in_features, width, bias=False)
+        self.v = nn.Linear(in_features, width, bias=False)
+        self.in_features = in_features
+
+    @property
+    def out_features(self) -> int:
+        """``H + K d``: own feature ++ attention output."""
+        return self.in_features + self.heads * self.head_features
+
+    def forward(self, own: torch.Tensor, neigh: torch.Tensor, mask: torch.Tensor,
+                return_attention: bool = False):
+        """``own [Q, H]``, ``neigh [Q, M, H]``, ``mask [Q, M]`` -> ``[Q, H + K d]``."""
+        x, full = _slots(own, neigh, mask)
+        q, m = x.shape[0], x.shape[1]
+        query = self.q(own).view(q, 1, self.heads, self.head_features)
+        key = self.k(x).view(q, m, self.heads, self.head_features)
+        value = self.v(x).view(q, m, self.heads, self.head_features)
+        e = (query * key).sum(-1) / math.sqrt(self.head_features)
+        e = e.masked_fill(~full[..., None], float("-inf"))
+        alpha = torch.softmax(e, dim=1)
+        out = F.relu((alpha[..., None] * value).sum(1)).reshape(q, -1)
+        out = torch.cat([own, out], -1)
+        if return_attention:
+            return out, alpha.permute(0, 2, 1)
+        return out
+
+
+class MLP(nn.Module):
+    """Action output layer: ``in -> hidden... -> 5`` logits (ReLU between)."""
+
+    def __init__(self, in_features: int, hidden: List[int]):
+        super().__init__()
+        sizes = [int(in_features), *[int(h) for h in hidden], NUM_ACTIONS]
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:]))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Logits ``[Q, 5]``."""
+        for i, layer in enumerate(self.layers):
+            x = layer(x)
+            if i < len(self.layers) - 1:
+                x = F.relu(x)
+        return x
+
+
+class PolicyNet(nn.Module):
+    """CNN -> aggregator -> MLP for one architecture (``VariantConfig.architecture()``)."""
+
+    def __init__(self, architecture: Dict[str, Any]):
+        super().__init__()
+        self.architecture = architecture
+        model = architecture["model"]
+        self.aggregator_kind = architecture["aggregator"]
+        self.cnn = CNN(model)
+        h = int(model["cnn"]["features"])
+        if self.aggregator_kind == "gat":
+            g = model["gat"]
+            self.aggregator = GATLayer(h, g["heads"], g["head_features"], g["leaky_relu_slope"])
+        elif self.aggregator_kind == "graph_filter":
+            g = model["graph_filter"]
+            self.aggregator = GraphFilter(h, g["taps"], g["features"])
+        elif self.aggregator_kind == "magat":
+            g = model["magat"]
+            self.aggregator = MagatLayer(h, g["heads"], g["head_features"])
+        else:
+            raise ValueError(f"unknown aggregator {self.aggregator_kind!r}")
+        self.mlp = MLP(self.aggregator.out_features, model["mlp"]["hidden"])
+
+    def skip_logits(self, features: torch.Tensor) -> torch.Tensor:
+        """MLP on the CNN feature, aggregation skipped (section 4.4.1)."""
+        return self.mlp(features)
+
+    def forward(self, obs: torch.Tensor, neighbours: torch.Tensor) -> torch.Tensor:
+        """Batched logits ``[Q, 5]`` (see the module doc for the layout)."""
+        feats = self.cnn(obs)
+        mask = neighbours >= 0
+        idx = neighbours.clamp(min=0)
+        if self.aggregator_kind == "graph_filter":
+            taps = [feats]
+            for _ in range(self.aggregator.taps):
+                taps.append(self.aggregator.shift(taps[-1][idx], mask))
+            return self.mlp(self.aggregator(taps))
+        return self.mlp(self.aggregator(feats, feats[idx], mask))
+
+
+def build_net(architecture: Dict[str, Any], seed: int = None, gain: float = 1.0) -> PolicyNet:
+    """Build a fresh (untrained) net; with ``seed`` its weights are reproducible.
+
+    ``gain`` multiplies every weight matrix and attention vector of the fresh
+    net.  At the default init a random policy barely reacts to its neighbours;
+    with ``gain`` around 8 its actions do, which exercises the communication
+    paths in smoke tests (and in the ROS equivalence test).
+    """
+    def make():
+        net = PolicyNet(architecture)
+        if gain != 1.0:
+            with torch.no_grad():
+                for name, p in net.named_parameters():
+                    if p.dim() > 1 or name.endswith(("a_self", "a_neigh")):
+                        p.mul_(float(gain))
+        return net
+
+    if seed is None:
+        return make()
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(int(seed))
+        return make()
