@@ -16,6 +16,11 @@ SUBCOMMANDS = (
     "version",
     "cases",
     "solve",
+    "eval",
+    "dataset",
+    "train",
+    "bench",
+    "render",
 )
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2

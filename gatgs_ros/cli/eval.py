@@ -1,0 +1,222 @@
+"""``gatgs eval``: roll policy variants out on a folder of MovingAI cases and score them.
+
+Reads the ``.map``/``.scen`` pairs that ``gatgs cases`` writes (its
+``index.json`` when present, else every ``*.scen`` beside a ``.map`` of the same
+stem), solves each case once with the ECBS expert (time limit 3 x its
+makespan, paper section 5.3; the reference for ``f_v``), runs every variant
+through the in-process simulator, and prints per variant: success rate, mean
+flowtime variation (successful cases), mean makespan (successful cases) and
+communication frequency (mean feature transfers per episode).  Cases the expert
+cannot solve are still run (with the fallback limit) and written out, but left
+out of every variant's aggregates alike.  ``--out`` writes one JSON line per
+case and variant: case, variant, success, makespan, flowtime, comm count,
+paths, modes, transfers, and the expert reference.
+
+Models: ``--model PATH`` (a checkpoint used for every variant, or a folder
+holding ``<weights>.pt`` per variant), ``--model VARIANT=PATH`` (repeatable),
+the shipped ``models/`` folder by default, or ``--untrained --seed S`` for
+smoke tests.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from statistics import mean
+from typing import Dict, List, Tuple
+
+from gatgs_ros.cli.main import EXIT_OK, UsageError
+from gatgs_ros.config import load_config, share_dir
+
+
+def register(subparsers):
+    """Add the ``eval`` subcommand."""
+    defaults = load_config("policy")["eval"]
+    parser = subparsers.add_parser(
+        "eval", help="evaluate policy variants on a folder of .map/.scen cases",
+        description="Roll policy variants out on MovingAI cases and report success rate, "
+                    "flowtime variation, makespan and communication frequency.")
+    parser.add_argument("--cases", required=True, help="folder of .map/.scen pairs")
+    parser.add_argument("--variants", default=",".join(defaults["variants"]),
+                        help="comma-separated variants (default %(default)s)")
+    parser.add_argument("--model", action="append", default=[],
+                        help="checkpoint file or folder, or VARIANT=PATH (repeatable)")
+    parser.add_argument("--untrained", action="store_true",
+                        help="use untrained weights (smoke tests only)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the untrained weights (default %(default)s)")
+    parser.add_argument("--gain", type=float, default=1.0,
+                        help="scale of the untrained weights (default %(default)s; ~8 makes "
+                             "a random policy react to its neighbours)")
+    parser.add_argument("--out", default=None, help="write per-case JSON lines here")
+    parser.add_argument("--limit", type=int, default=None, help="evaluate the first N cases")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def find_cases(folder: Path) -> List[Tuple[Path, Path]]:
+    """Return the ``(map, scen)`` pairs of a cases folder, in index (or name) order."""
+    index = folder / load_config("cases")["cli"]["index_file"]
+    if index.is_file():
+        try:
+            entries = json.loads(index.read_text())["cases"]
+            return [(folder / e["map"], folder / e["scen"]) for e in entries]
+        except (ValueError, KeyError, TypeError) as err:
+            raise UsageError(f"{index}: malformed case index ({err})") from None
+    pairs = []
+    for scen in sorted(folder.glob("*.scen")):
+        mp = scen.with_suffix(".map")
+        if mp.is_file():
+            pairs.append((mp, scen))
+    return pairs
+
+
+def _variants(text: str) -> List[str]:
+    from gatgs_ros.policy.variants import variant_names  # noqa: PLC0415 (torch-free, but lazy)
+
+    names = [v.strip() for v in text.split(",") if v.strip()]
+    known = variant_names()
+    bad = [v for v in names if v not in known]
+    if bad or not names:
+        raise UsageError(f"unknown variant(s) {', '.join(bad) or '(none)'}; "
+                         f"known: {', '.join(known)}")
+    return names
+
+
+def _model_paths(args, variants: List[str]) -> Dict[str, Path]:
+    from gatgs_ros.policy.variants import load_variant  # noqa: PLC0415
+
+    general, specific = [], {}
+    for item in args.model:
+        name, sep, path = item.partition("=")
+        if sep and name in variants:
+            specific[name] = Path(path)
+        elif sep and not Path(item).exists():
+            raise UsageError(f"--model {item}: {name!r} is not one of the variants evaluated")
+        else:
+            general.append(Path(item))
+    if len(general) > 1:
+        raise UsageError("give one --model PATH, or VARIANT=PATH per variant")
+    out = {}
+    for v in variants:
+        weights = load_variant(v).weights
+        if v in specific:
+            path = specific[v]
+        elif general:
+            path = general[0] / f"{weights}.pt" if general[0].is_dir() else general[0]
+        else:
+            folder = share_dir() / load_config("policy")["eval"]["models_dir"]
+            path = folder / f"{weights}.pt"
+            if not path.is_file():
+                raise UsageError(f"no trained model for variant {v} ({path} does not exist): "
+                                 "pass --model PATH, or --untrained --seed S for a smoke test")
+        if not path.is_file():
+            raise UsageError(f"--model: checkpoint not found: {path}")
+        out[v] = path
+    return out
+
+
+def _policies(args, variants):
+    from gatgs_ros.policy.api import Policy  # noqa: PLC0415 (torch is slow to import)
+    from gatgs_ros.policy.checkpoint import CheckpointError  # noqa: PLC0415
+
+    if args.untrained:
+        if args.model:
+            raise UsageError("--untrained and --model exclude each other")
+        return {v: Policy.untrained(v, args.seed, args.gain) for v in variants}
+    paths = _model_paths(args, variants)
+    out = {}
+    for v in variants:
+        try:
+            out[v] = Policy.load(paths[v], v)
+        except CheckpointError as err:
+            raise UsageError(str(err)) from None
+    return out
+
+
+def summarize(records: List[dict]) -> Dict[str, float]:
+    """Aggregate metrics of one variant over cases the expert solved."""
+    scored = [r for r in records if r["expert_makespan"] is not None]
+    ok = [r for r in scored if r["success"]]
+    fvs = [r["flowtime_variation"] for r in ok if r["flowtime_variation"] is not None]
+    return {
+        "cases": len(scored),
+        "success_rate": len(ok) / len(scored) if scored else float("nan"),
+        "flowtime_variation": mean(fvs) if fvs else float("nan"),
+        "makespan": mean(r["makespan"] for r in ok) if ok else float("nan"),
+        "comm_frequency": mean(r["comm_frequency"] for r in scored) if scored else float("nan"),
+        "wall_time": mean(r["wall_time"] for r in scored) if scored else float("nan"),
+    }
+
+
+def run(args) -> int:
+    """Evaluate, print the table, write the JSON lines."""
+    folder = Path(args.cases)
+    if not folder.is_dir():
+        raise UsageError(f"--cases: not a folder: {folder}")
+    if args.limit is not None and args.limit <= 0:
+        raise UsageError(f"--limit must be positive, got {args.limit}")
+    pairs = find_cases(folder)
+    if not pairs:
+        raise UsageError(f"--cases: no .map/.scen pairs in {folder}")
+    pairs = pairs[:args.limit] if args.limit else pairs
+    variants = _variants(args.variants)
+
+    import torch  # noqa: PLC0415
+    from tqdm import tqdm  # noqa: PLC0415
+
+    from gatgs_ros.core.astar import DistanceCache  # noqa: PLC0415
+    from gatgs_ros.core.cases import InvalidCaseError  # noqa: PLC0415
+    from gatgs_ros.core.movingai import load_case  # noqa: PLC0415
+    from gatgs_ros.policy.simulator import expert_reference, simulate  # noqa: PLC0415
+
+    threads = load_config("sim").get("torch_threads")
+    if threads:
+        torch.set_num_threads(int(threads))
+    policies = _policies(args, variants)
+    out = None
+    if args.out:
+        try:
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+            out = open(args.out, "w")
+        except OSError as err:
+            raise UsageError(f"--out: cannot write {args.out}: {err.strerror}") from None
+    records: Dict[str, List[dict]] = {v: [] for v in variants}
+    unsolved = 0
+    bar = tqdm(total=len(pairs) * len(variants), unit="run", file=sys.stderr,
+               disable=args.no_progress or not load_config("policy")["eval"]["progress"])
+    try:
+        for mp, scen in pairs:
+            try:
+                case = load_case(mp, scen)
+            except (InvalidCaseError, ValueError, OSError) as err:
+                raise UsageError(f"{scen}: {err}") from None
+            distances = DistanceCache(case.gmap)
+            expert = expert_reference(case, distances)
+            unsolved += expert.makespan is None
+            for v in variants:
+                bar.set_postfix_str(f"{case.name} {v}")
+                res = simulate(case, policies[v], expert=expert, distances=distances)
+                rec = res.to_dict()
+                rec["expert_reason"] = expert.reason
+                records[v].append(rec)
+                if out:
+                    out.write(json.dumps(rec, separators=(",", ":")) + "\n")
+                bar.update(1)
+    finally:
+        bar.close()
+        if out:
+            out.close()
+    print(f"{len(pairs)} cases from {folder}"
+          + (f"; {unsolved} left out (the expert found no solution)" if unsolved else ""))
+    print(f"{'variant':<12} {'cases':>5} {'success':>8} {'f_v':>8} {'makespan':>9} "
+          f"{'comm/ep':>9} {'wall s':>7}")
+    for v in variants:
+        s = summarize(records[v])
+        print(f"{v:<12} {s['cases']:>5} {s['success_rate']:>8.3f} "
+              f"{s['flowtime_variation']:>8.4f} {s['makespan']:>9.1f} "
+              f"{s['comm_frequency']:>9.1f} {s['wall_time']:>7.2f}")
+    if args.out:
+        print(f"wrote {sum(len(r) for r in records.values())} records to {args.out}")
+    return EXIT_OK
