@@ -33,7 +33,7 @@ from typing import List, Optional, Sequence
 from gatgs_ros.config import load_config
 
 from .astar import UNREACHABLE, DistanceCache
-from .grid import Cell, GridMap, MOVE_ACTIONS, apply_action
+from .grid import DELTAS, MOVE_ACTIONS, Cell, GridMap
 from .validate import first_violation
 
 VERTEX, EDGE = 0, 1
@@ -178,17 +178,23 @@ def _conflict(t, kind, a, b, u, v):
 
 
 class _Grid:
-    """Flat-int successor lists of a map: the four moves, then waiting."""
+    """Flat-int successor lists of a map: the moves in action order, then waiting."""
 
     def __init__(self, gmap: GridMap):
-        self.width = gmap.width
-        self.ncell = gmap.height * gmap.width
+        height, width = gmap.height, gmap.width
+        self.width = width
+        self.ncell = height * width
+        free = (gmap.grid == 0).tolist()
+        deltas = [DELTAS[a] for a in MOVE_ACTIONS]
         self.succ = [()] * self.ncell
-        for r, c in gmap.free_cells():
-            nxt = [apply_action((r, c), a) for a in MOVE_ACTIONS]
-            self.succ[r * self.width + c] = tuple(
-                [n[0] * self.width + n[1] for n in nxt if gmap.is_free(n)]
-                + [r * self.width + c])
+        for r in range(height):
+            for c in range(width):
+                if free[r][c]:
+                    self.succ[r * width + c] = tuple(
+                        [(r + dr) * width + c + dc for dr, dc in deltas
+                         if 0 <= r + dr < height and 0 <= c + dc < width
+                         and free[r + dr][c + dc]]
+                        + [r * width + c])
 
     def flat(self, cell: Cell) -> int:
         return cell[0] * self.width + cell[1]

@@ -86,14 +86,16 @@ def first_violation(
             if path[0] != tuple(start):
                 return Violation("start", agent, 0, path[0])
     horizon = max((len(p) for p in paths), default=0)
+    height, width = gmap.height, gmap.width
+    blocked = gmap.grid.tolist()   # plain lists: this runs on every expert solution
     previous: List[Cell] = []
     for t in range(horizon):
         current = [path[t] if t < len(path) else path[-1] for path in paths]
         occupant = {}
         for agent, cell in enumerate(current):
-            if not gmap.in_bounds(cell):
+            if not (0 <= cell[0] < height and 0 <= cell[1] < width):
                 return Violation("off_map", agent, t, cell)
-            if not gmap.is_free(cell):
+            if blocked[cell[0]][cell[1]]:
                 return Violation("obstacle", agent, t, cell)
             if t and abs(cell[0] - previous[agent][0]) + abs(cell[1] - previous[agent][1]) > 1:
                 return Violation("jump", agent, t, cell)
