@@ -116,7 +116,7 @@ def test_bad_solve_input_is_one_line_and_exit_2(tmp_path, capsys, name):
     (["--agents", "0"], "--agents must be positive"),
     (["--w", "0.9"], "--w must be at least 1"),
     (["--time-limit", "0"], "--time-limit must be positive"),
-    (["--out", "/nonexistent/dir/sol.json"], "cannot write"),
+    (["--out", "/nonexistent/dir/sol.json"], "does not exist"),
 ])
 def test_bad_solve_options(cases_dir, capsys, extra, message):
     argv = ["solve", "--map", str(cases_dir / "case_0000.map"),

@@ -64,6 +64,8 @@ def run(args) -> int:
         raise UsageError(f"--time-limit must be positive, got {args.time_limit}")
     if args.node_limit is not None and args.node_limit <= 0:
         raise UsageError(f"--node-limit must be positive, got {args.node_limit}")
+    if args.out and not Path(args.out).resolve().parent.is_dir():
+        raise UsageError(f"--out: folder of {args.out} does not exist")
     case = _load(args)
     if args.solver == "ecbs":
         result = solve_ecbs(case.gmap, case.starts, case.goals, w=args.w,
