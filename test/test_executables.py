@@ -27,8 +27,10 @@ def _wait_for_line(proc, needle):
 
 
 @pytest.mark.parametrize("exe_name, args, banner", [
-    ("agent", ["--ros-args", "-p", "robot_id:=3"], "robot_id=3 started"),
-    ("grid_sim", [], "grid_sim started"),
+    ("agent", ["--ros-args", "-p", "robot_id:=3", "-p", "goal:=[1, 1]", "-p",
+               "model:=untrained"], "robot_id=3 started"),
+    ("grid_sim", ["--ros-args", "-p", "preset:=20x20_10", "-p", "time_limit:=10"],
+     "grid_sim started"),
 ])
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_executable_starts_and_stops_on_signal(ros_prefix, exe_name, args, banner, sig):

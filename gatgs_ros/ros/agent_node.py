@@ -1,27 +1,371 @@
-"""The ``agent`` executable: one robot's node, namespaced ``/robot_<id>``."""
+"""The ``agent`` executable: one robot's node (``agent`` in ``/robot_<id>``), or several.
+
+A robot knows the static map (``/map``, once), its own goal, and each step what
+its sensor reports on ``/robot_<id>/sense``.  It drives
+:class:`gatgs_ros.policy.api.AgentBrain` exactly as the in-process
+:class:`~gatgs_ros.policy.api.Planner` does: ``think`` (observation, embedding,
+selection of ``S_i``), the features of ``S_i`` over the ``get_features``
+services, ``decide``.  Embeddings travel in the service reply, so only requested
+embeddings cross the wire: every reply is one transfer ``j -> i`` of the paper's
+count, and wire traffic equals the counted traffic.
+
+Nothing here blocks the executor: the sense callback is a coroutine that awaits
+the replies, and the service callback awaits this robot's own embedding of the
+requested step (a future resolved when that step's sense arrives) or refuses a
+past step.  ``robot_ids`` hosts several robots on one executor in one process.
+"""
 
 from __future__ import annotations
 
+import os
 import sys
+import time
+import uuid
+from typing import Dict, List, Optional, Tuple
 
+from gatgs_msgs.msg import EpisodeStatus, RobotAction, RobotSense
+from gatgs_msgs.srv import GetFeatures
+from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
+from rclpy.task import Future
 
-from .node_runtime import run_node
+from gatgs_ros.config import load_config, share_dir
+from gatgs_ros.core.grid import STAY
+
+from . import protocol
+from .case_source import CaseInputError, describe, goal_of, load_case
+from .node_runtime import EXIT_BAD_INPUT, EXIT_OK, NodeExit, run_nodes
+from .params import declare_config
+
+EXPERT = "expert"  # gatgs_ros.policy.switching.EXPERT, without importing torch here
+
+LIST_TYPES = {"robot_ids": int, "fov": int, "goal": int}
+TERMINAL = (EpisodeStatus.STATE_SUCCESS, EpisodeStatus.STATE_FAILED)
 
 
-class AgentNode(Node):
-    """One robot: for now it announces itself and waits for shutdown."""
+def resolve_model(settings: dict):
+    """Load the policy the settings name; raise :class:`NodeExit` on a bad model."""
+    import torch
 
-    def __init__(self):
-        super().__init__("agent")
-        self.declare_parameter("robot_id", 0)
-        robot_id = self.get_parameter("robot_id").value
-        self.get_logger().info(f"agent robot_id={robot_id} started")
+    from gatgs_ros.policy.api import Policy
+    from gatgs_ros.policy.checkpoint import CheckpointError
+    from gatgs_ros.policy.variants import load_variant
+
+    torch.set_num_threads(max(1, int(settings["torch_threads"])))
+    overrides = {}
+    if settings["fov"]:
+        if len(settings["fov"]) != 2:
+            raise NodeExit(EXIT_BAD_INPUT, f"fov must be [rows, cols], got {settings['fov']}")
+        overrides = {"model": {"observation": {"fov": [int(x) for x in settings["fov"]]}}}
+    try:
+        variant = load_variant(settings["variant"], overrides)
+    except (KeyError, ValueError) as err:
+        raise NodeExit(EXIT_BAD_INPUT, f"bad variant/fov: {err.args[0] if err.args else err}")
+    model = settings["model"]
+    if model == "untrained":
+        return Policy.untrained(variant, int(settings["untrained_seed"])), "untrained"
+    if not model:
+        models = load_config("policy")["eval"]["models_dir"]
+        model = str(share_dir() / models / f"{variant.weights}.pt")
+    if not os.path.isfile(model):
+        raise NodeExit(EXIT_BAD_INPUT, f"model file not found: {model} (model:=untrained "
+                       "runs random weights for a smoke test)")
+    try:
+        return Policy.load(model, variant), model
+    except (CheckpointError, ValueError) as err:
+        raise NodeExit(EXIT_BAD_INPUT, f"model {model} does not fit: {err}")
+
+
+class RobotAgent(Node):
+    """One robot: senses, thinks, exchanges features, decides (see the module doc)."""
+
+    def __init__(self, robot_id: int, settings: dict, policy, goal: Optional[tuple]):
+        super().__init__("agent", namespace=protocol.robot_namespace(robot_id),
+                         start_parameter_services=bool(settings["parameter_services"]))
+        declare_config(self, load_config("agent"), LIST_TYPES)
+        self.robot_id = int(robot_id)
+        self.settings = settings
+        self.policy = policy
+        self.goal = goal
+        self.instance_id = uuid.uuid4().hex[:12]
+        self.exit_code = EXIT_OK
+        self.stop_requested = False
+        self.timeout_s = float(settings["feature_timeout_s"])
+        self.poll_s = float(settings["service_poll_s"])
+        self.brain = None
+        self.step = -1
+        self._pending_sense: Optional[RobotSense] = None
+        self._values: Dict[Tuple[int, int], list] = {}      # (step, round) -> features
+        self._waiters: Dict[Tuple[int, int], List[Future]] = {}
+        self._served: Dict[int, List[int]] = {}             # step -> requesters served
+        self._peers = {}
+        qos = protocol.step_qos(int(settings["qos_depth"]))
+        self._action_pub = self.create_publisher(RobotAction, "action", qos)
+        self.create_subscription(RobotSense, "sense", self._on_sense, qos)
+        self.create_subscription(OccupancyGrid, protocol.MAP_TOPIC, self._on_map,
+                                 protocol.latched_qos())
+        self.create_subscription(EpisodeStatus, protocol.STATUS_TOPIC, self._on_status,
+                                 protocol.latched_qos())
+        self.create_service(GetFeatures, "get_features", self._serve)
+        self.get_logger().info(
+            f"agent robot_id={self.robot_id} started (variant {policy.variant.name}, "
+            f"goal {goal}, instance {self.instance_id})")
+
+    # -- lifecycle -----------------------------------------------------------
+
+    def _fatal(self, message: str) -> None:
+        self.get_logger().fatal(message)
+        self.exit_code = EXIT_BAD_INPUT
+        self.stop_requested = True
+
+    def _on_status(self, msg: EpisodeStatus) -> None:
+        if msg.num_agents and self.robot_id >= msg.num_agents:
+            self._fatal(f"robot id {self.robot_id} is not in the case "
+                        f"({msg.num_agents} robots: 0..{msg.num_agents - 1})")
+            return
+        if msg.state in TERMINAL and self.settings["exit_on_episode_end"]:
+            self.get_logger().info(f"episode over at step {msg.step}: {msg.message}")
+            self.stop_requested = True
+
+    def _on_map(self, msg: OccupancyGrid) -> None:
+        from gatgs_ros.core.grid import GridMap
+        from gatgs_ros.policy.api import AgentBrain
+
+        if self.brain is not None:
+            return
+        gmap = GridMap(protocol.occupancy_to_grid(msg))
+        if self.goal is None or not gmap.is_free(self.goal):
+            self._fatal(f"goal {self.goal} of robot {self.robot_id} is not a free cell of "
+                        f"the {gmap.height}x{gmap.width} map")
+            return
+        self.brain = AgentBrain(self.policy, gmap, self.goal, self.robot_id)
+        if self._pending_sense is not None:
+            msg, self._pending_sense = self._pending_sense, None
+            self.executor.create_task(self._on_sense, msg)
+
+    # -- the step --------------------------------------------------------------
+
+    async def _on_sense(self, msg: RobotSense) -> None:
+        began = time.perf_counter()
+        step = int(msg.step)
+        if msg.final:
+            self._publish(step, STAY, RobotAction.MODE_LEARNED, [], 0, 0, 0, began)
+            return
+        if self.brain is None:
+            self._pending_sense = msg
+            return
+        if step <= self.step:
+            return
+        if (msg.fov_height, msg.fov_width) != tuple(self.brain.fov):
+            self._fatal(f"the sensor FOV {msg.fov_height}x{msg.fov_width} does not match "
+                        f"the model's {self.brain.fov[0]}x{self.brain.fov[1]}")
+            return
+        self._enter_step(step)
+        neighbours = protocol.sense_neighbours(msg)
+        if self.settings["preconnect_visible"]:
+            for j, _, _ in neighbours:
+                self._client(j)
+        brain = self.brain
+        requests = brain.think((msg.row, msg.col), neighbours)
+        self._offer((step, 0), brain.feature_array)
+        # The GNN baseline relays: every agent takes part in every round.
+        relays = brain.variant.aggregator == "graph_filter"
+        received, sent, failed, timed_out = [], 0, 0, 0
+        for round_ in range(brain.rounds):
+            replies = {}
+            if requests:
+                replies, n_sent, n_failed, n_timed_out = \
+                    await self._exchange(step, round_, requests)
+                if self.step != step:  # superseded: the simulator moved on without us
+                    return
+                sent, failed, timed_out = sent + n_sent, failed + n_failed, \
+                    timed_out + n_timed_out
+                if len(replies) < len(requests):
+                    # Decide without the missing ones (the API takes one reply per request).
+                    requests = tuple(j for j in requests if j in replies)
+                    brain.requests = requests
+                received.extend(requests)
+            if requests or relays:
+                brain.receive(round_, replies)
+            if round_ + 1 < brain.rounds:
+                self._offer((step, round_ + 1), brain.message(round_ + 1).numpy())
+        action = brain.decide()
+        mode = RobotAction.MODE_EXPERT if brain.mode == EXPERT else RobotAction.MODE_LEARNED
+        self._publish(step, action, mode, received, sent, failed, timed_out, began)
+
+    def _enter_step(self, step: int) -> None:
+        """Make ``step`` current: past values and waiters go, late waiters are refused."""
+        self.step = step
+        for key in [k for k in self._values if k[0] < step]:
+            del self._values[key]
+        for key in [k for k in self._waiters if k[0] < step]:
+            for fut in self._waiters.pop(key):
+                self._resolve(fut, None)
+        for old in [s for s in self._served if s < step - 1]:
+            del self._served[old]
+
+    def _publish(self, step, action, mode, received, sent, failed, timed_out, began) -> None:
+        msg = RobotAction(step=step, robot_id=self.robot_id, action=int(action), mode=mode,
+                          received_from=[int(j) for j in received], requests_sent=sent,
+                          requests_failed=failed, requests_timed_out=timed_out,
+                          served_to=self._served.pop(step - 1, []),
+                          decide_s=time.perf_counter() - began, instance_id=self.instance_id)
+        self._action_pub.publish(msg)
+
+    # -- requesting ------------------------------------------------------------
+
+    def _client(self, peer: int):
+        client = self._peers.get(peer)
+        if client is None:
+            client = self.create_client(GetFeatures, protocol.features_service(peer))
+            self._peers[peer] = client
+        return client
+
+    async def _sleep(self, seconds: float) -> None:
+        fut = Future()
+        timer = self.create_timer(seconds, lambda: self._resolve(fut, None))
+        await fut
+        timer.cancel()
+        self.destroy_timer(timer)
+
+    async def _exchange(self, step: int, round_: int, peers) -> Tuple[dict, int, int, int]:
+        """Ask every peer for its round value: (replies, sent, failed, timed out).
+
+        A peer whose service is not discovered before the timeout counts as sent
+        nothing, failed and timed out; a refusal (``ok=false``) as failed only.
+        """
+        deadline = time.monotonic() + self.timeout_s
+        clients = {j: self._client(j) for j in peers}
+        while not all(c.service_is_ready() for c in clients.values()) \
+                and time.monotonic() < deadline:
+            await self._sleep(self.poll_s)
+        futures = {}
+        for j, client in clients.items():
+            if client.service_is_ready():
+                futures[j] = client.call_async(GetFeatures.Request(
+                    step=step, requester_id=self.robot_id, exchange_round=round_))
+        unsent = len(peers) - len(futures)
+        remaining = deadline - time.monotonic()
+        timer = None
+        if remaining > 0 and not all(f.done() for f in futures.values()):
+            def expire():
+                for f in futures.values():
+                    if not f.done():
+                        f.cancel()
+            timer = self.create_timer(remaining, expire)
+        replies, failed, timed_out = {}, unsent, unsent
+        for j, fut in futures.items():
+            if timer is not None:
+                await fut
+            reply = fut.result() if fut.done() and not fut.cancelled() else None
+            if reply is None:
+                clients[j].remove_pending_request(fut)
+                failed += 1
+                timed_out += 1
+            elif reply.ok and reply.step == step:
+                replies[j] = list(reply.features)
+            else:
+                failed += 1
+        if timer is not None:
+            timer.cancel()
+            self.destroy_timer(timer)
+        return replies, len(futures), failed, timed_out
+
+    # -- serving ---------------------------------------------------------------
+
+    def _resolve(self, fut: Future, value) -> None:
+        if not fut.done():
+            fut.set_result(value)
+            if self.executor is not None:
+                self.executor.wake()
+
+    def _offer(self, key: Tuple[int, int], value) -> None:
+        values = [float(x) for x in value]
+        self._values[key] = values
+        for fut in self._waiters.pop(key, []):
+            self._resolve(fut, values)
+
+    async def _serve(self, request, response):
+        step, round_ = int(request.step), int(request.exchange_round)
+        response.step = step
+        response.robot_id = self.robot_id
+        key = (step, round_)
+        value = self._values.get(key)
+        # Not there yet (the map or this step's sense has not arrived, or a later
+        # round): wait for it.  A past step is refused at once.
+        if value is None and (self.brain is None or step > self.step
+                              or step == self.step and round_ > 0):
+            fut = Future()
+            self._waiters.setdefault(key, []).append(fut)
+            timer = self.create_timer(self.timeout_s, lambda: self._resolve(fut, None))
+            value = await fut
+            timer.cancel()
+            self.destroy_timer(timer)
+        if value is None:
+            response.ok = False
+            response.message = f"no value for step {step} round {round_} " \
+                f"(robot {self.robot_id} is at step {self.step})"
+            return response
+        response.ok = True
+        response.features = value
+        self._served.setdefault(step, []).append(int(request.requester_id))
+        return response
+
+
+def _robot_ids(settings: dict) -> List[int]:
+    ids = [int(i) for i in settings["robot_ids"]] or [int(settings["robot_id"])]
+    bad = [i for i in ids if i < 0]
+    if bad:
+        raise NodeExit(EXIT_BAD_INPUT, "no robot id: set robot_id:=N or robot_ids:=[...] "
+                       f"(got {ids})")
+    if len(set(ids)) != len(ids):
+        raise NodeExit(EXIT_BAD_INPUT, f"robot_ids has duplicates: {ids}")
+    return ids
+
+
+def _goals(settings: dict, ids: List[int]) -> Dict[int, Optional[tuple]]:
+    if settings["goal"]:
+        if len(ids) != 1 or len(settings["goal"]) != 2:
+            raise NodeExit(EXIT_BAD_INPUT, "goal:=[row, col] is for one robot; several "
+                           "robots read their goals from the case")
+        return {ids[0]: tuple(int(x) for x in settings["goal"])}
+    source = {k: settings[k] for k in ("preset", "seed", "case_index", "agents")}
+    source.update(map_file=settings["map"], scen_file=settings["scen"])
+    try:
+        case = load_case(**source)
+    except CaseInputError as err:
+        raise NodeExit(EXIT_BAD_INPUT, f"no goal: {err}")
+    goals = {}
+    for i in ids:
+        goals[i] = goal_of(case, i)
+        if goals[i] is None:
+            raise NodeExit(EXIT_BAD_INPUT, f"robot id {i} is not in the case "
+                           f"{describe(**source)} ({case.num_agents} robots)")
+    return goals
+
+
+def build_agents() -> List[RobotAgent]:
+    """Read the parameters once, load the policy once, make one node per robot."""
+    probe = Node(f"agent_launcher_{os.getpid()}", start_parameter_services=False,
+                 enable_rosout=False)
+    try:
+        settings = declare_config(probe, load_config("agent"), LIST_TYPES)
+    except Exception as err:  # noqa: BLE001 - any bad override is one clear line
+        raise NodeExit(EXIT_BAD_INPUT, f"bad parameter: {err}")
+    finally:
+        probe.destroy_node()
+    ids = _robot_ids(settings)
+    goals = _goals(settings, ids)
+    policy, source = resolve_model(settings)
+    if source == "untrained":
+        print(f"[WARN] robots {ids}: UNTRAINED model (random weights, seed "
+              f"{settings['untrained_seed']})", file=sys.stderr)
+    return [RobotAgent(i, settings, policy, goals[i]) for i in ids]
 
 
 def main(args=None) -> int:
     """Entry point of ``ros2 run gatgs_ros agent``."""
-    return run_node(AgentNode, args=args)
+    return run_nodes(build_agents, args=args)
 
 
 if __name__ == "__main__":

@@ -27,27 +27,43 @@ class NodeExit(Exception):
 def run_node(factory, args=None) -> int:
     """Create the node with ``factory()``, spin it, and return the process exit code.
 
-    The node may set ``exit_code`` and call ``request_stop()`` (see below) to end
-    the spin from a callback, or raise :class:`NodeExit` from its constructor.
+    The node may set ``exit_code`` and ``stop_requested`` to end the spin from a
+    callback, or raise :class:`NodeExit` from its constructor.
+    """
+    return run_nodes(lambda: [factory()], args=args)
+
+
+def run_nodes(factory, args=None) -> int:
+    """Spin the nodes ``factory()`` returns on one executor; return the exit code.
+
+    Several robots can share a process this way.  The spin ends when any node sets
+    ``stop_requested``; the exit code is the largest ``exit_code`` of the nodes.
+    ``factory`` may also return a single node.
     """
     rclpy.init(args=args)
     executor = SingleThreadedExecutor()
-    node = None
+    nodes = []
     code = EXIT_OK
+
+    def exit_code():
+        return max((getattr(n, "exit_code", EXIT_OK) for n in nodes), default=EXIT_OK)
+
     try:
-        node = factory()
-        executor.add_node(node)
-        while rclpy.ok() and not getattr(node, "stop_requested", False):
+        made = factory()
+        nodes = list(made) if isinstance(made, (list, tuple)) else [made]
+        for node in nodes:
+            executor.add_node(node)
+        while rclpy.ok() and not any(getattr(n, "stop_requested", False) for n in nodes):
             executor.spin_once(timeout_sec=0.1)
-        code = getattr(node, "exit_code", EXIT_OK)
+        code = exit_code()
     except NodeExit as err:
         if str(err):
             print(f"[FATAL] {err}", file=sys.stderr)
         code = err.code
     except (KeyboardInterrupt, ExternalShutdownException):
-        code = getattr(node, "exit_code", EXIT_OK) if node is not None else EXIT_OK
+        code = exit_code()
     finally:
-        if node is not None:
+        for node in nodes:
             executor.remove_node(node)
             node.destroy_node()
         executor.shutdown()

@@ -7,16 +7,18 @@ uint8 action
 uint8 MODE_LEARNED=0
 uint8 MODE_EXPERT=1
 uint8 mode
-# Ids whose features this robot requested and received for this step: the feature
-# transfers j -> i of the paper's communication count.
+# Ids whose features this robot requested and received for this step, one entry per
+# feature: the transfers j -> i of the paper's communication count (the GNN
+# baseline's exchange rounds repeat an id once per round).
 uint32[] received_from
 # Feature requests sent for this step, and how many of them failed (refused with
 # ok=false, or dropped after the request timeout; the timed-out ones are a subset).
 uint32 requests_sent
 uint32 requests_failed
 uint32 requests_timed_out
-# Requesters this robot served features to for step - 1.  Reported one step late:
-# only once the next step's sense has arrived can no request for step - 1 be served.
+# Requesters this robot served features to for step - 1, one entry per feature.
+# Reported one step late: only once the next step's sense has arrived can no
+# request for step - 1 be served any more.
 uint32[] served_to
 # Seconds from the sense message to this action, as the robot measured them.
 float32 decide_s

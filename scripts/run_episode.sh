@@ -1,0 +1,187 @@
+#!/usr/bin/env bash
+# Run one episode through the ROS runtime: grid_sim plus one agent node per robot.
+#
+#   run_episode.sh (--preset P [--seed S] [--case-index K] | --map M --scen S [--agents N])
+#                  [--variant gat_gs] [--model PATH|untrained] [--per-process K]
+#                  [--deadline SEC] [--time-limit STEPS] [--step-period SEC]
+#                  [--run-dir DIR] [--result FILE] [--timeout SEC] [--json]
+#                  [--sim-arg ARG]... [--agent-arg ARG]...
+#
+# Uses a fresh ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless they
+# are set.  Without --model it uses the shipped model of the variant
+# (models/<variant>.pt); when none is shipped it says so and runs an untrained model.
+# Logs and the result JSON go to --run-dir (default: a temporary folder, kept).
+# Prints a summary (--json: the whole result) and exits with grid_sim's code:
+# 0 success, 1 failed episode, 2 bad input.  Every process it started is stopped on
+# exit, Ctrl-C or SIGTERM.  --sim-arg/--agent-arg pass `-p key:=value` style ROS
+# arguments through (repeat the option per argument).
+set -uo pipefail
+
+usage() { sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+die() { echo "run_episode.sh: $*" >&2; exit 2; }
+
+here=$(cd "$(dirname "$0")" && pwd)
+preset="" seed=0 case_index=0 map="" scen="" agents=0 variant=gat_gs model=""
+per_process=1 deadline="" time_limit="" step_period="" run_dir="" result=""
+timeout=0 json=0
+sim_args=() agent_args=()
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --preset) preset=$2; shift 2 ;;
+    --seed) seed=$2; shift 2 ;;
+    --case-index) case_index=$2; shift 2 ;;
+    --map) map=$2; shift 2 ;;
+    --scen) scen=$2; shift 2 ;;
+    --agents) agents=$2; shift 2 ;;
+    --variant) variant=$2; shift 2 ;;
+    --model) model=$2; shift 2 ;;
+    --per-process) per_process=$2; shift 2 ;;
+    --deadline) deadline=$2; shift 2 ;;
+    --time-limit) time_limit=$2; shift 2 ;;
+    --step-period) step_period=$2; shift 2 ;;
+    --run-dir) run_dir=$2; shift 2 ;;
+    --result) result=$2; shift 2 ;;
+    --timeout) timeout=$2; shift 2 ;;
+    --json) json=1; shift ;;
+    --sim-arg) sim_args+=("$2"); shift 2 ;;
+    --agent-arg) agent_args+=("$2"); shift 2 ;;
+    -h|--help) usage ;;
+    *) die "unknown option $1 (--help lists them)" ;;
+  esac
+done
+
+if ! command -v grid_sim >/dev/null 2>&1; then
+  # shellcheck source=env.sh
+  source "$here/env.sh"
+fi
+command -v grid_sim >/dev/null 2>&1 || die "grid_sim not found: run make setup"
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 1 ))}
+export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+
+# The case, in the parameter names both nodes share.
+if [ -n "$preset" ]; then
+  [ -z "$map$scen" ] || die "give --preset or --map/--scen, not both"
+  case_args=(-p "preset:=$preset" -p "seed:=$seed" -p "case_index:=$case_index")
+  n=$(python -c "from gatgs_ros.core.cases import get_preset as g; print(g('$preset').num_agents)" \
+      2>/dev/null) || die "unknown preset $preset"
+else
+  [ -n "$map" ] && [ -n "$scen" ] || die "no case: give --preset P or --map M --scen S"
+  [ -f "$map" ] || die "map file not found: $map"
+  [ -f "$scen" ] || die "scen file not found: $scen"
+  map=$(realpath "$map") scen=$(realpath "$scen")
+  case_args=(-p "map:=$map" -p "scen:=$scen" -p "agents:=$agents")
+  n=$(python -c "
+from gatgs_ros.core.movingai import load_case
+print(load_case('$map', '$scen', $agents or None, allow_overlap=True).num_agents)") \
+    || die "cannot read the case $map + $scen"
+fi
+
+if [ -z "$model" ]; then
+  shipped=$(python -c "
+from gatgs_ros.config import load_config, share_dir
+from gatgs_ros.policy.variants import load_variant
+print(share_dir() / load_config('policy')['eval']['models_dir'] / (load_variant('$variant').weights + '.pt'))
+" 2>/dev/null) || die "unknown variant $variant"
+  if [ -f "$shipped" ]; then
+    model=$shipped
+  else
+    echo "run_episode.sh: no trained model is shipped yet ($shipped missing):" \
+         "running an UNTRAINED $variant model (random weights, seed 0)." >&2
+    echo "run_episode.sh: expect robots to wander; the run only shows the runtime working." >&2
+    model=untrained
+  fi
+fi
+
+run_dir=${run_dir:-$(mktemp -d "${TMPDIR:-/tmp}/gatgs_episode.XXXXXX")}
+mkdir -p "$run_dir"
+result=${result:-$run_dir/result.json}
+rm -f "$result"
+
+sim_params=("${case_args[@]}" -p "result_file:=$result")
+[ -n "$deadline" ] && sim_params+=(-p "step_deadline_s:=$deadline")
+[ -n "$time_limit" ] && sim_params+=(-p "time_limit:=$time_limit")
+[ -n "$step_period" ] && sim_params+=(-p "step_period_s:=$step_period")
+agent_params=("${case_args[@]}" -p "variant:=$variant" -p "model:=$model")
+
+set -m  # every background job in its own process group, so cleanup reaches all
+sim_pid="" spawn_pid=""
+cleanup() {
+  local pgid
+  trap - EXIT INT TERM
+  for pgid in $spawn_pid $sim_pid; do kill -TERM -- "-$pgid" 2>/dev/null; done
+  for pgid in $spawn_pid $sim_pid; do
+    for _ in $(seq 50); do kill -0 -- "-$pgid" 2>/dev/null || break; sleep 0.1; done
+    kill -KILL -- "-$pgid" 2>/dev/null
+  done
+  wait 2>/dev/null
+}
+trap cleanup EXIT
+trap 'echo "run_episode.sh: interrupted" >&2; exit 130' INT
+trap 'exit 143' TERM
+
+echo "run_episode.sh: $n robots, variant $variant, model $model, ROS_DOMAIN_ID=$ROS_DOMAIN_ID," \
+     "logs in $run_dir" >&2
+grid_sim --ros-args "${sim_params[@]}" "${sim_args[@]}" > "$run_dir/grid_sim.log" 2>&1 &
+sim_pid=$!
+bash "$here/spawn_agents.sh" "$n" --per-process "$per_process" --run-dir "$run_dir" \
+  -- "${agent_params[@]}" "${agent_args[@]}" > "$run_dir/spawn.log" 2>&1 &
+spawn_pid=$!
+echo "$sim_pid" > "$run_dir/grid_sim.pid"
+
+began=$SECONDS
+code=""
+while kill -0 "$sim_pid" 2>/dev/null; do
+  if [ -n "$spawn_pid" ] && ! kill -0 "$spawn_pid" 2>/dev/null; then
+    wait "$spawn_pid"; agents_code=$?
+    spawn_pid=""
+    if [ "$agents_code" -eq 2 ]; then
+      echo "run_episode.sh: an agent refused its parameters:" >&2
+      grep -h -m1 -E "FATAL|Error|error" "$run_dir"/agents_*.log >&2
+      code=2
+      break
+    fi
+  fi
+  if [ "$timeout" -gt 0 ] && [ $((SECONDS - began)) -ge "$timeout" ]; then
+    echo "run_episode.sh: no result after $timeout s: giving up" >&2
+    code=1
+    break
+  fi
+  sleep 0.2
+done
+if [ -z "$code" ]; then
+  wait "$sim_pid"; code=$?
+fi
+if [ "$code" -eq 2 ] && grep -q FATAL "$run_dir/grid_sim.log"; then
+  grep -h -m1 FATAL "$run_dir/grid_sim.log" >&2
+fi
+
+if [ -f "$result" ]; then
+  if [ "$json" -eq 1 ]; then
+    cat "$result"
+  else
+    python - "$result" <<'EOF'
+import json, sys
+r = json.load(open(sys.argv[1]))
+w = r["wall"]
+print(f"{r['case']}: {'SUCCESS' if r['success'] else 'FAILED'} ({r['message']})")
+print(f"  robots {r['num_agents']}, steps {r['steps']} of {r['time_limit']}"
+      f" ({r['time_limit_source']}), makespan {r['makespan']}, flowtime {r['flowtime']}"
+      f" (expert {r['expert_flowtime']}), flowtime variation {r['flowtime_variation']}")
+print(f"  communication frequency {r['comm_frequency']} feature transfers;"
+      f" requests sent {r['requests']['sent']}, failed {r['requests']['failed']}"
+      f" (timed out {r['requests']['timed_out']});"
+      f" cross-check {'consistent' if r['cross_check']['consistent'] else 'MISMATCH'}")
+print(f"  messages {r['messages_by_kind']}")
+rej = {k: v for k, v in r['rejected']['by_reason'].items() if v}
+print(f"  rejected {rej or 'none'}; lost robots {[x['robot'] for x in r['lost_robots']] or 'none'}")
+if w["steps_per_s"]:
+    print(f"  {w['steps_per_s']:.1f} steps/s, step median {1e3 * w['step_median_s']:.1f} ms,"
+          f" p95 {1e3 * w['step_p95_s']:.1f} ms;"
+          f" grid_sim setup {w['init_s']:.1f} s, robots connected {w['connect_s']:.1f} s later")
+print(f"  result: {sys.argv[1]}")
+EOF
+  fi
+else
+  echo "run_episode.sh: no result (grid_sim exit $code); see $run_dir/grid_sim.log" >&2
+fi
+exit "$code"
