@@ -59,4 +59,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run through the canonical module: under ``python -m`` this file is loaded a
+    # second time as __main__, and its UsageError would not be the one subcommands raise.
+    from gatgs_ros.cli.main import main as canonical_main
+
+    sys.exit(canonical_main())
