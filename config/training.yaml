@@ -1,0 +1,100 @@
+# Expert datasets and imitation learning (paper sections 4.6 and 5.1).
+#
+# `gatgs dataset` reads `dataset:`, `gatgs train` reads `train:`.  Both pick a
+# preset (quick | default | paper) whose keys are merged over the section's
+# shared keys; command-line flags override single keys.
+
+dataset:
+  # Map and team: one row of config/cases.yaml's presets (20x20, 10 agents,
+  # obstacle density 0.1 as in section 5.1).
+  case_preset: 20x20_10
+  seed: 0
+  # Split BY MAP (5.1: 70% training, 15% validation, 15% test maps).
+  split: {train: 0.7, validation: 0.15, test: 0.15}
+  # Worker processes for the expert solves (null: every CPU core).  The result
+  # does not depend on it: each map is drawn from its own seed (seed, map index).
+  workers: null
+  # Limits of one ECBS solve; a case it cannot solve is stored as unsolved
+  # (with the reason), counted in the summary and never trained on.
+  expert_time_limit_s: 10.0
+  expert_node_limit: null
+  progress: true
+  presets:
+    # A few seconds: the tests.
+    quick: {maps: 6, cases_per_map: 4}
+    # What this 2-core machine generates in well under a minute and trains on
+    # in about an hour (3000 cases, ~2100 of them on training maps).
+    default: {maps: 100, cases_per_map: 30}
+    # The paper (5.1): 500 maps x 60 cases.
+    paper: {maps: 500, cases_per_map: 60}
+
+train:
+  seed: 0
+  # torch intra-op threads per training process (1: two trainings share the
+  # two cores of this machine without fighting).
+  threads: 1
+  # Adam (beta1 = 0.9 is "momentum 0.9" of 5.1), learning rate halved at the
+  # listed epochs.
+  lr: 1.0e-4
+  betas: [0.9, 0.999]
+  lr_milestones: [200, 400]
+  lr_gamma: 0.5
+  # Team steps (one time step of one case: all M agents) per minibatch.
+  batch_team_steps: 64
+  epochs: 500
+  # Online expert (4.6): every C epochs, n random training cases are rolled out
+  # with the current policy under collision shielding.  Failed cases are
+  # continued by ECBS from the stuck state and added; successful cases whose
+  # flowtime variation exceeds r_d re-add their expert trajectory.
+  online_expert:
+    every_epochs: 5
+    cases: 200
+    # r_d: the paper gives no number; 0.1 is ours (the GAT-GS target f_v is
+    # 0.065, so a case 10% slower than the expert is "deviating").
+    deviation_ratio: 0.1
+    # The stuck state: the first step from which no agent moves for this many
+    # steps; if the team never stands still that long, the state at the time
+    # limit.
+    stuck_steps: 3
+    # ECBS limits of the continuation solves.
+    expert_time_limit_s: 10.0
+  # Validation success (and flowtime variation) with the real simulator
+  # (gatgs_ros.policy.simulator, exact engine) at every online-expert check,
+  # on the first `cases` solved validation cases; the best checkpoint is the
+  # one with the highest success (ties: lower f_v).  The rollouts of training
+  # and validation run without strategy switching (4.7 is for deployment), so
+  # they measure the learned policy itself.
+  validation:
+    cases: 100
+    strategy_switch: false
+  # Stop (after a finished epoch, state saved) once this many minutes of wall
+  # time have passed in this run; null: no limit.  Rerunning resumes.
+  time_budget_min: null
+  progress: true
+  # Names of the files under the run folder.
+  files:
+    state: state.pt
+    last: last.pt
+    best: best.pt
+    log_csv: log.csv
+    log_png: log.png
+    additions: additions.npz
+  presets:
+    # A working (not good) model in well under 2 minutes on the quick dataset:
+    # the tests use it.  A larger lr so a couple of epochs visibly learn.
+    quick:
+      lr: 1.0e-3
+      epochs: 2
+      batch_team_steps: 16
+      lr_milestones: [100]
+      online_expert: {every_epochs: 2, cases: 4}
+      validation: {cases: 4}
+    # What the shipped models were trained with on this 2-core machine: the
+    # paper's settings, fewer epochs (the run is resumable toward `paper`).
+    default:
+      epochs: 60
+      lr_milestones: [200, 400]
+    # Section 5.1.
+    paper:
+      epochs: 600
+      lr_milestones: [200, 400]

@@ -1,0 +1,61 @@
+"""``gatgs train``: imitation learning of one policy variant, resumable.
+
+``gatgs train --variant gat_gs --data data/default --preset default --out runs/gat_gs``
+trains (paper 4.6: cross-entropy, Adam, halving learning rate, online expert
+every C epochs) and writes ``best.pt`` / ``last.pt`` checkpoints, a CSV log and
+a PNG plot into ``--out``.  The same command with ``--resume`` continues an
+interrupted or time-limited run exactly where it stopped.
+"""
+
+from __future__ import annotations
+
+from gatgs_ros.cli.main import EXIT_OK, UsageError
+from gatgs_ros.config import load_config
+
+
+def register(subparsers):
+    """Add the ``train`` subcommand."""
+    cfg = load_config("training")["train"]
+    parser = subparsers.add_parser(
+        "train", help="train a policy variant by imitation of the expert",
+        description="Train a variant (gat_gs, gat_s, gat_g, gnn, magat_b) on a dataset "
+        "made by `gatgs dataset`.")
+    parser.add_argument("--variant", default="gat_gs", help="variant (default %(default)s)")
+    parser.add_argument("--data", required=True, help="dataset folder")
+    parser.add_argument("--out", required=True, help="run folder (e.g. runs/gat_gs)")
+    parser.add_argument("--preset", choices=sorted(cfg["presets"]), default="default",
+                        help="training preset (default %(default)s)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out from its last saved epoch")
+    parser.add_argument("--epochs", type=int, default=None,
+                        help="total epochs (default: the preset's)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help=f"torch threads (default {cfg['threads']})")
+    parser.add_argument("--time-budget-min", type=float, default=None,
+                        help="stop after the epoch that passes this many minutes")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """Train, print where the checkpoints are."""
+    from gatgs_ros.training import dataset as ds  # noqa: PLC0415
+    from gatgs_ros.training.train import TrainingError, train  # noqa: PLC0415
+
+    for flag, value in (("--epochs", args.epochs), ("--threads", args.threads),
+                        ("--time-budget-min", args.time_budget_min)):
+        if value is not None and value <= 0:
+            raise UsageError(f"{flag} must be positive, got {value}")
+    overrides = {"epochs": args.epochs, "threads": args.threads,
+                 "time_budget_min": args.time_budget_min,
+                 "progress": False if args.no_progress else None}
+    try:
+        result = train(args.variant, args.data, args.out, args.preset, overrides,
+                       resume=args.resume, log=lambda msg: print(msg, flush=True))
+    except (TrainingError, ds.DatasetError) as err:
+        raise UsageError(str(err)) from None
+    best = result["best"] or {}
+    print(f"{result['status']} at epoch {result['epoch']}: best validation success "
+          f"{best.get('success')} (epoch {best.get('epoch')}), "
+          f"{result['team_steps']} team steps; checkpoints in {result['out']}")
+    return EXIT_OK

@@ -1,0 +1,239 @@
+"""Training samples: expert team steps turned into the policy's own inputs.
+
+For each time step of an expert trajectory (a *team step*), every agent gets
+what :class:`gatgs_ros.policy.api.Planner` would give it in that state, built
+by the very same code: :meth:`AgentBrain.begin_step` (static A* path),
+:func:`visible_neighbours`, :func:`build_observations`, :meth:`AgentBrain.plan`
+(quadrant candidates ``N'_i`` and their counterfactual observations
+``o_{i,-j}`` for GAT-GS/GAT-S; the final request set for GAT-G, GNN and
+MAGAT-B).  Strategy switching is off (training imitates the learned policy).
+
+What depends on the *current* model, the request-reply set ``S_i`` of
+GAT-GS/GAT-S, is computed per minibatch (:func:`make_batch`): CNN + MLP with
+the aggregation skipped, in eval mode under ``no_grad``, then
+:func:`gatgs_ros.policy.selection.request_set`.
+
+Only agents that decide (not at their goal) carry a loss; agents at their goal
+are still nodes of the graph (they serve their features, and relay in the GNN),
+as in the simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List, Optional, Sequence
+
+import numpy as np
+import torch
+
+from gatgs_ros.core.astar import DistanceCache
+from gatgs_ros.core.grid import GridMap
+from gatgs_ros.policy.api import AgentBrain, Policy
+from gatgs_ros.policy.observation import ObstacleWindows, build_observations, visible_neighbours
+from gatgs_ros.policy.selection import request_set
+from gatgs_ros.policy.variants import VariantConfig, load_variant
+
+COUNTERFACTUAL = "quadrant_counterfactual"
+
+
+def training_variant(name: str) -> VariantConfig:
+    """Variant ``name`` with strategy switching off: what training imitates and rolls out."""
+    return load_variant(name, {"variants": {name: {"strategy_switch": False}}})
+
+
+@dataclass
+class SampleSet:
+    """Team steps of one variant, flat in memory.
+
+    ``obs [N, M, 4, r_h, r_w]`` uint8, ``target [N, M]`` expert actions,
+    ``decide [N, M]`` loss mask, ``fixed [N, M, K]`` request sets that do not
+    depend on the model (``-1`` padded; agent indexes within the team step),
+    and for the counterfactual selection the candidates: ``cand [N, M, K]``
+    (agent indexes, ``-1`` padded), ``cf_obs [R, 4, r_h, r_w]`` their
+    ``o_{i,-j}`` with ``cf_start [N, M]`` the first row of each agent's block
+    (rows in candidate order).
+    """
+
+    counterfactual: bool
+    obs: List[np.ndarray] = field(default_factory=list)
+    target: List[np.ndarray] = field(default_factory=list)
+    decide: List[np.ndarray] = field(default_factory=list)
+    lists: List[List[tuple]] = field(default_factory=list)
+    cf_obs: List[np.ndarray] = field(default_factory=list)
+    cf_start: List[np.ndarray] = field(default_factory=list)
+    _cf_rows: int = 0
+    _frozen: Optional[dict] = None
+
+    def __len__(self) -> int:
+        """Return the number of team steps."""
+        return len(self.obs)
+
+    def add(self, obs, target, decide, lists, cf_blocks) -> None:
+        """Append one team step (see :func:`team_step_inputs`)."""
+        self._frozen = None
+        self.obs.append(obs)
+        self.target.append(np.asarray(target, dtype=np.int64))
+        self.decide.append(np.asarray(decide, dtype=bool))
+        self.lists.append([tuple(x) for x in lists])
+        starts = np.full(len(lists), -1, dtype=np.int64)
+        for i, block in enumerate(cf_blocks):
+            if len(block):
+                starts[i] = self._cf_rows
+                self.cf_obs.append(block)
+                self._cf_rows += len(block)
+        self.cf_start.append(starts)
+
+    def extend(self, other: "SampleSet") -> None:
+        """Append every team step of ``other``."""
+        for n in range(len(other)):
+            blocks = []
+            for i, s in enumerate(other.cf_start[n]):
+                k = len(other.lists[n][i]) if other.counterfactual else 0
+                blocks.append(other._cf_block(s, k))
+            self.add(other.obs[n], other.target[n], other.decide[n], other.lists[n], blocks)
+
+    def _cf_block(self, start: int, k: int) -> np.ndarray:
+        if start < 0 or k == 0:
+            return np.zeros((0,) + self.obs[0].shape[1:], dtype=np.uint8)
+        return self.frozen()["cf_obs"][start:start + k]
+
+    def frozen(self) -> dict:
+        """Stacked numpy arrays (rebuilt after additions)."""
+        if self._frozen is None:
+            m = self.obs[0].shape[0]
+            width = max((len(x) for lists in self.lists for x in lists), default=0)
+            idx = np.full((len(self), m, max(width, 1)), -1, dtype=np.int64)
+            for n, lists in enumerate(self.lists):
+                for i, x in enumerate(lists):
+                    idx[n, i, :len(x)] = x
+            shape = self.obs[0].shape[1:]
+            self._frozen = {
+                "obs": np.stack(self.obs), "target": np.stack(self.target),
+                "decide": np.stack(self.decide), "lists": idx,
+                "cf_obs": (np.concatenate(self.cf_obs) if self.cf_obs
+                           else np.zeros((0,) + shape, dtype=np.uint8)),
+                "cf_start": np.stack(self.cf_start)}
+        return self._frozen
+
+    def decisions(self) -> int:
+        """Agent samples that carry a loss."""
+        return int(sum(int(d.sum()) for d in self.decide))
+
+
+class TeamStepBuilder:
+    """The policy's per-agent inputs for any state of one case (one brain per agent)."""
+
+    def __init__(self, policy: Policy, gmap: GridMap, goals: Sequence,
+                 distances: Optional[DistanceCache] = None):
+        self.variant = policy.variant
+        self.gmap = gmap
+        self.goals = [(int(g[0]), int(g[1])) for g in goals]
+        self.distances = distances if distances is not None else DistanceCache(gmap)
+        self.windows = ObstacleWindows(gmap, self.variant.fov)
+        self.brains = [AgentBrain(policy, gmap, g, i, self.distances, self.windows)
+                       for i, g in enumerate(self.goals)]
+
+    def inputs(self, positions: Sequence):
+        """``(obs [M, ...], decide [M], lists, cf_blocks)`` as :class:`Planner` builds them.
+
+        ``lists[i]`` are the candidates ``N'_i`` (counterfactual selection) or
+        the final request set (other selections), agent ids ascending.
+        """
+        v = self.variant
+        positions = [(int(p[0]), int(p[1])) for p in positions]
+        for b, p in zip(self.brains, positions):
+            b.begin_step(p)
+        seen = visible_neighbours(positions, v.fov)
+        obs = build_observations(self.gmap, positions, self.goals,
+                                 [b.path for b in self.brains], seen, v.fov,
+                                 v.use_path_channel, self.windows)
+        lists, blocks = [], []
+        for b, s, o in zip(self.brains, seen, obs):
+            b.observe(s, o)
+            block = b.plan()
+            if v.selection == COUNTERFACTUAL:
+                lists.append(tuple(int(n[0]) for n in b.candidates))
+            else:
+                lists.append(tuple(int(j) for j in b.requests))
+            blocks.append(block)
+        decide = [b.deciding for b in self.brains]
+        return obs, decide, lists, blocks
+
+
+def add_trajectory(samples: SampleSet, policy: Policy, gmap: GridMap, goals,
+                   paths: np.ndarray, actions: np.ndarray,
+                   distances: Optional[DistanceCache] = None) -> int:
+    """Append the team steps of one expert trajectory (``paths [T+1, M, 2]``); return ``T``."""
+    builder = TeamStepBuilder(policy, gmap, goals, distances)
+    steps = int(actions.shape[0])
+    for t in range(steps):
+        obs, decide, lists, blocks = builder.inputs(paths[t].tolist())
+        samples.add(obs, actions[t], decide, lists, blocks)
+    return steps
+
+
+def selection_policy(variant: VariantConfig) -> Policy:
+    """Return a policy object used only for its variant logic while building samples."""
+    return Policy.untrained(variant, seed=0)
+
+
+@dataclass
+class Batch:
+    """One minibatch in :meth:`gatgs_ros.policy.model.PolicyNet.forward`'s layout."""
+
+    obs: torch.Tensor
+    neighbours: torch.Tensor
+    target: torch.Tensor
+    decide: torch.Tensor
+    requests: int
+
+
+def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int) -> List[List[tuple]]:
+    """``S_i`` for the team steps ``steps`` with the current ``net`` (eval, no grad)."""
+    own_rows, cf_rows, owners = [], [], []
+    for n in steps:
+        for i in range(m):
+            s = int(f["cf_start"][n, i])
+            if s < 0:
+                continue
+            k = int((f["lists"][n, i] >= 0).sum())
+            owners.append((int(n), i, k))
+            own_rows.append(f["obs"][n, i])
+            cf_rows.append(f["cf_obs"][s:s + k])
+    out = {}
+    if owners:
+        x = torch.from_numpy(np.concatenate([np.stack(own_rows), *cf_rows])).float()
+        was_training = net.training
+        net.eval()
+        with torch.no_grad():
+            actions = net.skip_logits(net.cnn(x)).argmax(1).tolist()
+        net.train(was_training)
+        own, at = actions[:len(owners)], len(owners)
+        for q, (n, i, k) in enumerate(owners):
+            cands = [(int(j), 0, 0) for j in f["lists"][n, i, :k]]
+            out[(n, i)] = request_set(own[q], actions[at:at + k], cands)
+            at += k
+    return [[out.get((int(n), i), ()) for i in range(m)] for n in steps]
+
+
+def make_batch(samples: SampleSet, steps: np.ndarray, net) -> Batch:
+    """Minibatch of team steps ``steps``; selects ``S_i`` with ``net`` where the variant does."""
+    f = samples.frozen()
+    m = f["obs"].shape[1]
+    b = len(steps)
+    if samples.counterfactual:
+        sets = _counterfactual_sets(net, f, steps, m)
+    else:
+        sets = [[tuple(int(j) for j in f["lists"][n, i] if j >= 0) for i in range(m)]
+                for n in steps]
+    width = max((len(s) for row in sets for s in row), default=0)
+    neigh = torch.full((b * m, max(width, 1)), -1, dtype=torch.long)
+    requests = 0
+    for q, row in enumerate(sets):
+        for i, s in enumerate(row):
+            if s:
+                neigh[q * m + i, :len(s)] = torch.tensor([q * m + j for j in s])
+                requests += len(s)
+    obs = torch.from_numpy(f["obs"][steps].reshape((b * m,) + f["obs"].shape[2:])).float()
+    return Batch(obs, neigh, torch.from_numpy(f["target"][steps].reshape(-1)),
+                 torch.from_numpy(f["decide"][steps].reshape(-1)), requests)

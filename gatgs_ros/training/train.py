@@ -1,0 +1,407 @@
+"""Imitation learning of a policy variant (paper sections 4.6, 5.1), resumable.
+
+One run lives in one folder (``runs/NAME``)::
+
+    run.json       what the run is (variant, dataset identity, resolved config)
+    state.pt       everything needed to resume exactly: model, optimiser,
+                   scheduler, RNG states, epoch, best validation so far
+    additions.npz  the trajectories the online expert added (rebuilt on resume)
+    last.pt        policy checkpoint after the last epoch
+    best.pt        policy checkpoint with the best validation success so far
+    log.csv        one row per epoch: loss, accuracy, dataset size, validation
+    log.png        the same, plotted
+
+``last.pt`` and ``best.pt`` are :mod:`gatgs_ros.policy.checkpoint` files whose
+``meta`` holds the training config, a dataset summary and the validation
+metrics; :meth:`gatgs_ros.policy.api.Policy.load` reads them.
+
+The loss is the cross-entropy of Eq. 11 between the net's logits and the
+expert actions of the agents that decide, averaged over them, with the
+standard torch model (:class:`gatgs_ros.policy.model.PolicyNet`) in train
+mode.  Validation and the online expert roll the policy out with the real
+simulator, so the success they measure is the one ``gatgs eval`` sees.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import os
+import random
+import time
+from pathlib import Path
+from typing import Any, Dict, List, Optional
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from gatgs_ros.config import deep_update, load_config
+from gatgs_ros.core.astar import DistanceCache
+from gatgs_ros.policy.api import Policy
+from gatgs_ros.policy.checkpoint import save_checkpoint
+from gatgs_ros.policy.model import build_net
+from gatgs_ros.policy.variants import load_variant
+
+from . import dataset as ds
+from .online_expert import ExpertCase, Report, Trajectory, run_check, validate
+from .samples import (
+    COUNTERFACTUAL, SampleSet, add_trajectory, make_batch, selection_policy,
+    training_variant,
+)
+
+TRAINABLE = ("gat_gs", "gat_s", "gat_g", "gnn", "magat_b")
+LOG_FIELDS = ("epoch", "lr", "loss", "accuracy", "team_steps", "decisions",
+              "trajectories", "added_failed", "added_deviated", "online_unsolved",
+              "val_success", "val_flowtime_variation", "epoch_s", "elapsed_s")
+
+
+class TrainingError(ValueError):
+    """Bad training input: unknown variant, a run folder of another training, ..."""
+
+
+def train_config(preset: str = "default", overrides: Optional[Dict[str, Any]] = None
+                 ) -> Dict[str, Any]:
+    """Return the ``train:`` section of ``config/training.yaml`` resolved for ``preset``."""
+    section = load_config("training")["train"]
+    presets = section.pop("presets")
+    if preset not in presets:
+        raise TrainingError(f"unknown training preset {preset!r}; known: {', '.join(presets)}")
+    cfg = deep_update(section, presets[preset])
+    cfg = deep_update(cfg, {k: v for k, v in (overrides or {}).items() if v is not None})
+    cfg["preset"] = preset
+    return cfg
+
+
+def resolve_variant(name: str) -> str:
+    """Check that training ``name`` produces its own weights (not GAT-GS-noS); return it."""
+    try:
+        v = load_variant(name)
+    except KeyError as err:
+        raise TrainingError(str(err).strip("'\"")) from None
+    if v.weights != name:
+        raise TrainingError(f"variant {name} uses the weights of {v.weights}; train "
+                            f"--variant {v.weights}")
+    return name
+
+
+# -- data -------------------------------------------------------------------------
+
+class TrainingData:
+    """Training trajectories (dataset + online-expert additions) as samples of one variant."""
+
+    def __init__(self, data_dir, variant: str, progress: bool = False):
+        self.variant = training_variant(variant)
+        self.policy = selection_policy(self.variant)
+        self.samples = SampleSet(self.variant.selection == COUNTERFACTUAL)
+        self.gmaps: Dict[int, Any] = {}
+        self.distances: Dict[int, DistanceCache] = {}
+        self.train_cases: List[ExpertCase] = []
+        self.val_cases: List[ExpertCase] = []
+        self.trajectories = 0
+        from tqdm import tqdm  # noqa: PLC0415
+
+        shards = list(ds.iter_shards(data_dir))
+        for shard in tqdm(shards, desc="samples", unit="map", disable=not progress):
+            if shard.split not in ("train", "validation"):
+                continue
+            self.gmaps[shard.index] = shard.gmap
+            for k in shard.solved():
+                ec = ExpertCase(shard.index, shard.case(k), shard.expert_paths(k),
+                                shard.expert_actions(k))
+                if shard.split == "validation":
+                    self.val_cases.append(ec)
+                    continue
+                self.train_cases.append(ec)
+                self.add(Trajectory(shard.index, shard.goals[k], ec.paths, ec.actions,
+                                    "expert"))
+        if not self.train_cases:
+            raise TrainingError(f"{data_dir} has no solved training case")
+
+    def distance_cache(self, key: int) -> DistanceCache:
+        """Return the BFS cache of map ``key`` (shared by samples and rollouts)."""
+        if key not in self.distances:
+            self.distances[key] = DistanceCache(self.gmaps[key])
+        return self.distances[key]
+
+    def add(self, traj: Trajectory) -> None:
+        """Turn one trajectory into team-step samples."""
+        add_trajectory(self.samples, self.policy, self.gmaps[traj.map_key],
+                       traj.goals.tolist(), traj.paths, traj.actions,
+                       self.distance_cache(traj.map_key))
+        self.trajectories += 1
+
+
+def save_additions(path: Path, added: List[Trajectory]) -> None:
+    """Write the online-expert trajectories (concatenated along time, with lengths)."""
+    arrays = {"map_key": np.array([t.map_key for t in added], dtype=np.int64),
+              "why": np.array([t.why for t in added], dtype="U16"),
+              "steps": np.array([t.actions.shape[0] for t in added], dtype=np.int64)}
+    if added:
+        arrays["goals"] = np.stack([t.goals for t in added]).astype(np.int16)
+        arrays["paths"] = np.concatenate([t.paths for t in added]).astype(np.int16)
+        arrays["actions"] = np.concatenate([t.actions for t in added]).astype(np.uint8)
+    ds.write_npz(path, arrays)
+
+
+def load_additions(path: Path) -> List[Trajectory]:
+    """Read :func:`save_additions`' file (missing file: none)."""
+    if not path.is_file():
+        return []
+    out = []
+    with np.load(path) as z:
+        p = a = 0
+        for k, steps in enumerate(z["steps"].tolist()):
+            out.append(Trajectory(int(z["map_key"][k]), z["goals"][k],
+                                  z["paths"][p:p + steps + 1], z["actions"][a:a + steps],
+                                  str(z["why"][k])))
+            p += steps + 1
+            a += steps
+    return out
+
+
+# -- the run ----------------------------------------------------------------------
+
+def _inference_policy(net, variant) -> Policy:
+    """Wrap a frozen copy of ``net`` as a simulator policy (the training net is untouched)."""
+    return Policy(copy.deepcopy(net).eval(), variant)
+
+
+def _atomic_save(obj, path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _rng_state() -> Dict[str, Any]:
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state()[1].tolist(),
+            "python": list(random.getstate()[1])}
+
+
+def _set_rng_state(state: Dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(("MT19937", np.asarray(state["numpy"], dtype=np.uint32), 624, 0, 0.0))
+    random.setstate((3, tuple(state["python"]), None))
+
+
+def _better(new: Dict[str, Any], old: Optional[Dict[str, Any]]) -> bool:
+    if old is None:
+        return True
+    if new["success"] != old["success"]:
+        return new["success"] > old["success"]
+    fv_new = new["flowtime_variation"]
+    fv_old = old["flowtime_variation"]
+    return fv_new is not None and (fv_old is None or fv_new < fv_old)
+
+
+def _read_log(path: Path, upto: int) -> List[Dict[str, str]]:
+    if not path.is_file():
+        return []
+    with path.open() as fh:
+        return [r for r in csv.DictReader(fh) if int(r["epoch"]) <= upto]
+
+
+def _write_log(path: Path, rows: List[Dict[str, Any]]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, LOG_FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k, "") for k in LOG_FIELDS})
+    os.replace(tmp, path)
+
+
+def plot_log(rows: List[Dict[str, Any]], path: Path, title: str) -> None:
+    """Loss, validation success and dataset size per epoch as a PNG (matplotlib Agg)."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    ep = [int(r["epoch"]) for r in rows]
+    fig, axes = plt.subplots(3, 1, figsize=(6, 7), sharex=True)
+    axes[0].plot(ep, [float(r["loss"]) for r in rows])
+    axes[0].set_ylabel("loss")
+    val = [(int(r["epoch"]), float(r["val_success"])) for r in rows
+           if r.get("val_success") not in ("", None)]
+    if val:
+        axes[1].plot(*zip(*val), marker="o")
+    axes[1].set_ylabel("val success")
+    axes[1].set_ylim(0, 1)
+    axes[2].plot(ep, [int(r["team_steps"]) for r in rows])
+    axes[2].set_ylabel("team steps")
+    axes[2].set_xlabel("epoch")
+    fig.suptitle(title)
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def train(variant: str, data_dir, out_dir, preset: str = "default",
+          overrides: Optional[Dict[str, Any]] = None, resume: bool = False,
+          log=print) -> Dict[str, Any]:
+    """Train ``variant`` on ``data_dir`` into ``out_dir``; return the final status.
+
+    ``resume`` continues a run from its ``state.pt`` (the same command line);
+    without it, a folder that already holds a run is an error.  Stops after
+    ``epochs`` or once ``time_budget_min`` has passed (state saved: rerun with
+    ``resume`` to go on).
+    """
+    began = time.perf_counter()
+    variant = resolve_variant(variant)
+    cfg = train_config(preset, overrides)
+    torch.set_num_threads(int(cfg["threads"]))
+    out = Path(out_dir)
+    files = {k: out / v for k, v in cfg["files"].items()}
+    data_ident = ds.identity_of(data_dir)
+    identity = {"variant": variant, "dataset": data_ident,
+                "config": {k: v for k, v in cfg.items()
+                           if k not in ("epochs", "threads", "time_budget_min", "progress")}}
+    run_file = out / "run.json"
+    if run_file.is_file():
+        old = json.loads(run_file.read_text())
+        if not resume:
+            raise TrainingError(f"{out} already holds a run; pass --resume to continue it "
+                                "or choose another --out")
+        if old != identity:
+            diff = [k for k in identity if old.get(k) != identity[k]]
+            raise TrainingError(f"{out} holds another training ({', '.join(diff)} "
+                                "differ); resume with the same command")
+    out.mkdir(parents=True, exist_ok=True)
+    run_file.write_text(json.dumps(identity, indent=2, sort_keys=True) + "\n")
+
+    progress = bool(cfg["progress"])
+    data = TrainingData(data_dir, variant, progress)
+    summary = ds.summarize(data_dir)
+    arch = data.variant.architecture()
+    net = build_net(arch, int(cfg["seed"]))
+    opt = torch.optim.Adam(net.parameters(), lr=float(cfg["lr"]),
+                           betas=tuple(float(b) for b in cfg["betas"]))
+    sched = torch.optim.lr_scheduler.MultiStepLR(
+        opt, [int(m) for m in cfg["lr_milestones"]], float(cfg["lr_gamma"]))
+    epoch, best, added = 0, None, []
+    if resume and files["state"].is_file():
+        state = torch.load(files["state"], map_location="cpu", weights_only=False)
+        net.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        _set_rng_state(state["rng"])
+        epoch, best = int(state["epoch"]), state["best"]
+        added = load_additions(files["additions"])[:int(state["additions"])]
+        for traj in added:
+            data.add(traj)
+        log(f"resumed {out} at epoch {epoch} ({len(added)} online-expert trajectories)")
+    rows = _read_log(files["log_csv"], epoch)
+    oe, vcfg = cfg["online_expert"], cfg["validation"]
+    val_variant = (load_variant(variant) if vcfg["strategy_switch"] else data.variant)
+    val_cases = data.val_cases[:int(vcfg["cases"])]
+    bsz = int(cfg["batch_team_steps"])
+    seed = int(cfg["seed"])
+    status = "finished"
+    from tqdm import tqdm  # noqa: PLC0415
+
+    while epoch < int(cfg["epochs"]):
+        t0 = time.perf_counter()
+        epoch += 1
+        net.train()
+        order = np.random.default_rng([seed, epoch]).permutation(len(data.samples))
+        total, right, seen = 0.0, 0, 0
+        bar = tqdm(range(0, len(order), bsz), desc=f"epoch {epoch}", unit="batch",
+                   disable=not progress, leave=False)
+        for at in bar:
+            batch = make_batch(data.samples, order[at:at + bsz], net)
+            logits = net(batch.obs, batch.neighbours)
+            keep = batch.decide
+            if not bool(keep.any()):
+                continue
+            loss = F.cross_entropy(logits[keep], batch.target[keep])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            n = int(keep.sum())
+            total += loss.item() * n
+            seen += n
+            right += int((logits[keep].argmax(1) == batch.target[keep]).sum())
+        lr = opt.param_groups[0]["lr"]
+        sched.step()
+        row = {"epoch": epoch, "lr": lr, "loss": total / max(seen, 1),
+               "accuracy": right / max(seen, 1), "team_steps": len(data.samples),
+               "decisions": data.samples.decisions(), "trajectories": data.trajectories}
+        check = epoch % int(oe["every_epochs"]) == 0
+        if check or epoch == int(cfg["epochs"]):
+            # The online expert runs every C epochs only (so a run stopped and
+            # resumed trains exactly like one that never stopped); the last
+            # epoch is validated in any case.
+            report = Report()
+            if check:
+                picks = np.random.default_rng([seed, epoch, 1]).choice(
+                    len(data.train_cases), min(int(oe["cases"]), len(data.train_cases)),
+                    replace=False)
+                report = run_check(_inference_policy(net, data.variant),
+                                   [data.train_cases[int(k)] for k in picks], oe,
+                                   data.distances, progress)
+                for traj in report.added:
+                    data.add(traj)
+                added.extend(report.added)
+            metrics = validate(_inference_policy(net, val_variant), val_cases,
+                               data.distances, progress)
+            metrics["epoch"] = epoch
+            row.update(added_failed=report.failed - report.unsolved,
+                       added_deviated=report.deviated, online_unsolved=report.unsolved,
+                       val_success=metrics["success"],
+                       val_flowtime_variation=metrics["flowtime_variation"])
+            meta = _meta(cfg, summary, metrics, epoch, variant, data)
+            if _better(metrics, best):
+                best = metrics
+                save_checkpoint(files["best"], net, load_variant(variant), meta)
+            log(f"epoch {epoch}: online expert {report.to_dict()}, validation "
+                f"{metrics['success']:.3f} success, f_v {metrics['flowtime_variation']}")
+        row["epoch_s"] = round(time.perf_counter() - t0, 2)
+        row["elapsed_s"] = round(time.perf_counter() - began, 1)
+        rows.append(row)
+        save_checkpoint(files["last"], net, load_variant(variant),
+                        _meta(cfg, summary, best, epoch, variant, data))
+        save_additions(files["additions"], added)
+        _atomic_save({"model": net.state_dict(), "optimizer": opt.state_dict(),
+                      "scheduler": sched.state_dict(), "rng": _rng_state(),
+                      "epoch": epoch, "best": best, "additions": len(added)},
+                     files["state"])
+        _write_log(files["log_csv"], rows)
+        plot_log(rows, files["log_png"], f"{variant} ({preset})")
+        log(f"epoch {epoch}: loss {row['loss']:.4f}, accuracy {row['accuracy']:.3f}, "
+            f"{row['team_steps']} team steps, {row['epoch_s']} s")
+        budget = cfg.get("time_budget_min")
+        if budget is not None and time.perf_counter() - began > 60.0 * float(budget):
+            status = "time_budget"
+            break
+    return {"status": status, "epoch": epoch, "best": best, "out": str(out),
+            "team_steps": len(data.samples), "trajectories": data.trajectories}
+
+
+def dataset_loss(net, samples: SampleSet, batch_team_steps: int) -> float:
+    """Mean cross-entropy over every deciding agent of ``samples``, net in eval mode."""
+    was = net.training
+    net.eval()
+    total, seen = 0.0, 0
+    with torch.no_grad():
+        for at in range(0, len(samples), batch_team_steps):
+            steps = np.arange(at, min(at + batch_team_steps, len(samples)))
+            batch = make_batch(samples, steps, net)
+            keep = batch.decide
+            if bool(keep.any()):
+                logits = net(batch.obs, batch.neighbours)[keep]
+                total += F.cross_entropy(logits, batch.target[keep], reduction="sum").item()
+                seen += int(keep.sum())
+    net.train(was)
+    return total / max(seen, 1)
+
+
+def _meta(cfg, summary, metrics, epoch, variant, data) -> Dict[str, Any]:
+    return {"training": {k: v for k, v in cfg.items() if k != "files"},
+            "trained_variant": variant, "epoch": epoch,
+            "dataset": {"summary": summary, "team_steps": len(data.samples),
+                        "trajectories": data.trajectories},
+            "validation": metrics}

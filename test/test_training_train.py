@@ -1,0 +1,182 @@
+"""Training: the loss falls, resumption is exact, the online expert adds what it should,
+checkpoints carry their metadata and fail clearly, training selection matches the planner."""
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from gatgs_ros.cli.main import main as gatgs
+from gatgs_ros.core.grid import STAY
+from gatgs_ros.policy.api import Planner, Policy
+from gatgs_ros.policy.checkpoint import CheckpointError, load_checkpoint
+from gatgs_ros.policy.model import build_net
+from gatgs_ros.policy.simulator import simulate
+from gatgs_ros.training import dataset as ds
+from gatgs_ros.training import online_expert as oe
+from gatgs_ros.training.samples import make_batch, training_variant
+from gatgs_ros.training.train import TrainingData, dataset_loss, train, train_config
+
+QUICK = {"progress": False}
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data")
+    ds.generate(root, ds.dataset_config("quick", {"maps": 4, "cases_per_map": 3}),
+                workers=1, progress=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def quick_run(data_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "gat_gs"
+    result = train("gat_gs", data_dir, out, "quick", QUICK, log=lambda m: None)
+    return out, result
+
+
+def test_one_quick_epoch_lowers_the_loss(data_dir, tmp_path):
+    cfg = train_config("quick")
+    data = TrainingData(data_dir, "gat_gs")
+    net = build_net(data.variant.architecture(), int(cfg["seed"]))
+    before = dataset_loss(net, data.samples, int(cfg["batch_team_steps"]))
+    train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "epochs": 1},
+          log=lambda m: None)
+    trained, _ = load_checkpoint(tmp_path / "r" / "last.pt", "gat_gs")
+    after = dataset_loss(trained, data.samples, int(cfg["batch_team_steps"]))
+    assert after < before
+
+
+def test_resume_continues_exactly(data_dir, quick_run, tmp_path):
+    out, result = quick_run
+    assert result["status"] == "finished" and result["epoch"] == 2
+    train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "epochs": 1},
+          log=lambda m: None)
+    with pytest.raises(ValueError, match="--resume"):
+        train("gat_gs", data_dir, tmp_path / "r", "quick", QUICK, log=lambda m: None)
+    with pytest.raises(ValueError, match="another training"):
+        train("gat_g", data_dir, tmp_path / "r", "quick", QUICK, resume=True,
+              log=lambda m: None)
+    resumed = train("gat_gs", data_dir, tmp_path / "r", "quick", QUICK, resume=True,
+                    log=lambda m: None)
+    assert resumed["epoch"] == 2 and resumed["team_steps"] == result["team_steps"]
+    a = torch.load(out / "state.pt", weights_only=False)
+    b = torch.load(tmp_path / "r" / "state.pt", weights_only=False)
+    for key in a["model"]:
+        assert torch.equal(a["model"][key], b["model"][key]), key
+    assert a["additions"] == b["additions"] and a["epoch"] == b["epoch"] == 2
+    assert (out / "log.csv").read_text().count("\n") == 3
+    assert (out / "log.png").stat().st_size > 0
+
+
+def test_checkpoint_holds_configs_dataset_and_validation(quick_run):
+    out, result = quick_run
+    net, data = load_checkpoint(out / "best.pt", "gat_gs")
+    meta = data["meta"]
+    assert meta["training"]["preset"] == "quick" and meta["training"]["lr"] > 0
+    assert meta["dataset"]["summary"]["train"]["solved"] > 0
+    assert meta["validation"] == result["best"]
+    assert data["architecture"]["model"]["cnn"]["features"] == 64
+    Policy.load(out / "best.pt", "gat_gs_nos")  # shares the weights
+    with pytest.raises(CheckpointError, match="does not fit variant gnn"):
+        load_checkpoint(out / "best.pt", "gnn")
+
+
+def test_corrupt_and_missing_checkpoints_are_clear_errors(tmp_path):
+    with pytest.raises(CheckpointError, match="not found"):
+        load_checkpoint(tmp_path / "nope.pt")
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="cannot read"):
+        load_checkpoint(tmp_path / "bad.pt")
+
+
+def test_validation_matches_the_simulator_through_the_policy_api(data_dir, quick_run):
+    out, _ = quick_run
+    _, data = load_checkpoint(out / "best.pt")
+    val = data["meta"]["validation"]
+    cases = TrainingData(data_dir, "gat_gs").val_cases[:val["cases"]]
+    policy = Policy.load(out / "best.pt", training_variant("gat_gs"))
+    wins = sum(simulate(c.case, policy, expert=c.reference()).success for c in cases)
+    assert wins / len(cases) == val["success"]
+
+
+def test_training_selection_is_the_planners(data_dir):
+    data = TrainingData(data_dir, "gat_gs")
+    net = build_net(data.variant.architecture(), 3).eval()
+    policy = Policy(copy.deepcopy(net), data.variant)
+    ec = data.train_cases[0]
+    planner = Planner(policy, ec.case.gmap, ec.case.goals)
+    f = data.samples.frozen()
+    m = ec.case.num_agents
+    for t in range(ec.actions.shape[0]):
+        step = planner.step(ec.paths[t].tolist())
+        batch = make_batch(data.samples, np.array([t]), net)
+        sets = [tuple(int(j) for j in row if j >= 0) for row in batch.neighbours.tolist()]
+        assert sets == [tuple(r) for r in step.requests], t
+        assert np.array_equal(f["obs"][t], np.stack([b.obs for b in planner.brains]))
+        assert f["decide"][t].tolist() == [b.deciding for b in planner.brains]
+        assert len(sets) == m
+
+
+def _always_stay(variant):
+    net = build_net(variant.architecture(), 0)
+    last = net.mlp.layers[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.zero_()
+        last.bias[STAY] = 10.0
+    return Policy(net.eval(), variant)
+
+
+def test_online_expert_adds_every_failed_case_from_its_stuck_state(data_dir):
+    data = TrainingData(data_dir, "gat_gs")
+    cfg = train_config("quick")["online_expert"]
+    cases = data.train_cases[:4]
+    report = oe.run_check(_always_stay(data.variant), cases, cfg)
+    assert (report.checked, report.failed, report.succeeded) == (4, 4, 0)
+    assert len(report.added) == 4 and all(t.why == oe.FAILED for t in report.added)
+    for ec, traj in zip(cases, report.added):
+        # nobody ever moves, so the stuck state is the start
+        assert [tuple(c) for c in traj.paths[0].tolist()] == list(ec.case.starts)
+        assert [tuple(c) for c in traj.paths[-1].tolist()] == list(ec.case.goals)
+    before = len(data.samples)
+    for traj in report.added:
+        data.add(traj)
+    assert len(data.samples) == before + sum(t.actions.shape[0] for t in report.added)
+
+
+def test_online_expert_re_adds_deviating_successes(data_dir, monkeypatch):
+    data = TrainingData(data_dir, "gat_gs")
+    cfg = train_config("quick")["online_expert"]
+
+    class Fake:
+        success, flowtime_variation = True, 0.0
+
+    fvs = iter([cfg["deviation_ratio"] * 2, cfg["deviation_ratio"] / 2])
+
+    def fake_simulate(*args, **kwargs):
+        ep = Fake()
+        ep.flowtime_variation = next(fvs)
+        return ep
+
+    monkeypatch.setattr(oe, "simulate", fake_simulate)
+    report = oe.run_check(None, data.train_cases[:2], cfg)
+    assert (report.succeeded, report.deviated, len(report.added)) == (2, 1, 1)
+    assert report.added[0].why == oe.DEVIATED
+    assert np.array_equal(report.added[0].paths, data.train_cases[0].paths)
+
+
+def test_stuck_state_is_where_the_team_stops():
+    moving = [[(0, 0), (0, 1), (0, 2)], [(5, 5), (5, 5), (5, 5)]]
+    assert oe.stuck_state(moving, 2) == [(0, 2), (5, 5)]
+    stuck = [[(0, 0), (0, 1), (0, 1), (0, 1), (0, 2)], [(1, 1)] * 5]
+    assert oe.stuck_state(stuck, 2) == [(0, 1), (1, 1)]
+
+
+def test_cli_rejects_shared_weights_and_unknown_variants(data_dir, tmp_path, capsys):
+    assert gatgs(["train", "--variant", "gat_gs_nos", "--data", str(data_dir),
+                  "--out", str(tmp_path / "x")]) == 2
+    assert "train --variant gat_gs" in capsys.readouterr().err
+    assert gatgs(["train", "--variant", "nope", "--data", str(data_dir),
+                  "--out", str(tmp_path / "y")]) == 2
