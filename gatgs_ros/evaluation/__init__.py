@@ -1,0 +1,1 @@
+"""Evaluation of section 5: ``gatgs bench`` (run, aggregate, report, figures) and ``render``."""
