@@ -1,0 +1,494 @@
+"""``gatgs bench``: run every method on the seeded cases of every preset, resumably, in parallel.
+
+Why this shape:
+
+* **Same cases, same expert, for everyone.**  Case ``i`` of a preset is
+  ``generate_cases(preset, N, seed)[i]`` (a prefix of any larger run).  ECBS
+  (:func:`gatgs_ros.core.ecbs.solve_ecbs`) solves each case once; the result,
+  with the case itself, goes to ``experts.jsonl`` and every method and every
+  rerun reuses it.  A case the expert does not solve is reported and left out
+  of every method alike.
+* **The policy's own simulator.**  Each method runs
+  :func:`gatgs_ros.policy.simulator.simulate` with the expert's makespan and
+  flowtime, so the time limit (``time_limit_factor`` x makespan) and ``f_v``
+  follow the simulator's rule; the factor comes from ``config/bench.yaml``.
+* **Resumable.**  One line per finished ``(preset, method, case)`` in
+  ``cases.jsonl`` (metrics) and ``episodes.jsonl`` (trajectories), appended and
+  flushed at once; a rerun skips the lines it finds for the same seed, model and
+  time-limit factor, so stopping and restarting loses at most the cases in flight.
+* **Deterministic in parallel.**  Each task depends only on its case, its
+  weights and the config (the policy's arithmetic is exact), never on which
+  worker ran it or in what order; results are written in case order.  Workers
+  use one torch thread each.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+
+from gatgs_ros.config import deep_update, load_config, share_dir
+from gatgs_ros.core import metrics
+from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS, Case, generate_cases
+from gatgs_ros.core.grid import GridMap
+
+from . import figures, report
+from .aggregation import Summary, aggregate, exclusions
+from .store import JsonlWriter, encode_paths, expert_steps, latest_by, read_jsonl
+
+BLOCKED_CHAR, FREE_CHAR = "@", "."
+GROUPS = {"category_1": CATEGORY_1, "category_2": CATEGORY_2}
+
+
+class BenchError(ValueError):
+    """A bench that cannot start: unknown preset or method, missing model file."""
+
+
+def bench_config() -> dict:
+    """Return ``config/bench.yaml``."""
+    return load_config("bench")
+
+
+def resolve_presets(names: Iterable[str]) -> List[str]:
+    """Expand ``category_1`` / ``category_2`` and check every name; keep order, drop repeats."""
+    out: List[str] = []
+    for name in names:
+        for preset in GROUPS.get(name, (name,)):
+            if preset not in PRESETS:
+                known = ", ".join(list(GROUPS) + list(PRESETS))
+                raise BenchError(f"unknown preset {preset!r} (known: {known})")
+            if preset not in out:
+                out.append(preset)
+    return out
+
+
+def resolve_methods(names: Iterable[str], expert: str) -> List[str]:
+    """Check the method names against ``config/policy.yaml``; the expert row is implied."""
+    from gatgs_ros.policy.variants import variant_names  # noqa: PLC0415 (imports torch)
+
+    known = variant_names()
+    out: List[str] = []
+    for name in names:
+        if name == expert:
+            continue
+        if name not in known:
+            raise BenchError(f"unknown method {name!r} (known: {', '.join(known)})")
+        if name not in out:
+            out.append(name)
+    return out
+
+
+# -- models ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """Where a method's weights come from: a checkpoint file, or seeded random weights."""
+
+    method: str
+    path: Optional[str]
+    model_id: str
+    untrained_seed: Optional[int] = None
+
+
+def default_models_dir() -> Path:
+    """Return the shipped checkpoints' folder (``models/`` of the source or share folder)."""
+    return share_dir() / load_config("policy")["eval"]["models_dir"]
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
+                untrained: bool = False, untrained_seed: int = 0) -> Dict[str, ModelSpec]:
+    """Find the weights of each method; :class:`BenchError` names every missing checkpoint."""
+    from gatgs_ros.policy.variants import load_variant  # noqa: PLC0415
+
+    if untrained:
+        return {m: ModelSpec(m, None, f"untrained:{untrained_seed}", untrained_seed)
+                for m in methods}
+    models_dir = Path(models_dir) if models_dir is not None else default_models_dir()
+    specs, missing = {}, []
+    for method in methods:
+        path = models_dir / f"{load_variant(method).weights}.pt"
+        if not path.is_file():
+            missing.append(f"{path} (method {method})")
+            continue
+        specs[method] = ModelSpec(method, str(path), f"sha256:{_sha256(path)[:16]}")
+    if missing:
+        raise BenchError("missing model file(s): " + "; ".join(missing)
+                         + " - train them, point --models at them, or pass --untrained "
+                         "for a smoke run")
+    return specs
+
+
+# -- cases and the expert ----------------------------------------------------------
+
+
+def fingerprint(case: Case) -> str:
+    """Hash the map, starts and goals: what a cached expert solution belongs to."""
+    shape, grid, starts, goals = case.key()
+    digest = hashlib.sha256(repr((shape, starts, goals)).encode() + grid)
+    return digest.hexdigest()[:16]
+
+
+def map_rows(gmap: GridMap) -> List[str]:
+    """Return the map as text rows, ``@`` blocked and ``.`` free (MovingAI's characters)."""
+    return ["".join(BLOCKED_CHAR if v else FREE_CHAR for v in row) for row in gmap.grid]
+
+
+def case_from_record(record: dict) -> Case:
+    """Rebuild the :class:`Case` stored in an ``experts.jsonl`` record."""
+    grid = [[1 if ch == BLOCKED_CHAR else 0 for ch in row] for row in record["map"]]
+    return Case(GridMap(grid), tuple(map(tuple, record["starts"])),
+                tuple(map(tuple, record["goals"])), record["case"])
+
+
+def expert_settings(time_limit: Optional[float]) -> dict:
+    """Return the ECBS settings a cached solution is valid for."""
+    from gatgs_ros.core.ecbs import expert_config  # noqa: PLC0415
+
+    ecbs = expert_config()["ecbs"]
+    return {"w": float(ecbs["w"]), "node_limit": int(ecbs["node_limit"]),
+            "time_limit_s": float(ecbs["time_limit_s"] if time_limit is None else time_limit)}
+
+
+def solve_expert(task: Tuple[str, int, int, Case, dict]) -> dict:
+    """Solve one case with ECBS; return its ``experts.jsonl`` record."""
+    from gatgs_ros.core.ecbs import solve_ecbs  # noqa: PLC0415
+
+    preset, seed, index, case, settings = task
+    res = solve_ecbs(case.gmap, case.starts, case.goals, w=settings["w"],
+                     time_limit=settings["time_limit_s"], node_limit=settings["node_limit"])
+    record = {"preset": preset, "seed": seed, "index": index, "case": case.name,
+              "fingerprint": fingerprint(case), "expert": settings,
+              "height": case.gmap.height, "width": case.gmap.width,
+              "map": map_rows(case.gmap), "starts": [list(c) for c in case.starts],
+              "goals": [list(c) for c in case.goals], "solved": bool(res.success),
+              "reason": res.reason, "makespan": None, "flowtime": None,
+              "lower_bound": res.lower_bound, "expanded": res.expanded,
+              "wall_time": res.wall_time, "paths": None}
+    if res.success:
+        record.update(makespan=metrics.makespan(res.paths, case.goals),
+                      flowtime=metrics.flowtime(res.paths, case.goals),
+                      paths=encode_paths(res.paths, case.goals, case.gmap.width))
+    return record
+
+
+def expert_case_record(expert: dict, model_id: str, name: str) -> dict:
+    """Build the expert's reference row of ``cases.jsonl`` for one solved case."""
+    return {"preset": expert["preset"], "seed": expert["seed"], "index": expert["index"],
+            "case": expert["case"], "method": name, "model": model_id,
+            "time_limit_factor": None, "agents": len(expert["starts"]), "success": True,
+            "steps": expert["makespan"], "time_limit": None,
+            "makespan": expert["makespan"], "flowtime": expert["flowtime"],
+            "expert_makespan": expert["makespan"], "expert_flowtime": expert["flowtime"],
+            "flowtime_variation": 0.0, "comm_frequency": None,
+            "expert_guided_steps": None, "arrived": len(expert["starts"]),
+            "wall_time": expert["wall_time"]}
+
+
+# -- the learned methods -----------------------------------------------------------
+
+_POLICIES: dict = {}
+
+
+def init_worker() -> None:
+    """Worker setup: one torch thread, so the cores go to parallel cases."""
+    import torch  # noqa: PLC0415
+
+    torch.set_num_threads(1)
+
+
+def _policy(spec: ModelSpec):
+    from gatgs_ros.policy.api import Policy  # noqa: PLC0415
+
+    key = (spec.method, spec.model_id)
+    if key not in _POLICIES:
+        if spec.path is None:
+            _POLICIES[key] = Policy.untrained(spec.method, seed=spec.untrained_seed)
+        else:
+            _POLICIES[key] = Policy.load(spec.path, spec.method)
+    return _POLICIES[key]
+
+
+def run_episode(task: Tuple[ModelSpec, dict, float]) -> Tuple[dict, dict]:
+    """Roll one method out on one cached case; return its ``(cases, episodes)`` records."""
+    from gatgs_ros.core.astar import DistanceCache  # noqa: PLC0415
+    from gatgs_ros.policy.simulator import ExpertReference, simulate  # noqa: PLC0415
+
+    spec, expert, factor = task
+    case = case_from_record(expert)
+    sim_cfg = deep_update(load_config("sim"), {"time_limit_factor": factor})
+    ref = ExpertReference(expert["makespan"], expert["flowtime"], "solved")
+    res = simulate(case, _policy(spec), expert=ref, distances=DistanceCache(case.gmap),
+                   sim_config=sim_cfg)
+    guided = expert_steps(res.modes, case.num_agents)
+    arrived = metrics.arrival_steps(res.paths, case.goals)
+    key = {"preset": expert["preset"], "seed": expert["seed"], "index": expert["index"],
+           "case": case.name, "method": spec.method, "model": spec.model_id,
+           "time_limit_factor": factor}
+    record = dict(key, agents=case.num_agents, success=bool(res.success), steps=res.steps,
+                  time_limit=res.time_limit, makespan=res.makespan, flowtime=res.flowtime,
+                  expert_makespan=res.expert_makespan, expert_flowtime=res.expert_flowtime,
+                  flowtime_variation=res.flowtime_variation,
+                  comm_frequency=res.comm_frequency,
+                  expert_guided_steps=sum(len(g) for g in guided),
+                  arrived=sum(a is not None for a in arrived), wall_time=res.wall_time)
+    episode = dict(key, width=case.gmap.width, steps=res.steps,
+                   paths=encode_paths(res.paths, case.goals, case.gmap.width),
+                   expert_steps=guided,
+                   transfers=[int(sum(t)) for t in res.transfers])
+    return record, episode
+
+
+# -- the run -----------------------------------------------------------------------
+
+
+@dataclass
+class BenchSpec:
+    """What one ``gatgs bench`` run does; :meth:`from_config` fills the defaults."""
+
+    out: Path
+    presets: List[str]
+    methods: List[str]
+    cases: int
+    seed: int
+    workers: int
+    time_limit_factor: float
+    untrained: bool = False
+    models_dir: Optional[Path] = None
+    expert_time_limit_s: Optional[float] = None
+    progress: bool = True
+    config: dict = field(default_factory=bench_config, repr=False)
+
+    @classmethod
+    def from_config(cls, out, **overrides) -> "BenchSpec":
+        """Defaults of ``config/bench.yaml``; ``None`` overrides are ignored."""
+        cfg = bench_config()
+        given = {k: v for k, v in overrides.items() if v is not None}
+        spec = cls(out=Path(out),
+                   presets=resolve_presets(given.pop("presets", cfg["presets"])),
+                   methods=resolve_methods(given.pop("methods", cfg["methods"]),
+                                           cfg["expert_method"]),
+                   cases=int(given.pop("cases", cfg["cases"])),
+                   seed=int(given.pop("seed", cfg["seed"])),
+                   workers=int(given.pop("workers", cfg["workers"])),
+                   time_limit_factor=float(given.pop("time_limit_factor",
+                                                     cfg["time_limit_factor"])),
+                   expert_time_limit_s=cfg["expert_time_limit_s"],
+                   progress=bool(cfg["progress"]), config=cfg)
+        for key, value in given.items():
+            if not hasattr(spec, key):
+                raise TypeError(f"unknown bench setting {key!r}")
+            setattr(spec, key, value)
+        if spec.cases <= 0:
+            raise BenchError(f"the case count must be positive, got {spec.cases}")
+        if spec.time_limit_factor <= 0:
+            raise BenchError(f"the time-limit factor must be positive, got "
+                             f"{spec.time_limit_factor}")
+        if spec.workers < 0:
+            raise BenchError(f"workers must be >= 0 (0: every core), got {spec.workers}")
+        return spec
+
+    @property
+    def expert(self) -> str:
+        """The name of the expert's reference row."""
+        return self.config["expert_method"]
+
+    def file(self, name: str) -> Path:
+        """Return the path of output ``name`` (a key of ``files:`` in ``config/bench.yaml``)."""
+        return self.out / self.config["files"][name]
+
+
+@dataclass
+class BenchResult:
+    """What a run produced: the aggregate rows, the counts of work done, the files."""
+
+    summaries: List[Summary]
+    ran: int
+    skipped: int
+    excluded: Dict[str, List[Tuple[str, str]]]
+    wall_s: float
+    files: List[Path]
+
+
+class _Runner:
+    """Map tasks in order: in-process for one worker, else over a spawn pool made on first use."""
+
+    def __init__(self, workers: int):
+        self.workers = workers or os.cpu_count() or 1
+        self.pool = None
+        self._ready = False
+
+    def map(self, fn, tasks):
+        if not tasks:
+            return iter(())
+        if not self._ready:
+            if self.workers > 1:
+                ctx = multiprocessing.get_context("spawn")
+                self.pool = ctx.Pool(self.workers, initializer=init_worker)
+            else:
+                init_worker()
+            self._ready = True
+        if self.pool is None:
+            return map(fn, tasks)
+        return self.pool.imap(fn, tasks)
+
+    def close(self):
+        if self.pool is not None:
+            self.pool.close()
+            self.pool.join()
+
+    def terminate(self):
+        if self.pool is not None:
+            self.pool.terminate()
+            self.pool.join()
+
+
+def _bar(spec: BenchSpec, total: int, done: int, desc: str):
+    from tqdm import tqdm  # noqa: PLC0415
+
+    return tqdm(total=total, initial=done, desc=desc, unit="case", leave=True,
+                disable=not spec.progress, dynamic_ncols=True)
+
+
+def _expert_phase(spec, runner, preset, settings, cached, writer) -> List[dict]:
+    """Return the expert records of cases ``0..N-1`` of ``preset``, solving uncached ones."""
+    def usable(i):
+        rec = cached.get((preset, spec.seed, i))
+        return rec if rec is not None and rec.get("expert") == settings else None
+
+    have = {i: usable(i) for i in range(spec.cases)}
+    todo = [i for i, rec in have.items() if rec is None]
+    if todo:
+        cases = generate_cases(preset, spec.cases, spec.seed)
+        for i in range(spec.cases):  # a cache from an older case generator is stale
+            if have[i] is not None and have[i]["fingerprint"] != fingerprint(cases[i]):
+                have[i] = None
+                todo.append(i)
+        todo.sort()
+        tasks = [(preset, spec.seed, i, cases[i], settings) for i in todo]
+        with _bar(spec, spec.cases, spec.cases - len(todo), f"{preset} expert") as bar:
+            for record in runner.map(solve_expert, tasks):
+                writer.write(record)
+                have[record["index"]] = record
+                bar.update()
+    return [have[i] for i in range(spec.cases)]
+
+
+def run_bench(spec: BenchSpec) -> BenchResult:
+    """Run (or resume) the bench of ``spec`` and write every output; see the module doc."""
+    began = time.perf_counter()
+    models = model_specs(spec.methods, spec.models_dir, spec.untrained,
+                         int(spec.config["untrained_seed"]))
+    spec.out.mkdir(parents=True, exist_ok=True)
+    settings = expert_settings(spec.expert_time_limit_s)
+    expert_id = f"ecbs:w={settings['w']}"
+    done_key = _done_key
+    cached = latest_by(read_jsonl(spec.file("experts")),
+                       lambda r: (r["preset"], r["seed"], r["index"]))
+    finished = latest_by(read_jsonl(spec.file("cases")), done_key)
+    ran = skipped = 0
+    runner = _Runner(spec.workers)
+    try:
+        with JsonlWriter(spec.file("experts")) as experts_out, \
+                JsonlWriter(spec.file("cases")) as cases_out, \
+                JsonlWriter(spec.file("episodes")) as episodes_out:
+            for preset in spec.presets:
+                experts = _expert_phase(spec, runner, preset, settings, cached, experts_out)
+                solved = [e for e in experts if e["solved"]]
+                for e in solved:
+                    row = expert_case_record(e, expert_id, spec.expert)
+                    if done_key(row) not in finished:
+                        cases_out.write(row)
+                        finished[done_key(row)] = row
+                for method in spec.methods:
+                    model = models[method]
+                    keys = {e["index"]: (preset, spec.seed, e["index"], method,
+                                         model.model_id, spec.time_limit_factor)
+                            for e in solved}
+                    todo = [e for e in solved if keys[e["index"]] not in finished]
+                    skipped += len(solved) - len(todo)
+                    label = spec.config["labels"].get(method, method)
+                    tasks = [(model, e, spec.time_limit_factor) for e in todo]
+                    with _bar(spec, len(solved), len(solved) - len(todo),
+                              f"{preset} {label}") as bar:
+                        for record, episode in runner.map(run_episode, tasks):
+                            episodes_out.write(episode)
+                            cases_out.write(record)
+                            finished[done_key(record)] = record
+                            ran += 1
+                            bar.update()
+        runner.close()
+    except BaseException:
+        runner.terminate()
+        raise
+    wall = time.perf_counter() - began
+    return _finish(spec, models, expert_id, ran, skipped, wall)
+
+
+def _done_key(record: dict) -> tuple:
+    return (record["preset"], record["seed"], record["index"], record["method"],
+            record["model"], record["time_limit_factor"])
+
+
+def selected_records(spec: BenchSpec, models: Dict[str, ModelSpec], expert_id: str
+                     ) -> Tuple[List[dict], List[dict]]:
+    """Return the ``cases.jsonl`` and ``experts.jsonl`` records of ``spec``'s run."""
+    experts = latest_by(read_jsonl(spec.file("experts")),
+                        lambda r: (r["preset"], r["seed"], r["index"]))
+    experts = [experts[(p, spec.seed, i)] for p in spec.presets for i in range(spec.cases)
+               if (p, spec.seed, i) in experts]
+    wanted = {(e["preset"], e["index"]) for e in experts if e["solved"]}
+    ids = {m: (s.model_id, spec.time_limit_factor) for m, s in models.items()}
+    ids[spec.expert] = (expert_id, None)
+    records = [r for r in latest_by(read_jsonl(spec.file("cases")), _done_key).values()
+               if r["seed"] == spec.seed and (r["preset"], r["index"]) in wanted
+               and ids.get(r["method"]) == (r["model"], r["time_limit_factor"])]
+    records.sort(key=lambda r: (r["preset"], r["method"], r["index"]))
+    return records, experts
+
+
+def _finish(spec, models, expert_id, ran, skipped, wall) -> BenchResult:
+    records, experts = selected_records(spec, models, expert_id)
+    methods = [spec.expert] + list(spec.methods)
+    summaries = aggregate(records, float(spec.config["confidence"]), spec.presets, methods)
+    excluded = exclusions(experts)
+    manifest = _manifest(spec, models, expert_id, experts, ran, wall)
+    files = report.write_outputs(spec.out, summaries, excluded, manifest, spec.config)
+    files += figures.write_figures(spec.out, summaries, spec.config)
+    spec.file("manifest").write_text(json.dumps(manifest, indent=2) + "\n")
+    return BenchResult(summaries, ran, skipped, excluded, wall,
+                       [spec.file("manifest")] + files)
+
+
+def _manifest(spec, models, expert_id, experts, ran, wall) -> dict:
+    previous = {}
+    if spec.file("manifest").is_file():
+        try:
+            previous = json.loads(spec.file("manifest").read_text())
+        except json.JSONDecodeError:
+            previous = {}
+    runs = list(previous.get("runs", [])) + [{
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%S"), "wall_s": round(wall, 3),
+        "episodes_run": ran, "workers": spec.workers or os.cpu_count(),
+        "cpu_count": os.cpu_count()}]
+    return {"presets": spec.presets, "methods": spec.methods, "expert": spec.expert,
+            "expert_model": expert_id, "cases": spec.cases, "seed": spec.seed,
+            "time_limit_factor": spec.time_limit_factor, "untrained": spec.untrained,
+            "models": {m: {"file": s.path, "id": s.model_id} for m, s in models.items()},
+            "expert_cases": len(experts),
+            "expert_solved": sum(bool(e["solved"]) for e in experts),
+            "runs": runs}

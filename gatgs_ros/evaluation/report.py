@@ -1,0 +1,257 @@
+"""``summary.csv``, ``table2.md`` and ``report.md`` from one aggregate, through one formatter.
+
+Every number is turned into text once, by :func:`format_summary`, with the
+decimals of ``config/bench.yaml``; the CSV and both markdown files print those
+strings, so the report can never disagree with the CSV.  An undefined value
+(no successful case for ``f_v``, one value for a std) is an empty CSV cell and
+``-`` in markdown.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence, Tuple
+
+from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS
+
+from .aggregation import COLUMNS, Summary, communication_ratio
+
+MISSING = "-"
+CSV_COLUMNS = ("preset", "category", "agents", "method", "label") + COLUMNS[2:]
+# Which decimals (config/bench.yaml ``decimals:``) each CSV column uses.
+_KIND = {"success_rate": "rate", "ci_low": "rate", "ci_high": "rate",
+         "fv_mean": "flowtime_variation", "fv_std": "flowtime_variation",
+         "cf_mean": "communication", "cf_mean_success": "communication",
+         "makespan_mean": "makespan", "wall_total_s": "wall_s", "wall_mean_s": "wall_s"}
+
+
+def fmt(value, decimals: int) -> str:
+    """Format a number with ``decimals`` decimals; ``""`` for ``None`` or NaN."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    return f"{value:.{decimals}f}"
+
+
+def category(preset: str) -> str:
+    """``"1"``, ``"2"`` or ``""``: the Table 1 category of ``preset``."""
+    return "1" if preset in CATEGORY_1 else "2" if preset in CATEGORY_2 else ""
+
+
+def format_summary(summary: Summary, config: dict) -> Dict[str, str]:
+    """One CSV row: every field of ``summary`` as the text all outputs print."""
+    decimals = config["decimals"]
+    row = {"preset": summary.preset, "category": category(summary.preset),
+           "agents": str(PRESETS[summary.preset].num_agents) if summary.preset in PRESETS
+           else "", "method": summary.method,
+           "label": config["labels"].get(summary.method, summary.method)}
+    for name, value in summary.as_dict().items():
+        if name in ("preset", "method"):
+            continue
+        row[name] = fmt(value, int(decimals[_KIND[name]])) if name in _KIND else str(value)
+    return row
+
+
+def write_csv(path: Path, rows: Sequence[Dict[str, str]]) -> Path:
+    """Write the formatted rows as ``summary.csv``."""
+    with Path(path).open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    return Path(path)
+
+
+def _md(text: str) -> str:
+    return text if text else MISSING
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> List[str]:
+    lines = ["| " + " | ".join(header) + " |",
+             "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(_md(c) for c in row) + " |" for row in rows]
+    return lines
+
+
+RESULT_HEADER = ("Preset", "Method", "Cases", "Success", "95% CI", "f_v mean", "f_v std",
+                 "f_v n", "c_f / case", "Makespan", "Wall s")
+
+
+def result_cells(row: Dict[str, str]) -> List[str]:
+    """One row of a report results table, from a formatted CSV row."""
+    ci = f"[{row['ci_low']}, {row['ci_high']}]" if row["ci_low"] else ""
+    return [row["preset"], row["label"], row["cases"], row["success_rate"], ci,
+            row["fv_mean"], row["fv_std"], row["fv_n"], row["cf_mean"],
+            row["makespan_mean"], row["wall_total_s"]]
+
+
+def table2_rows(summaries: Sequence[Summary], config: dict) -> List[List[str]]:
+    """Rows of Table 2 (category 2 presets): ``M``, ours (method, baseline, ratio), the paper's."""
+    paper = config["paper"]
+    dec = config["decimals"]
+    ours = communication_ratio(summaries, paper["method"], paper["baseline"])
+    presets = [p for p in dict.fromkeys(s.preset for s in summaries)
+               if p in ours and (p in CATEGORY_2 or p in paper["table2"])]
+    rows = []
+    for preset in presets:
+        value, base, ratio = ours[preset]
+        ref = paper["table2"].get(preset)
+        ref_cells = ["", "", ""]
+        if ref:
+            a, b = float(ref[paper["method"]]), float(ref[paper["baseline"]])
+            ref_cells = [fmt(a, dec["communication"]), fmt(b, dec["communication"]),
+                         fmt(a / b, dec["ratio"])]
+        agents = str(PRESETS[preset].num_agents) if preset in PRESETS else ""
+        rows.append([preset, agents, fmt(value, dec["communication"]),
+                     fmt(base, dec["communication"]), fmt(ratio, dec["ratio"])] + ref_cells)
+    return rows
+
+
+def table2_markdown(summaries: Sequence[Summary], config: dict) -> List[str]:
+    """Table 2 of the paper with ours beside it, as markdown lines."""
+    paper = config["paper"]
+    a = config["labels"].get(paper["method"], paper["method"])
+    b = config["labels"].get(paper["baseline"], paper["baseline"])
+    rows = table2_rows(summaries, config)
+    if not rows:
+        return [f"Table 2 needs {a} and {b} on a category 2 preset (50x50)."]
+    header = ("Preset", "M", f"{a} c_f", f"{b} c_f", f"{a}/{b}",
+              f"paper {a}", f"paper {b}", f"paper {a}/{b}")
+    return _table(header, rows)
+
+
+def _ratio_mean(rows: Sequence[Sequence[str]], column: int) -> Optional[float]:
+    values = [float(r[column]) for r in rows if r[column]]
+    return sum(values) / len(values) if values else None
+
+
+def claims(summaries: Sequence[Summary], config: dict) -> List[List[str]]:
+    """Set the paper's section 5.4 statements beside ours: claim, paper, ours, holds."""
+    paper = config["paper"]
+    dec = config["decimals"]
+    method = paper["method"]
+    label = config["labels"].get(method, method)
+    by = {(s.preset, s.method): s for s in summaries}
+    out = []
+
+    def span(values, kind):
+        if not values:
+            return ""
+        return f"{fmt(min(values), dec[kind])} - {fmt(max(values), dec[kind])}"
+
+    def verdict(ok):
+        return "" if ok is None else ("yes" if ok else "no")
+
+    cat1 = [by[(p, method)] for p in CATEGORY_1 if (p, method) in by]
+    rates = [s.success_rate for s in cat1]
+    fvs = [s.fv_mean for s in cat1 if not math.isnan(s.fv_mean)]
+    out.append([f"{label} success, category 1 (min - max)",
+                f"~ {fmt(paper['category_1_success'], dec['rate'])}", span(rates, "rate"), ""])
+    out.append([f"{label} f_v, category 1 (min - max)",
+                f"< {fmt(paper['category_1_fv_max'], dec['flowtime_variation'])}",
+                span(fvs, "flowtime_variation"),
+                verdict(max(fvs) < paper["category_1_fv_max"] if fvs else None)])
+    top = by.get((paper["category_2_highest"], method))
+    out.append([f"{label} success, {paper['category_2_highest']}",
+                f"> {fmt(paper['category_2_success_min'], dec['rate'])}",
+                fmt(top.success_rate, dec["rate"]) if top else "",
+                verdict(top.success_rate > paper["category_2_success_min"] if top else None)])
+    out.append([f"{label} f_v, {paper['category_2_highest']}",
+                f"~ {fmt(paper['category_2_fv'], dec['flowtime_variation'])}",
+                fmt(top.fv_mean, dec["flowtime_variation"]) if top else "", ""])
+    rows = table2_rows(summaries, config)
+    ours, theirs = _ratio_mean(rows, 4), _ratio_mean(rows, 7)
+    theirs_text = f"~ {fmt(paper['communication_reduction'], dec['ratio'])}"
+    if theirs is not None:
+        theirs_text += f" (Table 2: {fmt(1.0 - theirs, dec['ratio'])})"
+    out.append([f"c_f reduction of {label} against "
+                f"{config['labels'].get(paper['baseline'], paper['baseline'])} "
+                "(1 - mean ratio, Table 2 presets)", theirs_text,
+                fmt(1.0 - ours, dec["ratio"]) if ours is not None else "", ""])
+    return out
+
+
+CONVENTIONS = """\
+* Cases the expert (ECBS) did not solve are left out of every method, the expert row too.
+* Success rate: successful cases / cases, with a two-sided {confidence:.0%} Wilson score
+  interval. A case succeeds when every agent is at its goal within the time limit,
+  {factor:g} x the expert's makespan.
+* f_v = (E - E*) / E* with E the flowtime (sum of arrival steps): over the successful
+  cases only; mean, sample standard deviation (n - 1) and their count n.
+* c_f: features received per case (summed over steps and agents; the GNN's rounds each
+  count), mean over all cases including the failed ones, which communicate until the
+  time limit. summary.csv also has the mean over the successful cases.
+* Makespan: mean over the successful cases. Wall s: total rollout seconds of the
+  method on the preset (the expert: solve seconds).
+"""
+
+
+def report_markdown(rows: Sequence[Dict[str, str]], summaries: Sequence[Summary],
+                    excluded: Dict[str, List[Tuple[str, str]]], manifest: dict,
+                    config: dict) -> str:
+    """Return the whole ``report.md``."""
+    files = config["files"]
+    lines = ["# GAT-GS benchmark: our numbers beside the paper's (section 5)", ""]
+    lines += _run_lines(manifest)
+    lines += ["", "## Cases the expert did not solve", ""]
+    if any(excluded.values()):
+        lines += _table(("Preset", "Cases left out", "Which (reason)"),
+                        [[p, str(len(v)), ", ".join(f"{c} ({r})" for c, r in v)]
+                         for p, v in excluded.items() if v])
+    else:
+        lines.append(f"None: the expert solved all {manifest['expert_cases']} cases.")
+    sections = (("Category 1: same robot density (Fig. 7 a, c)", "1"),
+                ("Category 2: varying robot density on 50x50 (Fig. 7 b, d)", "2"),
+                ("Other presets", ""))
+    for title, cat in sections:
+        chosen = [r for r in rows if r["category"] == cat]
+        if chosen:
+            lines += ["", f"## {title}", ""]
+            lines += _table(RESULT_HEADER, [result_cells(r) for r in chosen])
+    lines += ["", "## Against the paper", ""]
+    lines += _table(("Statement (section 5.4)", "Paper", "Ours", "Holds"),
+                    claims(summaries, config))
+    lines += ["", "## Table 2: communication frequency", ""]
+    lines += table2_markdown(summaries, config)
+    lines += ["", "## Figures", "", f"![Fig. 7]({files['fig7']})", ""]
+    lines += [f"* [{name}]({path})" for name, path in files["fig7_panels"].items()]
+    lines += ["", "## Conventions", "",
+              CONVENTIONS.format(confidence=float(config["confidence"]),
+                                 factor=float(manifest["time_limit_factor"])).rstrip()]
+    return "\n".join(lines) + "\n"
+
+
+def _run_lines(manifest: dict) -> List[str]:
+    lines = [f"* Presets: {', '.join(manifest['presets'])}",
+             f"* Cases per preset: {manifest['cases']}, seed {manifest['seed']}, "
+             f"time limit {manifest['time_limit_factor']:g} x expert makespan",
+             f"* Expert: {manifest['expert_model']} "
+             f"({manifest['expert_solved']} of {manifest['expert_cases']} cases solved)"]
+    if manifest["untrained"]:
+        lines.append("* **Models: untrained (seeded random weights) - a smoke run, "
+                     "not a result.**")
+    else:
+        lines += [f"* {m}: `{s['file']}` ({s['id']})" for m, s in manifest["models"].items()]
+    runs = manifest.get("runs", [])
+    if runs:
+        last = runs[-1]
+        lines.append(f"* This run: {last['wall_s']:.0f} s wall on {last['workers']} "
+                     f"worker(s), {last['episodes_run']} episodes run "
+                     f"({len(runs)} run(s) into this folder)")
+    return lines
+
+
+def write_outputs(out: Path, summaries: Sequence[Summary],
+                  excluded: Dict[str, List[Tuple[str, str]]], manifest: dict,
+                  config: dict) -> List[Path]:
+    """Write ``summary.csv``, ``table2.md`` and ``report.md`` into ``out``; return the paths."""
+    files = config["files"]
+    out = Path(out)
+    rows = [format_summary(s, config) for s in summaries]
+    csv_path = write_csv(out / files["summary"], rows)
+    table2 = out / files["table2"]
+    table2.write_text("# Table 2: communication frequency per case\n\n"
+                      + "\n".join(table2_markdown(summaries, config)) + "\n")
+    report = out / files["report"]
+    report.write_text(report_markdown(rows, summaries, excluded, manifest, config))
+    return [csv_path, table2, report]

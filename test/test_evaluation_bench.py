@@ -1,0 +1,126 @@
+"""A tiny end-to-end ``gatgs bench`` (one preset, two cases, untrained models): outputs, resume."""
+
+import csv
+import json
+
+import pytest
+
+from gatgs_ros.cli.main import EXIT_BAD_INPUT, EXIT_OK, main
+from gatgs_ros.evaluation.bench import (
+    BenchError, BenchSpec, model_specs, resolve_presets, run_bench,
+)
+from gatgs_ros.evaluation.store import read_jsonl
+
+PRESET = "20x20_10"
+CASES = 2
+# Untrained policies never arrive, so every episode runs to its limit: a factor of 1
+# instead of the default 3 keeps the test short (the default is checked on its own).
+FACTOR = 1.0
+
+
+def _spec(out, **kw):
+    settings = dict(presets=[PRESET], cases=CASES, seed=0, workers=1, untrained=True,
+                    progress=False, time_limit_factor=FACTOR)
+    settings.update(kw)
+    return BenchSpec.from_config(out, **settings)
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    spec = _spec(out)
+    return spec, run_bench(spec)
+
+
+def _lines(path):
+    return path.read_text().splitlines()
+
+
+def _without_wall(records):
+    return sorted((json.dumps({k: v for k, v in r.items() if k != "wall_time"},
+                              sort_keys=True) for r in records))
+
+
+def test_every_output_is_written(bench):
+    spec, result = bench
+    files = spec.config["files"]
+    for name in ("manifest", "experts", "cases", "episodes", "summary", "table2", "report",
+                 "fig7"):
+        assert spec.file(name).stat().st_size > 0, name
+    for panel in files["fig7_panels"].values():
+        assert (spec.out / panel).stat().st_size > 0
+    assert result.ran == CASES * len(spec.methods) and result.skipped == 0
+
+
+def test_records_cover_every_method_and_case(bench):
+    spec, _ = bench
+    records = list(read_jsonl(spec.file("cases")))
+    keys = {(r["method"], r["index"]) for r in records}
+    assert keys == {(m, i) for m in [spec.expert] + spec.methods for i in range(CASES)}
+    for r in records:
+        if r["method"] != spec.expert:
+            assert r["time_limit"] == FACTOR * r["expert_makespan"]
+            assert r["model"] == "untrained:0"
+    with spec.file("summary").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["method"] for r in rows] == [spec.expert] + spec.methods
+    assert all(r["cases"] == str(CASES) for r in rows)
+    assert json.loads(spec.file("manifest").read_text())["untrained"] is True
+
+
+def test_rerun_skips_finished_records(bench):
+    spec, first = bench
+    before = {n: _lines(spec.file(n)) for n in ("experts", "cases", "episodes")}
+    again = run_bench(spec)
+    assert again.ran == 0 and again.skipped == first.ran
+    assert {n: _lines(spec.file(n)) for n in before} == before
+    assert [s.as_dict() for s in again.summaries] == [s.as_dict() for s in first.summaries]
+
+
+def test_defaults_come_from_the_config(tmp_path):
+    spec = BenchSpec.from_config(tmp_path)
+    assert (spec.cases, spec.seed, spec.time_limit_factor) == (100, 0, 3.0)
+    assert spec.methods == ["gat_gs", "gat_s", "gat_g", "gat_gs_nos", "gnn", "magat_b"]
+    assert len(spec.presets) == 13
+
+
+def test_a_torn_last_line_is_redone(tmp_path):
+    spec = _spec(tmp_path, methods=["gat_gs"])
+    run_bench(spec)
+    lines = _lines(spec.file("cases"))
+    spec.file("cases").write_text("\n".join(lines[:-1]) + "\n" + lines[-1][:10])
+    again = run_bench(spec)
+    assert again.ran == 1
+    good = list(read_jsonl(spec.file("cases")))
+    assert len(good) == len(lines)
+    assert [s.cases for s in again.summaries] == [CASES, CASES]
+
+
+def test_results_do_not_depend_on_the_worker_count(tmp_path, bench):
+    spec, _ = bench
+    two = _spec(tmp_path, workers=2, methods=["gat_g"])
+    run_bench(two)
+    one = [r for r in read_jsonl(spec.file("cases")) if r["method"] in ("gat_g", "expert")]
+    assert _without_wall(read_jsonl(two.file("cases"))) == _without_wall(one)
+
+
+def test_a_missing_model_names_the_file(tmp_path):
+    with pytest.raises(BenchError, match=r"gat_g\.pt.*--untrained"):
+        model_specs(["gat_g"], models_dir=tmp_path)
+
+
+def test_presets_expand_categories_and_reject_unknown_names():
+    assert resolve_presets(["category_1", "20x20_10"])[:2] == ["20x20_10", "28x28_20"]
+    assert "50x50_100" in resolve_presets(["category_2"])
+    with pytest.raises(BenchError, match="unknown preset"):
+        resolve_presets(["30x30_1"])
+
+
+def test_cli_runs_and_rejects_bad_input(tmp_path, capsys):
+    assert main(["bench", "--presets", PRESET, "--cases", "1", "--methods", "gat_gs",
+                 "--untrained", "--workers", "1", "--no-progress", "--time-limit-factor", "1",
+                 "--out", str(tmp_path)]) == EXIT_OK
+    assert "episodes run" in capsys.readouterr().out
+    assert main(["bench", "--presets", "nope", "--out", str(tmp_path)]) == EXIT_BAD_INPUT
+    assert main(["bench", "--methods", "gat_zz", "--out", str(tmp_path)]) == EXIT_BAD_INPUT
+    assert "unknown method" in capsys.readouterr().err
