@@ -1,0 +1,139 @@
+"""Draw an :class:`~gatgs_ros.evaluation.episodes.Episode`: an animated GIF and a final-paths PNG.
+
+So a run can be looked at, not only scored.  Matplotlib (Agg) draws, Pillow
+writes the GIF.  One frame per time step ``t = 0..T``: agents are circles in
+their own colour, goals hollow squares of the same colour; an agent whose
+last move (``t - 1 -> t``) was expert-guided (strategy switch) is a hollow
+circle.  The title counts the step, so no two frames are alike (Pillow would
+merge equal frames).  The PNG shows every path, expert-guided moves dashed,
+starts as small dots, goals as squares and agents that did not arrive with a
+cross.  Sizes and colours: ``render:`` in ``config/bench.yaml``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Tuple
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402 (the backend must be chosen first)
+import numpy as np  # noqa: E402
+from matplotlib.colors import ListedColormap  # noqa: E402
+from PIL import Image  # noqa: E402
+
+from .episodes import Episode  # noqa: E402
+
+LEGEND = "filled: learned   hollow: expert-guided   square: goal"
+
+
+def _config() -> dict:
+    from .bench import bench_config  # noqa: PLC0415
+
+    return bench_config()["render"]
+
+
+def _colours(n: int, cfg: dict) -> np.ndarray:
+    cmap = plt.get_cmap(cfg["colormap"])
+    return np.array([cmap(i / max(n, 1)) for i in range(n)])
+
+
+def _figure(episode: Episode, cfg: dict):
+    h, w = episode.gmap.grid.shape
+    scale = min(cfg["max_inches"] / max(h, w), cfg["cell_inches"])
+    size = (max(cfg["min_inches"], w * scale), max(cfg["min_inches"], h * scale) + 0.5)
+    fig, ax = plt.subplots(figsize=size, dpi=cfg["dpi"])
+    ax.imshow(episode.gmap.grid, cmap=ListedColormap([cfg["free_color"],
+                                                      cfg["obstacle_color"]]),
+              vmin=0, vmax=1, interpolation="nearest")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    fig.tight_layout()
+    bbox = ax.get_window_extent().transformed(fig.dpi_scale_trans.inverted())
+    points_per_cell = min(bbox.width / w, bbox.height / h) * 72.0
+    return fig, ax, points_per_cell
+
+
+def _xy(cells) -> np.ndarray:
+    return np.array([[c[1], c[0]] for c in cells], dtype=float)
+
+
+def _goals(ax, episode: Episode, colours, size: float, cfg: dict):
+    ax.scatter(*_xy(episode.goals).T, s=size, marker="s", facecolors="none",
+               edgecolors=colours, linewidths=1.2)
+
+
+def _frame(fig) -> Image.Image:
+    fig.canvas.draw()
+    return Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+
+
+def write_gif(episode: Episode, path) -> Path:
+    """Write the animation (``T + 1`` frames) to ``path``."""
+    cfg = _config()
+    n = len(episode.paths)
+    colours = _colours(n, cfg)
+    fig, ax, ppc = _figure(episode, cfg)
+    _goals(ax, episode, colours, (cfg["goal_size"] * ppc) ** 2, cfg)
+    agents = ax.scatter(*_xy([p[0] for p in episode.paths]).T,
+                        s=(cfg["agent_size"] * ppc) ** 2, c=colours, edgecolors=colours,
+                        linewidths=1.5, zorder=3)
+    frames: List[Image.Image] = []
+    for t in range(episode.steps + 1):
+        agents.set_offsets(_xy([p[t] for p in episode.paths]))
+        guided = [t > 0 and (t - 1) in episode.expert[i] for i in range(n)]
+        face = colours.copy()
+        face[guided] = (0.0, 0.0, 0.0, 0.0)
+        agents.set_facecolors(face)
+        ax.set_title(f"{episode.title}   t = {t}/{episode.steps}\n{LEGEND}",
+                     fontsize="small")
+        frames.append(_frame(fig))
+    plt.close(fig)
+    durations = [int(cfg["frame_ms"])] * len(frames)
+    durations[-1] = int(cfg["last_frame_ms"])
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=durations,
+                   loop=0)
+    return path
+
+
+def _segments(path, guided) -> Tuple[list, list]:
+    learned, expert = [], []
+    for t in range(len(path) - 1):
+        if path[t] != path[t + 1]:
+            (expert if t in guided else learned).append((path[t], path[t + 1]))
+    return learned, expert
+
+
+def write_paths_png(episode: Episode, path) -> Path:
+    """Write the final-paths picture to ``path``."""
+    cfg = _config()
+    n = len(episode.paths)
+    colours = _colours(n, cfg)
+    fig, ax, ppc = _figure(episode, cfg)
+    _goals(ax, episode, colours, (cfg["goal_size"] * ppc) ** 2, cfg)
+    for i, p in enumerate(episode.paths):
+        learned, expert = _segments(p, episode.expert[i])
+        for segs, style in ((learned, "-"), (expert, "--")):
+            for a, b in segs:
+                ax.plot([a[1], b[1]], [a[0], b[0]], linestyle=style, color=colours[i],
+                        linewidth=cfg["path_width"] * (2 if style == "--" else 1))
+    ax.scatter(*_xy(episode.starts).T, s=(cfg["agent_size"] * ppc / 3) ** 2, c=colours,
+               zorder=3)
+    missed = [i for i, (p, g) in enumerate(zip(episode.paths, episode.goals)) if p[-1] != g]
+    if missed:
+        ax.scatter(*_xy([episode.paths[i][-1] for i in missed]).T,
+                   s=(cfg["agent_size"] * ppc) ** 2, marker="x", c=colours[missed], zorder=4)
+    outcome = "all arrived" if not missed else f"{len(missed)} of {n} not at goal (x)"
+    ax.set_title(f"{episode.title}   T = {episode.steps}, {outcome}\n"
+                 "dots: starts   squares: goals   dashed: expert-guided moves",
+                 fontsize="small")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=cfg["dpi"])
+    plt.close(fig)
+    return path
