@@ -67,6 +67,9 @@ exact:
   # largest entry: 24 makes every feature exactly a float32, so it can travel
   # in a float32[] message.
   feature_bits: 24
+  # 2: every input vector is split into two exactly-summed parts (~40 bits
+  # instead of ~20; twice the products).  1: one part.
+  input_terms: 2
   # Grid of the attention weights alpha in [0, 1]: 2^-alpha_bits.
   alpha_bits: 24
   # Grid of the un-normalised softmax terms exp(e - max) in [0, 1].
@@ -74,6 +77,11 @@ exact:
   # exp() inputs are clamped to [-exp_clamp, 0]; exp(-50) is far below the
   # softmax grid.
   exp_clamp: 50.0
+
+inference:
+  # Features of this many distinct observations are kept per policy (a pure
+  # function of the observation, so this changes no result; 0 turns it off).
+  embedding_cache: 20000
 
 # Defaults of `gatgs eval` and the untrained smoke-test models.
 eval:

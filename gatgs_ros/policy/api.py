@@ -78,6 +78,9 @@ class Policy:
                              f"{self.variant.name!r}")
         self.net = net.eval()
         self.engine = ExactEngine(self.net, self.variant.exact)
+        self.cache_size = int(self.variant.inference.get("embedding_cache", 0))
+        self._cache: Dict[bytes, torch.Tensor] = {}
+        self.cache_hits = self.cache_misses = 0
 
     @classmethod
     def untrained(cls, variant: Union[str, VariantConfig] = "gat_gs", seed: int = 0,
@@ -96,8 +99,32 @@ class Policy:
 
     # The four model calls of a step, for any batch (one agent or all of them).
     def embed(self, obs) -> torch.Tensor:
-        """CNN features ``[B, H]`` of observations ``[B, 4, r_h, r_w]``."""
-        return self.engine.embed(obs)
+        """CNN features ``[B, H]`` of observations ``[B, 4, r_h, r_w]``.
+
+        ``uint8`` observations go through a bounded cache keyed by their bytes:
+        the engine is exact and batch-invariant, so a feature is a pure function
+        of its observation and a cached one is the same bits as a fresh one.
+        (Agents that wait, or sit at their goal in a quiet neighbourhood, see
+        the same observation step after step.)
+        """
+        if not (self.cache_size and isinstance(obs, np.ndarray) and obs.dtype == np.uint8):
+            return self.engine.embed(obs)
+        obs = obs.reshape(-1, *obs.shape[-3:])
+        keys = [row.tobytes() for row in obs]
+        rows: List[Optional[torch.Tensor]] = [self._cache.get(k) for k in keys]
+        missing = [i for i, r in enumerate(rows) if r is None]
+        self.cache_hits += len(rows) - len(missing)
+        self.cache_misses += len(missing)
+        if missing:
+            fresh = self.engine.embed(obs[missing])
+            for i, f in zip(missing, fresh):
+                rows[i] = f
+                self._cache[keys[i]] = f
+            while len(self._cache) > self.cache_size:  # oldest first
+                del self._cache[next(iter(self._cache))]
+        if not rows:
+            return self.engine.embed(obs)
+        return torch.stack(rows)
 
     def skip_actions(self, features) -> List[int]:
         """Arg-max actions of the MLP fed the CNN feature directly (the counterfactual test)."""

@@ -22,7 +22,10 @@ of the batch:
   and every partial sum is an integer multiple of ``2^-(q + qw)`` below
   ``2^52`` of them, i.e. exactly representable in float64, and the sum is the
   exact real value.  The bias is rounded onto the same per-row grid.  This is
-  block floating point: relative precision ~2^-20 of the row's largest entry.
+  block floating point with ~20 significant bits per vector; with
+  ``input_terms: 2`` the rounding remainder goes through a second exact product
+  on its own grid and the two exact results are added (one rounding), which
+  carries ~40 bits of the input.
 * **Sums over neighbours** (attention-weighted sums, the GNN mean, MAGAT's
   query-key products): the terms are rounded to a grid chosen from the masked
   maximum over *that agent's own* slots, padded slots forced to zero first.
@@ -120,9 +123,13 @@ def sigmoid_det(z: torch.Tensor, clamp: float = 50.0) -> torch.Tensor:
 class ExactLinear:
     """``y = x W^T + b`` with every partial sum exact (see the module doc)."""
 
-    def __init__(self, weight: torch.Tensor, bias: Optional[torch.Tensor], cfg: Dict):
+    def __init__(self, weight: torch.Tensor, bias: Optional[torch.Tensor], cfg: Dict,
+                 terms: Optional[int] = None):
         w = weight.detach().to(DT)
         self.budget = int(cfg["budget_bits"])
+        self.terms = int(cfg.get("input_terms", 1) if terms is None else terms)
+        if self.terms not in (1, 2):
+            raise ValueError("input_terms must be 1 or 2")
         wmax = float(w.abs().max()) if w.numel() else 0.0
         self.qw = int(cfg["weight_bits"]) - exponent(wmax)
         wq = quantize(w, self.qw)
@@ -140,21 +147,35 @@ class ExactLinear:
         return q_out - self.qw, q_out
 
     def quantize_input(self, x: torch.Tensor, dims) -> Tuple[torch.Tensor, torch.Tensor]:
-        """Round ``x`` per group (max over ``dims``); returns it and the product grid."""
-        q_in, q_out = self.grid(x.abs().amax(dim=dims, keepdim=True))
-        return quantize(x, q_in), q_out
+        """Split ``x`` into ``terms`` exact parts per group (max over ``dims``).
 
-    def product(self, xq: torch.Tensor, q_out: torch.Tensor) -> torch.Tensor:
-        """Return the exact ``xq W^T + b`` for inputs already on their grid."""
-        y = torch.matmul(xq, self.weight_t)
+        Returns ``(parts [terms, *x.shape], q_out)``: part 0 is ``x`` on the grid
+        of :meth:`grid`; part 1 (if ``input_terms`` is 2) is the remainder
+        ``x - part0`` (exactly representable, at most half a grid step) on a
+        grid of its own, so two exact products carry ~40 bits of ``x``.
+        """
+        q_in, q_out = self.grid(x.abs().amax(dim=dims, keepdim=True))
+        hi = quantize(x, q_in)
+        if self.terms == 1:
+            return hi[None], q_out
+        bound = pow2(-(q_in + 1)) * self.rowsum * _MARGIN
+        q_lo = torch.clamp(self.budget - 1 - row_exponent(bound), max=_EXP_LIMIT) - self.qw
+        return torch.stack([hi, quantize(x - hi, q_lo)]), q_out
+
+    def product(self, parts: torch.Tensor, q_out: torch.Tensor) -> torch.Tensor:
+        """Return ``parts[0] W^T + b`` (exact) plus ``parts[1] W^T`` (exact): one rounding."""
+        y = torch.matmul(parts, self.weight_t)
+        out = y[0]
         if self.bias is not None:
-            y = y + quantize(self.bias, q_out)
-        return y
+            out = out + quantize(self.bias, q_out)
+        if y.shape[0] > 1:
+            out = out + y[1]
+        return out
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        """Exact ``x W^T + b``, each row on its own grid."""
-        xq, q_out = self.quantize_input(x, -1)
-        return self.product(xq, q_out)
+        """Exact-sum ``x W^T + b``, each row on its own grid."""
+        parts, q_out = self.quantize_input(x, -1)
+        return self.product(parts, q_out)
 
 
 def masked_softmax_det(e: torch.Tensor, full: torch.Tensor, cfg: Dict) -> torch.Tensor:
@@ -236,8 +257,14 @@ class ExactEngine:
             w = conv.weight.detach().to(DT) * scale[:, None, None, None]
             b = conv.bias.detach().to(DT) if conv.bias is not None else torch.zeros_like(scale)
             b = (b - bn.running_mean.detach().to(DT)) * scale + bn.bias.detach().to(DT)
-            # patches are laid out (kh, kw, c_in): match the weight to it
-            lin = ExactLinear(w.permute(0, 2, 3, 1).reshape(w.shape[0], -1), b, cfg)
+            # patches are laid out (kh, kw, c_in): match the weight to it.  The
+            # observation is binary, so the first layer's input is exact on any
+            # grid 2^-q with q >= 0: no remainder term is needed.
+            first = not self.convs
+            lin = ExactLinear(w.permute(0, 2, 3, 1).reshape(w.shape[0], -1), b, cfg,
+                              terms=1 if first else None)
+            if first and int(lin.grid(torch.ones((), dtype=DT))[0]) < 0:
+                raise ValueError("first convolution too large for exact binary inputs")
             pk = pool.kernel_size if isinstance(pool.kernel_size, int) else pool.kernel_size[0]
             self.convs.append((lin, conv.kernel_size[0], conv.stride[0], conv.padding[0], pk))
         ch = blocks[-4].out_channels
@@ -280,14 +307,16 @@ class ExactEngine:
         x = x.permute(0, 2, 3, 1)  # NHWC
         for lin, k, stride, pad, pk in self.convs:
             # one grid per sample: its whole input map (every patch of it is exact)
-            xq, q_out = lin.quantize_input(x, (1, 2, 3))
+            parts, q_out = lin.quantize_input(x, (1, 2, 3))
+            t = parts.shape[0]
+            xq = parts.reshape(t * n, *parts.shape[2:])
             xp = F.pad(xq, (0, 0, pad, pad, pad, pad)) if pad else xq.contiguous()
             hh = (xp.shape[1] - k) // stride + 1
             ww = (xp.shape[2] - k) // stride + 1
             s0, s1, s2, s3 = xp.stride()
-            patches = xp.as_strided((n, hh, ww, k, k, xp.shape[3]),
+            patches = xp.as_strided((t * n, hh, ww, k, k, xp.shape[3]),
                                     (s0, s1 * stride, s2 * stride, s1, s2, s3))
-            y = torch.relu(lin.product(patches.reshape(n, hh, ww, -1), q_out))
+            y = torch.relu(lin.product(patches.reshape(t, n, hh, ww, -1), q_out))
             # max-pool, kernel = stride = pk, ceil_mode: values are >= 0 after the
             # ReLU, so padding with zeros does not change any window's maximum
             ph, pw = -hh % pk, -ww % pk

@@ -42,6 +42,7 @@ class VariantConfig:
     model: Dict[str, Any] = field(repr=False)
     switching: Dict[str, Any] = field(repr=False)
     exact: Dict[str, Any] = field(repr=False)
+    inference: Dict[str, Any] = field(default_factory=dict, repr=False)
 
     @property
     def fov(self) -> tuple:
@@ -70,7 +71,7 @@ class VariantConfig:
                 "strategy_switch": self.strategy_switch, "aggregator": self.aggregator,
                 "comm_range": self.comm_range, "weights": self.weights,
                 "model": copy.deepcopy(self.model), "switching": dict(self.switching),
-                "exact": dict(self.exact)}
+                "exact": dict(self.exact), "inference": dict(self.inference)}
 
 
 def variant_names() -> List[str]:
@@ -133,6 +134,7 @@ def load_variant(name: str, overrides: Dict[str, Any] = None) -> VariantConfig:
         model=model,
         switching=dict(doc["switching"]),
         exact=dict(doc["exact"]),
+        inference=dict(doc.get("inference", {})),
     )
     _check(cfg)
     return cfg

@@ -1,0 +1,103 @@
+"""The step API: independent per-agent brains reproduce the batched planner bit for bit."""
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from gatgs_ros.core.cases import generate_cases
+from gatgs_ros.core.grid import GridMap
+from gatgs_ros.core.shielding import apply_actions, shield
+from gatgs_ros.policy.api import AgentBrain, Planner, Policy
+from gatgs_ros.policy.observation import visible_neighbours
+from gatgs_ros.policy.simulator import simulate
+from gatgs_ros.policy.variants import load_variant
+
+torch.set_num_threads(1)
+
+
+def _twin_policies(variant, seed=1):
+    """Return two policies with the same weights: caches on and off, no shared state."""
+    a = Policy.untrained(variant, seed=seed, gain=8.0)
+    v = load_variant(variant, {"inference": {"embedding_cache": 0}})
+    return a, Policy(copy.deepcopy(a.net), v)
+
+
+def _robots_step(brains, positions, fov, vertex_tie):
+    """Step every robot as a ROS agent would: alone, with local information only."""
+    seen = visible_neighbours(positions, fov)  # what grid_sim tells each robot
+    requests = [b.think(p, s) for b, p, s in zip(brains, positions, seen)]
+    served = {b.agent_id: b.feature_array for b in brains}  # float32 on the wire
+    rounds = brains[0].rounds
+    if rounds > 1:  # the GNN: one message per neighbour per round
+        for r in range(rounds):
+            msgs = {b.agent_id: b.message(r).numpy().astype(np.float32) for b in brains}
+            for b, req in zip(brains, requests):
+                b.receive(r, {j: msgs[j] for j in req})
+        proposed = [b.decide() for b in brains]
+    else:
+        proposed = [b.decide({j: served[j] for j in req}) for b, req in zip(brains, requests)]
+    actions = shield(brains[0].gmap, positions, proposed, vertex_tie)
+    return actions, proposed, requests, [b.transfers for b in brains]
+
+
+@pytest.mark.parametrize("variant,preset,seed", [
+    ("gat_gs", "20x20_10", 0), ("gat_gs", "20x20_10", 3), ("gat_gs", "28x28_20", 1),
+    ("gat_g", "20x20_10", 0), ("gat_s", "20x20_10", 2), ("gnn", "20x20_10", 0),
+    ("magat_b", "20x20_10", 0),
+])
+def test_brains_reproduce_planner(variant, preset, seed):
+    """Check actions, requests, transfers and features match step by step, bitwise."""
+    case = generate_cases(preset, 1, seed)[0]
+    planner_policy, robot_policy = _twin_policies(variant)
+    planner = Planner(planner_policy, case.gmap, case.goals)
+    # each robot owns its brain, its A* cache and nothing else of the others
+    brains = [AgentBrain(robot_policy, case.gmap, g, i) for i, g in enumerate(case.goals)]
+    positions = list(case.starts)
+    total = 0
+    for _ in range(40):
+        step = planner.step(positions)
+        actions, proposed, requests, transfers = _robots_step(
+            brains, positions, robot_policy.variant.fov, planner.vertex_tie)
+        assert proposed == step.proposed
+        assert actions == step.actions
+        assert requests == step.requests
+        assert transfers == step.transfers
+        assert np.array_equal(planner.features, np.stack([b.feature.numpy() for b in brains]))
+        total += sum(transfers)
+        positions = apply_actions(positions, actions)
+    assert total > 0  # the communication paths were exercised
+
+
+def test_simulator_is_a_loop_over_the_planner():
+    """Check simulate() gives the trajectories and transfers of a manual planner loop."""
+    case = generate_cases("20x20_10", 1, 5)[0]
+    policy, _ = _twin_policies("gat_gs", seed=2)
+    res = simulate(case, policy, time_limit=30)
+    planner = Planner(Policy(copy.deepcopy(policy.net), policy.variant), case.gmap, case.goals)
+    positions = list(case.starts)
+    for t in range(res.steps):
+        step = planner.step(positions)
+        assert step.transfers == res.transfers[t]
+        assert step.modes == res.modes[t]
+        positions = apply_actions(positions, step.actions)
+        assert positions == [p[t + 1] for p in res.paths]
+
+
+def test_step_rejects_wrong_agent_count():
+    """Check a position list of the wrong length is refused."""
+    case = generate_cases("20x20_10", 1, 0)[0]
+    planner = Planner(Policy.untrained("gat_gs"), case.gmap, case.goals)
+    with pytest.raises(ValueError):
+        planner.step(case.starts[:-1])
+
+
+def test_missing_reply_is_an_error():
+    """Check deciding without the features of every requested agent raises."""
+    gmap = GridMap(np.zeros((8, 8), dtype=np.uint8))
+    brain = AgentBrain(Policy.untrained("gat_g"), gmap, (0, 0), 0)
+    requests = brain.think((3, 3), [(4, 1, 1)])
+    assert requests == (4,)
+    with pytest.raises(KeyError):
+        brain.decide({})

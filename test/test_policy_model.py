@@ -1,0 +1,149 @@
+"""The network and its exact, batch-invariant inference engine."""
+
+import copy
+import math
+
+import pytest
+import torch
+
+from gatgs_ros.policy.api import Policy
+from gatgs_ros.policy.exact import exp_det, sigmoid_det
+from gatgs_ros.policy.model import cnn_sizes
+from gatgs_ros.policy.variants import load_variant
+
+torch.set_num_threads(1)
+
+
+def _obs(n, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return (torch.rand(n, 4, 7, 7, generator=g) < 0.3).double()
+
+
+def _lively(variant, seed=2):
+    """Return a random policy with non-trivial BatchNorm statistics."""
+    policy = Policy.untrained(variant, seed=seed, gain=4.0)
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for m in policy.net.modules():
+            if isinstance(m, torch.nn.BatchNorm2d):
+                m.running_mean.copy_(torch.randn(m.num_features, generator=g) * 0.3)
+                m.running_var.copy_(torch.rand(m.num_features, generator=g) * 1.5 + 0.3)
+                m.weight.copy_(torch.randn(m.num_features, generator=g) * 0.3 + 1)
+                m.bias.copy_(torch.randn(m.num_features, generator=g) * 0.3)
+    return Policy(policy.net, policy.variant)
+
+
+def test_cnn_sizes_survive_three_pools():
+    """Check padding 1 and ceil-mode pooling take 7x7 down to 1x1 in three modules."""
+    assert cnn_sizes(load_variant("gat_gs").model) == [(4, 4), (2, 2), (1, 1)]
+    with pytest.raises(ValueError):
+        cnn_sizes(load_variant("gat_gs", {"model": {"cnn": {"padding": 0}}}).model)
+
+
+def test_gat_dimensions_make_skip_defined():
+    """Check K x H' = H so the MLP takes the CNN feature when aggregation is skipped."""
+    p = Policy.untrained("gat_gs", seed=0)
+    feats = p.embed(_obs(3))
+    assert feats.shape == (3, 64)
+    assert p.engine.skip_logits(feats).shape == (3, 5)
+
+
+@pytest.mark.parametrize("exact", [False, True])
+def test_attention_sums_to_one_and_ignores_unselected(exact):
+    """Check alpha sums to one over S_i plus self and agents outside S_i change nothing."""
+    p = _lively("gat_gs")
+    feats = p.embed(_obs(6))
+    own, neigh = feats[:2], feats[2:].reshape(2, 2, -1).clone()
+    mask = torch.tensor([[True, False], [True, True]])
+    if exact:
+        out, alpha = p.engine.aggregate(own, neigh, mask, return_attention=True)
+    else:
+        with torch.no_grad():
+            out, alpha = p.net.aggregator(own.float(), neigh.float(), mask,
+                                          return_attention=True)
+    assert alpha.shape == (2, 4, 3)
+    tol = 1e-6
+    assert torch.allclose(alpha.sum(-1).double(), torch.ones(2, 4, dtype=torch.float64),
+                          atol=tol)
+    assert (alpha[0, :, 2] == 0).all() and (alpha[1] > 0).all()
+    neigh[0, 1] = torch.rand(64, dtype=torch.float64) * 100  # not in S_0
+    if exact:
+        again = p.engine.aggregate(own, neigh, mask)
+        assert torch.equal(again[0], out[0])
+    else:
+        with torch.no_grad():
+            again = p.net.aggregator(own.float(), neigh.float(), mask)
+        assert torch.allclose(again[0], out[0])
+
+
+@pytest.mark.parametrize("variant", ["gat_gs", "gnn", "magat_b"])
+def test_exact_engine_matches_float_net(variant):
+    """Check the engine computes the net's function about as closely as float32 does.
+
+    Reference: the same net in float64.  The engine's block-floating-point
+    rounding (~20 significant bits per input vector) may err a few times more
+    than float32 inference; decisions agree.
+    """
+    p = _lively(variant)
+    obs = _obs(80, seed=1)
+    nbr = torch.randint(-1, 80, (80, 4), generator=torch.Generator().manual_seed(5))
+    net64 = copy.deepcopy(p.net).double()
+    with torch.no_grad():
+        ref_feats, ref = net64.cnn(obs), net64(obs, nbr)
+        f32_feats = p.net.cnn(obs.float()).double()
+        f32 = p.net(obs.float(), nbr).double()
+    feats = p.embed(obs)
+    mask, idx = nbr >= 0, nbr.clamp(min=0)
+    if variant == "gnn":
+        taps = [feats]
+        for _ in range(p.engine.taps):
+            taps.append(p.engine.shift(taps[-1][idx], mask))
+        logits = p.engine.logits(p.engine.graph_filter(taps))
+    else:
+        logits = p.engine.logits(p.engine.aggregate(feats, feats[idx], mask))
+
+    def close(got, f32_got, want):
+        err, f32_err = (got - want).abs().max(), (f32_got - want).abs().max()
+        assert err < 10 * max(f32_err, 1e-7 * want.abs().max()), (err, f32_err)
+
+    close(feats, f32_feats, ref_feats)
+    close(logits, f32, ref)
+    assert torch.equal(logits.argmax(1), ref.argmax(1))
+
+
+@pytest.mark.parametrize("variant", ["gat_gs", "gnn", "magat_b"])
+def test_engine_is_batch_invariant(variant):
+    """Check one sample alone and inside any batch gives bit-identical results."""
+    p = _lively(variant)
+    obs = _obs(40, seed=2)
+    full = p.embed(obs)
+    assert torch.equal(full, full.float().double())  # features are exact float32
+    for n in (1, 2, 7):
+        assert torch.equal(torch.cat([p.embed(obs[i:i + n]) for i in range(0, 40, n)]), full)
+    nbr = torch.randint(-1, 40, (40, 5), generator=torch.Generator().manual_seed(1))
+    mask, idx = nbr >= 0, nbr.clamp(min=0)
+    for q in range(0, 40, 7):
+        sel = idx[q][mask[q]]
+        one = torch.ones(1, len(sel), dtype=torch.bool)
+        if variant == "gnn":
+            assert torch.equal(p.engine.shift(full[sel][None], one)[0],
+                               p.engine.shift(full[idx], mask)[q])
+        else:
+            # padding the slot list (a wider batch) must not change the bits either
+            wide = torch.cat([full[sel], torch.zeros(3, 64, dtype=torch.float64)])[None]
+            pad = torch.cat([one, torch.zeros(1, 3, dtype=torch.bool)], 1)
+            batch = p.engine.logits(p.engine.aggregate(full, full[idx], mask))[q]
+            assert torch.equal(p.engine.logits(p.engine.aggregate(full[q:q + 1],
+                                                                  full[sel][None], one))[0],
+                               batch)
+            assert torch.equal(p.engine.logits(p.engine.aggregate(full[q:q + 1], wide,
+                                                                  pad))[0], batch)
+
+
+def test_deterministic_exp_and_sigmoid_are_accurate():
+    """Check the libm-free exp and sigmoid agree with torch's to ~1e-12."""
+    x = torch.linspace(-30, 0, 2001, dtype=torch.float64)
+    assert torch.allclose(exp_det(x), torch.exp(x), rtol=1e-12, atol=0)
+    z = torch.linspace(-30, 30, 2001, dtype=torch.float64)
+    assert torch.allclose(sigmoid_det(z), torch.sigmoid(z), rtol=1e-12, atol=1e-300)
+    assert exp_det(torch.tensor([-1000.0], dtype=torch.float64)).item() < math.exp(-49)

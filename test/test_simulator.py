@@ -1,0 +1,76 @@
+"""The in-process simulator: validity, determinism, limits, communication counts."""
+
+import json
+
+import numpy as np
+import torch
+
+from gatgs_ros.core.cases import Case, generate_cases
+from gatgs_ros.core.grid import GridMap
+from gatgs_ros.core.validate import first_violation
+from gatgs_ros.policy.api import Policy
+from gatgs_ros.policy.simulator import ExpertReference, expert_reference, simulate
+from gatgs_ros.policy.variants import load_variant
+
+torch.set_num_threads(1)
+
+
+def test_episode_is_valid_and_deterministic():
+    """Check two runs give identical results and valid, goal-keeping trajectories."""
+    case = generate_cases("20x20_10", 1, 4)[0]
+    policy = Policy.untrained("gat_gs", seed=3, gain=8.0)
+    first = simulate(case, policy, time_limit=60)
+    again = simulate(case, Policy.untrained("gat_gs", seed=3, gain=8.0), time_limit=60)
+    a, b = first.to_dict(requests=True), again.to_dict(requests=True)
+    a.pop("wall_time"), b.pop("wall_time")
+    assert a == b
+    assert first_violation(case.gmap, first.paths, case.starts) is None
+    for path, goal in zip(first.paths, case.goals):  # once at the goal, stays there
+        if goal in path:
+            assert all(c == goal for c in path[path.index(goal):])
+    assert len(first.modes) == first.steps == len(first.transfers)
+    assert first.comm_frequency == sum(map(sum, first.transfers))
+    assert first.comm_frequency == sum(len(r) for step in first.requests for r in step)
+    assert any("expert" in step for step in first.modes)
+    line = json.loads(first.to_json())
+    assert line["variant"] == "gat_gs" and "requests" not in line
+
+
+def test_gnn_counts_one_transfer_per_round():
+    """Check the GNN's transfers are taps x |neighbours| per agent and step."""
+    case = generate_cases("20x20_10", 1, 1)[0]
+    res = simulate(case, Policy.untrained("gnn", seed=0), time_limit=20)
+    for step_t, step_r in zip(res.transfers, res.requests):
+        assert step_t == [3 * len(r) for r in step_r]
+    assert res.comm_frequency > 0
+
+
+def test_time_limit_from_expert_and_fallback():
+    """Check the limit is 3 x the expert makespan, or 3 x the longest distance without one."""
+    case = generate_cases("20x20_10", 1, 2)[0]
+    expert = expert_reference(case)
+    assert expert.makespan is not None and expert.flowtime is not None
+    res = simulate(case, Policy.untrained("gat_g", seed=0), expert=expert)
+    assert res.time_limit == 3 * expert.makespan and res.time_limit_source == "expert"
+    res = simulate(case, Policy.untrained("gat_g", seed=0),
+                   expert=ExpertReference(None, None, "time_limit"))
+    assert res.time_limit_source == "lower_bound"
+
+
+def test_trivial_case_succeeds_with_zero_cost():
+    """Check agents starting on their goals finish at once (f_v 0)."""
+    gmap = GridMap(np.zeros((6, 6), dtype=np.uint8))
+    case = Case(gmap, ((0, 0), (5, 5)), ((0, 0), (5, 5)), name="trivial")
+    res = simulate(case, Policy.untrained("gat_gs", seed=0),
+                   expert=ExpertReference(0, 0, "solved"))
+    assert res.success and res.steps == 0 and res.makespan == 0
+    assert res.flowtime_variation == 0.0
+
+
+def test_expert_path_following_can_solve():
+    """Check the A* switch alone brings a lone agent home (delta 0: always expert)."""
+    gmap = GridMap(np.zeros((8, 8), dtype=np.uint8))
+    case = Case(gmap, ((0, 0),), ((7, 6),), name="lone")
+    v = load_variant("gat_gs", {"switching": {"delta": 0, "eta": 100}})
+    res = simulate(case, Policy.untrained(v, seed=0), time_limit=40)
+    assert res.success and res.makespan == 13
