@@ -16,6 +16,7 @@ CASES = 2
 # Untrained policies never arrive, so every episode runs to its limit: a factor of 1
 # instead of the default 3 keeps the test short (the default is checked on its own).
 FACTOR = 1.0
+TIMES = ("wall_time", "cpu_time")
 
 
 def _spec(out, **kw):
@@ -37,7 +38,7 @@ def _lines(path):
 
 
 def _without_wall(records):
-    return sorted((json.dumps({k: v for k, v in r.items() if k != "wall_time"},
+    return sorted((json.dumps({k: v for k, v in r.items() if k not in TIMES},
                               sort_keys=True) for r in records))
 
 

@@ -16,7 +16,8 @@ A record is one ``(preset, method, case)`` line of ``cases.jsonl`` (see
   until the time limit, which is what the robots spend), and over the
   successful ones separately.
 * **makespan**: mean over the successful cases; **wall time**: total and mean
-  per case of the rollout (the expert row: of the solve).
+  per case of the rollout (the expert row: of the solve), and the total CPU
+  time, which a busy machine does not inflate.
 """
 
 from __future__ import annotations
@@ -75,6 +76,7 @@ class Summary:
     makespan_mean: float
     wall_total_s: float
     wall_mean_s: float
+    cpu_total_s: float
 
     def as_dict(self) -> dict:
         """Return the fields as a plain dict, in column order."""
@@ -95,13 +97,15 @@ def summarize(preset: str, method: str, records: Sequence[dict],
     cf = [float(r["comm_frequency"]) for r in records if r.get("comm_frequency") is not None]
     cf_won = [float(r["comm_frequency"]) for r in won if r.get("comm_frequency") is not None]
     wall = [float(r["wall_time"]) for r in records]
+    cpu = [float(r["cpu_time"]) for r in records if r.get("cpu_time") is not None]
     return Summary(
         preset=preset, method=method, cases=n, successes=len(won),
         success_rate=len(won) / n if n else math.nan, ci_low=low, ci_high=high,
         fv_n=len(fv), fv_mean=_mean(fv), fv_std=_std(fv),
         cf_mean=_mean(cf), cf_mean_success=_mean(cf_won),
         makespan_mean=_mean([float(r["makespan"]) for r in won]),
-        wall_total_s=math.fsum(wall), wall_mean_s=_mean(wall))
+        wall_total_s=math.fsum(wall), wall_mean_s=_mean(wall),
+        cpu_total_s=math.fsum(cpu) if cpu else math.nan)
 
 
 def aggregate(records: Iterable[dict], confidence: float,

@@ -169,6 +169,7 @@ def solve_expert(task: Tuple[str, int, int, Case, dict]) -> dict:
     from gatgs_ros.core.ecbs import solve_ecbs  # noqa: PLC0415
 
     preset, seed, index, case, settings = task
+    cpu = time.process_time()
     res = solve_ecbs(case.gmap, case.starts, case.goals, w=settings["w"],
                      time_limit=settings["time_limit_s"], node_limit=settings["node_limit"])
     record = {"preset": preset, "seed": seed, "index": index, "case": case.name,
@@ -178,7 +179,8 @@ def solve_expert(task: Tuple[str, int, int, Case, dict]) -> dict:
               "goals": [list(c) for c in case.goals], "solved": bool(res.success),
               "reason": res.reason, "makespan": None, "flowtime": None,
               "lower_bound": res.lower_bound, "expanded": res.expanded,
-              "wall_time": res.wall_time, "paths": None}
+              "wall_time": res.wall_time, "cpu_time": time.process_time() - cpu,
+              "paths": None}
     if res.success:
         record.update(makespan=metrics.makespan(res.paths, case.goals),
                       flowtime=metrics.flowtime(res.paths, case.goals),
@@ -196,7 +198,7 @@ def expert_case_record(expert: dict, model_id: str, name: str) -> dict:
             "expert_makespan": expert["makespan"], "expert_flowtime": expert["flowtime"],
             "flowtime_variation": 0.0, "comm_frequency": None,
             "expert_guided_steps": None, "arrived": len(expert["starts"]),
-            "wall_time": expert["wall_time"]}
+            "wall_time": expert["wall_time"], "cpu_time": expert.get("cpu_time")}
 
 
 # -- the learned methods -----------------------------------------------------------
@@ -232,8 +234,10 @@ def run_episode(task: Tuple[ModelSpec, dict, float]) -> Tuple[dict, dict]:
     case = case_from_record(expert)
     sim_cfg = deep_update(load_config("sim"), {"time_limit_factor": factor})
     ref = ExpertReference(expert["makespan"], expert["flowtime"], "solved")
+    cpu = time.process_time()
     res = simulate(case, _policy(spec), expert=ref, distances=DistanceCache(case.gmap),
                    sim_config=sim_cfg)
+    cpu = time.process_time() - cpu
     guided = expert_steps(res.modes, case.num_agents)
     arrived = metrics.arrival_steps(res.paths, case.goals)
     key = {"preset": expert["preset"], "seed": expert["seed"], "index": expert["index"],
@@ -245,7 +249,8 @@ def run_episode(task: Tuple[ModelSpec, dict, float]) -> Tuple[dict, dict]:
                   flowtime_variation=res.flowtime_variation,
                   comm_frequency=res.comm_frequency,
                   expert_guided_steps=sum(len(g) for g in guided),
-                  arrived=sum(a is not None for a in arrived), wall_time=res.wall_time)
+                  arrived=sum(a is not None for a in arrived), wall_time=res.wall_time,
+                  cpu_time=cpu)
     episode = dict(key, width=case.gmap.width, steps=res.steps,
                    paths=encode_paths(res.paths, case.goals, case.gmap.width),
                    expert_steps=guided,

@@ -24,7 +24,8 @@ CSV_COLUMNS = ("preset", "category", "agents", "method", "label") + COLUMNS[2:]
 _KIND = {"success_rate": "rate", "ci_low": "rate", "ci_high": "rate",
          "fv_mean": "flowtime_variation", "fv_std": "flowtime_variation",
          "cf_mean": "communication", "cf_mean_success": "communication",
-         "makespan_mean": "makespan", "wall_total_s": "wall_s", "wall_mean_s": "wall_s"}
+         "makespan_mean": "makespan", "wall_total_s": "wall_s", "wall_mean_s": "wall_s",
+         "cpu_total_s": "wall_s"}
 
 
 def fmt(value, decimals: int) -> str:
@@ -74,7 +75,7 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> List[str]:
 
 
 RESULT_HEADER = ("Preset", "Method", "Cases", "Success", "95% CI", "f_v mean", "f_v std",
-                 "f_v n", "c_f / case", "Makespan", "Wall s")
+                 "f_v n", "c_f / case", "Makespan", "Wall s", "CPU s")
 
 
 def result_cells(row: Dict[str, str]) -> List[str]:
@@ -82,7 +83,7 @@ def result_cells(row: Dict[str, str]) -> List[str]:
     ci = f"[{row['ci_low']}, {row['ci_high']}]" if row["ci_low"] else ""
     return [row["preset"], row["label"], row["cases"], row["success_rate"], ci,
             row["fv_mean"], row["fv_std"], row["fv_n"], row["cf_mean"],
-            row["makespan_mean"], row["wall_total_s"]]
+            row["makespan_mean"], row["wall_total_s"], row["cpu_total_s"]]
 
 
 def table2_rows(summaries: Sequence[Summary], config: dict) -> List[List[str]]:
@@ -181,8 +182,8 @@ CONVENTIONS = """\
 * c_f: features received per case (summed over steps and agents; the GNN's rounds each
   count), mean over all cases including the failed ones, which communicate until the
   time limit. summary.csv also has the mean over the successful cases.
-* Makespan: mean over the successful cases. Wall s: total rollout seconds of the
-  method on the preset (the expert: solve seconds).
+* Makespan: mean over the successful cases. Wall s / CPU s: total rollout seconds of
+  the method on the preset, wall clock and CPU (the expert: solve seconds).
 """
 
 
