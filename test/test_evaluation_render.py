@@ -77,11 +77,26 @@ def test_a_record_carrying_its_map(tmp_path):
     e = _episode()
     record = {"case": "x", "map": ["..@..", ".....", ".....", "....."],
               "goals": e.goals, "trajectories": e.paths,
-              "robots": [{"modes": [0, 0, 0]}, {"modes": [0, 1, 1]}]}
+              "modes": [[0, 0], [0, 1], [0, 1]]}
     path = tmp_path / "result.json"
     path.write_text(json.dumps(record))
     episode = load_episode(path)
     assert episode.gmap.grid[0, 2] == 1 and episode.expert == [set(), {1, 2}]
+
+
+def test_grid_sim_result_names_its_case(tmp_path):
+    case = generate_cases("20x20_10", 3, 5)[2]
+    result = {"case": "preset 20x20_10 seed 5 case 2", "map_size": [20, 20],
+              "success": False, "trajectories": [[list(s)] for s in case.starts]}
+    path = tmp_path / "grid_sim.json"
+    path.write_text(json.dumps(result, indent=1))
+    episode = load_episode(path)
+    assert episode.goals == list(case.goals)
+    write_map(case.gmap, tmp_path / "c.map")
+    write_scen(case, tmp_path / "c.scen", "c.map")
+    result["case"] = f"{tmp_path / 'c.map'} + {tmp_path / 'c.scen'} (all agents)"
+    path.write_text(json.dumps(result, indent=1))
+    assert load_episode(path).goals == list(case.goals)
 
 
 def test_bench_folder_and_cli(tmp_path, capsys):

@@ -12,10 +12,11 @@ Accepted inputs:
   from ``map``/``goals`` keys if present, else ``--map``/``--scen``, a
   ``gatgs cases`` folder (``--cases-dir``), or the preset and index in the case
   name (``<preset>_<index>``) with ``--seed``;
-* a ``grid_sim`` result JSON: read with the same keys (``trajectories`` or
-  ``paths``, ``modes`` as strings or ``robots[i].modes`` as ints, ``1`` =
-  expert).  The node does not write its result file yet, so this reader follows
-  :class:`gatgs_ros.ros.episode.EpisodeBook`'s fields and is untested against it.
+* a ``grid_sim`` result JSON (``result_file``): ``trajectories`` as
+  ``[row, col]``; its ``case`` is the node's description of the case source
+  (``preset P seed S case I`` or ``MAP + SCEN (N agents)``), from which the case
+  is rebuilt.  The result holds only per-agent counts of expert steps, not
+  which steps, so a grid_sim render cannot mark expert-guided moves.
 
 Modes: the move of agent ``i`` from ``t`` to ``t + 1`` is expert-guided when
 its mode at step ``t`` is ``"expert"``.
@@ -175,10 +176,6 @@ def _expert_of(record: dict, agents: int) -> List[Set[int]]:
             for i, mode in enumerate(step):
                 if mode in (EXPERT_MODE, EXPERT_MODE_CODE):
                     out[i].add(t)
-    for i, robot in enumerate(record.get("robots", []) if agents else []):
-        if isinstance(robot, dict) and i < agents:
-            out[i] |= {t for t, m in enumerate(robot.get("modes", []))
-                       if m in (EXPERT_MODE, EXPERT_MODE_CODE)}
     return out
 
 
@@ -215,6 +212,9 @@ def _case_for(record: dict, paths, hints: CaseHints, source: Path) -> Case:
         return load_case(hints.map_file, hints.scen_file, agents, allow_overlap=True)
     if hints.cases_dir:
         return _from_cases_dir(Path(hints.cases_dir), name, agents)
+    grid_sim = _grid_sim_case(name, agents)
+    if grid_sim is not None:
+        return grid_sim
     match = re.fullmatch(r"(.+)_(\d+)", name)
     preset = hints.preset or (match.group(1) if match else None)
     if preset in PRESETS and match:
@@ -229,6 +229,20 @@ def _case_for(record: dict, paths, hints: CaseHints, source: Path) -> Case:
         return case
     raise EpisodeError(f"{source} does not carry the map of case {name!r}: pass --map and "
                        "--scen, --cases-dir, or --preset and --seed")
+
+
+def _grid_sim_case(name: str, agents: int) -> Optional[Case]:
+    """Rebuild the case a ``grid_sim`` result names (see ``ros.case_source.describe``)."""
+    from gatgs_ros.core.movingai import load_case  # noqa: PLC0415
+
+    match = re.fullmatch(r"preset (\S+) seed (-?\d+) case (\d+)", name)
+    if match and match.group(1) in PRESETS:
+        index = int(match.group(3))
+        return generate_cases(match.group(1), index + 1, int(match.group(2)))[index]
+    match = re.fullmatch(r"(.+) \+ (.+) \((?:\d+|all) agents\)", name)
+    if match and Path(match.group(1)).is_file() and Path(match.group(2)).is_file():
+        return load_case(match.group(1), match.group(2), agents, allow_overlap=True)
+    return None
 
 
 def _from_cases_dir(folder: Path, name: str, agents: int) -> Case:

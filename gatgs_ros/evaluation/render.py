@@ -20,6 +20,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402 (the backend must be chosen first)
 import numpy as np  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.colors import ListedColormap  # noqa: E402
 from PIL import Image  # noqa: E402
 
@@ -67,7 +68,6 @@ def _goals(ax, episode: Episode, colours, size: float, cfg: dict):
 
 
 def _frame(fig) -> Image.Image:
-    fig.canvas.draw()
     return Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
 
 
@@ -81,15 +81,24 @@ def write_gif(episode: Episode, path) -> Path:
     agents = ax.scatter(*_xy([p[0] for p in episode.paths]).T,
                         s=(cfg["agent_size"] * ppc) ** 2, c=colours, edgecolors=colours,
                         linewidths=1.5, zorder=3)
+    title = ax.set_title(f"{episode.title}\n{LEGEND}", fontsize="small")
+    # Blitting: the map and goals are drawn once, each frame only redraws the
+    # agents and the title over that background.
+    agents.set_animated(True)
+    title.set_animated(True)
+    fig.canvas.draw()
+    background = fig.canvas.copy_from_bbox(fig.bbox)
     frames: List[Image.Image] = []
     for t in range(episode.steps + 1):
+        fig.canvas.restore_region(background)
         agents.set_offsets(_xy([p[t] for p in episode.paths]))
         guided = [t > 0 and (t - 1) in episode.expert[i] for i in range(n)]
         face = colours.copy()
         face[guided] = (0.0, 0.0, 0.0, 0.0)
         agents.set_facecolors(face)
-        ax.set_title(f"{episode.title}   t = {t}/{episode.steps}\n{LEGEND}",
-                     fontsize="small")
+        title.set_text(f"{episode.title}   t = {t}/{episode.steps}\n{LEGEND}")
+        ax.draw_artist(agents)
+        ax.draw_artist(title)
         frames.append(_frame(fig))
     plt.close(fig)
     durations = [int(cfg["frame_ms"])] * len(frames)
@@ -116,12 +125,15 @@ def write_paths_png(episode: Episode, path) -> Path:
     colours = _colours(n, cfg)
     fig, ax, ppc = _figure(episode, cfg)
     _goals(ax, episode, colours, (cfg["goal_size"] * ppc) ** 2, cfg)
+    lines = {"solid": ([], []), "dashed": ([], [])}
     for i, p in enumerate(episode.paths):
-        learned, expert = _segments(p, episode.expert[i])
-        for segs, style in ((learned, "-"), (expert, "--")):
-            for a, b in segs:
-                ax.plot([a[1], b[1]], [a[0], b[0]], linestyle=style, color=colours[i],
-                        linewidth=cfg["path_width"] * (2 if style == "--" else 1))
+        for style, segs in zip(lines, _segments(p, episode.expert[i])):
+            lines[style][0].extend([(a[1], a[0]), (b[1], b[0])] for a, b in segs)
+            lines[style][1].extend([colours[i]] * len(segs))
+    for width, (style, (segs, cols)) in zip((1, 2), lines.items()):
+        if segs:
+            ax.add_collection(LineCollection(segs, colors=cols, linestyles=style,
+                                             linewidths=cfg["path_width"] * width))
     ax.scatter(*_xy(episode.starts).T, s=(cfg["agent_size"] * ppc / 3) ** 2, c=colours,
                zorder=3)
     missed = [i for i, (p, g) in enumerate(zip(episode.paths, episode.goals)) if p[-1] != g]
