@@ -7,10 +7,12 @@ robot_ids: []
 
 # The policy: a variant of config/policy.yaml and its weights.  model: a checkpoint
 # path; "" = the shipped <share>/models/<weights>.pt of the variant; "untrained" =
-# reproducible random weights (untrained_seed), for smoke tests only.
+# reproducible random weights (untrained_seed; untrained_gain scales them, ~8 makes
+# a random policy react to its neighbours), for smoke tests only.
 variant: gat_gs
 model: ""
 untrained_seed: 0
+untrained_gain: 1.0
 # The FOV [rows, cols] the robot's sensor has; [] = the checkpoint's.  A FOV the
 # checkpoint was not trained for is refused at startup.
 fov: []

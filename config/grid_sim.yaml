@@ -41,6 +41,8 @@ marker_path_tail: 30
 qos_depth: 10
 # Where to write the result JSON ("" = not written; the summary is logged).
 result_file: ""
+# Log a progress line every this many steps (0 = only start and end).
+log_progress_every: 0
 # Rejections logged in full per reason before logging only every log_every-th.
 log_rejections: 5
 log_every: 100

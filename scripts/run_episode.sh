@@ -5,7 +5,7 @@
 #                  [--variant gat_gs] [--model PATH|untrained] [--per-process K]
 #                  [--deadline SEC] [--time-limit STEPS] [--step-period SEC]
 #                  [--run-dir DIR] [--result FILE] [--timeout SEC] [--json]
-#                  [--sim-arg ARG]... [--agent-arg ARG]...
+#                  [--sim-param KEY:=VALUE]... [--agent-param KEY:=VALUE]...
 #
 # Uses a fresh ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless they
 # are set.  Without --model it uses the shipped model of the variant
@@ -13,8 +13,8 @@
 # Logs and the result JSON go to --run-dir (default: a temporary folder, kept).
 # Prints a summary (--json: the whole result) and exits with grid_sim's code:
 # 0 success, 1 failed episode, 2 bad input.  Every process it started is stopped on
-# exit, Ctrl-C or SIGTERM.  --sim-arg/--agent-arg pass `-p key:=value` style ROS
-# arguments through (repeat the option per argument).
+# exit, Ctrl-C or SIGTERM.  --sim-param/--agent-param set any parameter of
+# config/grid_sim.yaml / config/agent.yaml (repeat the option per parameter).
 set -uo pipefail
 
 usage() { sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
@@ -43,8 +43,8 @@ while [ $# -gt 0 ]; do
     --result) result=$2; shift 2 ;;
     --timeout) timeout=$2; shift 2 ;;
     --json) json=1; shift ;;
-    --sim-arg) sim_args+=("$2"); shift 2 ;;
-    --agent-arg) agent_args+=("$2"); shift 2 ;;
+    --sim-param) sim_args+=(-p "$2"); shift 2 ;;
+    --agent-param) agent_args+=(-p "$2"); shift 2 ;;
     -h|--help) usage ;;
     *) die "unknown option $1 (--help lists them)" ;;
   esac

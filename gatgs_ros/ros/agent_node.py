@@ -23,9 +23,11 @@ import time
 import uuid
 from typing import Dict, List, Optional, Tuple
 
+import numpy as np
 from gatgs_msgs.msg import EpisodeStatus, RobotAction, RobotSense
 from gatgs_msgs.srv import GetFeatures
 from nav_msgs.msg import OccupancyGrid
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.task import Future
 
@@ -45,6 +47,10 @@ TERMINAL = (EpisodeStatus.STATE_SUCCESS, EpisodeStatus.STATE_FAILED)
 
 def resolve_model(settings: dict):
     """Load the policy the settings name; raise :class:`NodeExit` on a bad model."""
+    model = settings["model"]
+    if model not in ("", "untrained") and not os.path.isfile(model):
+        raise NodeExit(EXIT_BAD_INPUT, f"model file not found: {model} (model:=untrained "
+                       "runs random weights for a smoke test)")
     import torch
 
     from gatgs_ros.policy.api import Policy
@@ -61,9 +67,9 @@ def resolve_model(settings: dict):
         variant = load_variant(settings["variant"], overrides)
     except (KeyError, ValueError) as err:
         raise NodeExit(EXIT_BAD_INPUT, f"bad variant/fov: {err.args[0] if err.args else err}")
-    model = settings["model"]
     if model == "untrained":
-        return Policy.untrained(variant, int(settings["untrained_seed"])), "untrained"
+        return Policy.untrained(variant, int(settings["untrained_seed"]),
+                                float(settings["untrained_gain"])), "untrained"
     if not model:
         models = load_config("policy")["eval"]["models_dir"]
         model = str(share_dir() / models / f"{variant.weights}.pt")
@@ -99,14 +105,20 @@ class RobotAgent(Node):
         self._waiters: Dict[Tuple[int, int], List[Future]] = {}
         self._served: Dict[int, List[int]] = {}             # step -> requesters served
         self._peers = {}
+        # Reentrant: a coroutine suspended in one callback (a step awaiting its replies,
+        # a service call awaiting this robot's embedding) must not lock the node's
+        # other callbacks out, or two robots waiting on each other deadlock.
+        self.group = ReentrantCallbackGroup()
         qos = protocol.step_qos(int(settings["qos_depth"]))
         self._action_pub = self.create_publisher(RobotAction, "action", qos)
-        self.create_subscription(RobotSense, "sense", self._on_sense, qos)
+        self.create_subscription(RobotSense, "sense", self._on_sense, qos,
+                                 callback_group=self.group)
         self.create_subscription(OccupancyGrid, protocol.MAP_TOPIC, self._on_map,
-                                 protocol.latched_qos())
+                                 protocol.latched_qos(), callback_group=self.group)
         self.create_subscription(EpisodeStatus, protocol.STATUS_TOPIC, self._on_status,
-                                 protocol.latched_qos())
-        self.create_service(GetFeatures, "get_features", self._serve)
+                                 protocol.latched_qos(), callback_group=self.group)
+        self.create_service(GetFeatures, "get_features", self._serve,
+                            callback_group=self.group)
         self.get_logger().info(
             f"agent robot_id={self.robot_id} started (variant {policy.variant.name}, "
             f"goal {goal}, instance {self.instance_id})")
@@ -188,7 +200,7 @@ class RobotAgent(Node):
             if requests or relays:
                 brain.receive(round_, replies)
             if round_ + 1 < brain.rounds:
-                self._offer((step, round_ + 1), brain.message(round_ + 1).numpy())
+                self._offer((step, round_ + 1), brain.message(round_ + 1))
         action = brain.decide()
         mode = RobotAction.MODE_EXPERT if brain.mode == EXPERT else RobotAction.MODE_LEARNED
         self._publish(step, action, mode, received, sent, failed, timed_out, began)
@@ -217,13 +229,15 @@ class RobotAgent(Node):
     def _client(self, peer: int):
         client = self._peers.get(peer)
         if client is None:
-            client = self.create_client(GetFeatures, protocol.features_service(peer))
+            client = self.create_client(GetFeatures, protocol.features_service(peer),
+                                        callback_group=self.group)
             self._peers[peer] = client
         return client
 
     async def _sleep(self, seconds: float) -> None:
         fut = Future()
-        timer = self.create_timer(seconds, lambda: self._resolve(fut, None))
+        timer = self.create_timer(seconds, lambda: self._resolve(fut, None),
+                                  callback_group=self.group)
         await fut
         timer.cancel()
         self.destroy_timer(timer)
@@ -252,7 +266,7 @@ class RobotAgent(Node):
                 for f in futures.values():
                     if not f.done():
                         f.cancel()
-            timer = self.create_timer(remaining, expire)
+            timer = self.create_timer(remaining, expire, callback_group=self.group)
         replies, failed, timed_out = {}, unsent, unsent
         for j, fut in futures.items():
             if timer is not None:
@@ -280,7 +294,8 @@ class RobotAgent(Node):
                 self.executor.wake()
 
     def _offer(self, key: Tuple[int, int], value) -> None:
-        values = [float(x) for x in value]
+        # Exact float32 values (the engine's grid); tensors and arrays alike.
+        values = np.asarray(value, dtype=np.float32).ravel().tolist()
         self._values[key] = values
         for fut in self._waiters.pop(key, []):
             self._resolve(fut, values)
@@ -297,7 +312,8 @@ class RobotAgent(Node):
                               or step == self.step and round_ > 0):
             fut = Future()
             self._waiters.setdefault(key, []).append(fut)
-            timer = self.create_timer(self.timeout_s, lambda: self._resolve(fut, None))
+            timer = self.create_timer(self.timeout_s, lambda: self._resolve(fut, None),
+                                      callback_group=self.group)
             value = await fut
             timer.cancel()
             self.destroy_timer(timer)
@@ -359,7 +375,8 @@ def build_agents() -> List[RobotAgent]:
     policy, source = resolve_model(settings)
     if source == "untrained":
         print(f"[WARN] robots {ids}: UNTRAINED model (random weights, seed "
-              f"{settings['untrained_seed']})", file=sys.stderr)
+              f"{settings['untrained_seed']}, gain {settings['untrained_gain']})",
+              file=sys.stderr)
     return [RobotAgent(i, settings, policy, goals[i]) for i in ids]
 
 

@@ -234,9 +234,15 @@ class GridSimNode(Node):
 
     def _on_action(self, msg: RobotAction, topic_robot: Optional[int]) -> None:
         summary = protocol.action_summary(msg)
+        robot = self.book.robots[topic_robot] if topic_robot is not None \
+            and topic_robot < self.book.num_robots else None
+        rejoins = len(robot.rejoins) if robot is not None else 0
         ok, reason = self.book.offer(summary, topic_robot)
         if not ok:
             self._log_rejection(reason, summary, topic_robot)
+        if robot is not None and len(robot.rejoins) > rejoins:
+            self.get_logger().info(f"robot {topic_robot} rejoined at step {self.book.step} "
+                                   f"(instance {robot.owner})")
         if self._state == "running" and not self.book.waiting_for() \
                 and self.book.live_count() > 0:
             self._end_step(timed_out=False)
@@ -277,6 +283,10 @@ class GridSimNode(Node):
             return
         self.step_wall.append(time.perf_counter() - self._step_began)
         self._publish_world()
+        every = int(self.cfg["log_progress_every"])
+        if every > 0 and book.step % every == 0:
+            self.get_logger().info(f"step {book.step}: {sum(book.at_goal())}/"
+                                   f"{book.num_robots} robots at their goals")
         if book.finished():
             book.begin_final_round()
         wait = float(self.cfg["step_period_s"]) - (time.perf_counter() - self._step_began)
@@ -317,9 +327,15 @@ class GridSimNode(Node):
             f"time limit {self.book.time_limit} reached"
         self._finish(state, why)
 
-    def _finish(self, state: int, message: str, startup_missing=None) -> None:
+    def on_interrupt(self) -> None:
+        """Save what the episode got to when a signal stops the node (exit code 1)."""
+        if self._state != "done":
+            self._finish(EpisodeStatus.STATE_FAILED, f"interrupted at step {self.book.step}",
+                         publish=False)
+
+    def _finish(self, state: int, message: str, startup_missing=None,
+                publish: bool = True) -> None:
         self._state = "done"
-        book = self.book
         self.exit_code = EXIT_OK if state == EpisodeStatus.STATE_SUCCESS else EXIT_FAILED
         self.result = self._result(state == EpisodeStatus.STATE_SUCCESS, message,
                                    startup_missing)
@@ -335,10 +351,11 @@ class GridSimNode(Node):
             f"lost {[x['robot'] for x in r['lost_robots']]}, "
             f"{r['wall']['steps_per_s'] or 0:.1f} steps/s"
             + (f"; result in {path}" if path else ""))
+        if not publish:
+            return
         self._publish_status(state, message)
         self._finished_at = time.perf_counter()
         self._linger_timer = self.create_timer(float(self.cfg["graph_poll_s"]), self._linger)
-        del book
 
     def _linger(self) -> None:
         connected = any(p.get_subscription_count() > 0 for p in self.sense_pubs)

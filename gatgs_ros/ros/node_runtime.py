@@ -38,7 +38,9 @@ def run_nodes(factory, args=None) -> int:
 
     Several robots can share a process this way.  The spin ends when any node sets
     ``stop_requested``; the exit code is the largest ``exit_code`` of the nodes.
-    ``factory`` may also return a single node.
+    ``factory`` may also return a single node.  A node with an ``on_interrupt()``
+    method has it called when a signal ended the spin (e.g. to save a partial
+    result); it may set ``exit_code``.
     """
     rclpy.init(args=args)
     executor = SingleThreadedExecutor()
@@ -48,6 +50,11 @@ def run_nodes(factory, args=None) -> int:
     def exit_code():
         return max((getattr(n, "exit_code", EXIT_OK) for n in nodes), default=EXIT_OK)
 
+    def interrupted():
+        for node in nodes:
+            if hasattr(node, "on_interrupt"):
+                node.on_interrupt()
+
     try:
         made = factory()
         nodes = list(made) if isinstance(made, (list, tuple)) else [made]
@@ -55,12 +62,15 @@ def run_nodes(factory, args=None) -> int:
             executor.add_node(node)
         while rclpy.ok() and not any(getattr(n, "stop_requested", False) for n in nodes):
             executor.spin_once(timeout_sec=0.1)
+        if not rclpy.ok():
+            interrupted()
         code = exit_code()
     except NodeExit as err:
         if str(err):
             print(f"[FATAL] {err}", file=sys.stderr)
         code = err.code
     except (KeyboardInterrupt, ExternalShutdownException):
+        interrupted()
         code = exit_code()
     finally:
         for node in nodes:

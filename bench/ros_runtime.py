@@ -1,0 +1,235 @@
+"""Benchmark of the ROS runtime against the in-process simulator on the same cases.
+
+For each run of ``config/ros_bench.yaml`` (a preset, robots split ``K`` per agent
+process) it starts ``grid_sim`` and the agents on a fresh ROS domain (loopback
+only), lets the episode run, and reads the step wall times from the result JSON;
+then it rolls the same case, model and limit out in-process through
+:class:`gatgs_ros.policy.api.Planner`, timing each step.  It reports steps per
+second and per-step latency (median, p95) of both and their ratio, the fleet's
+peak memory (sum over every process of RSS, and of PSS, which counts shared
+pages once), the startup time, and whether the trajectories agree.
+
+    python bench/ros_runtime.py                       # every run of the config
+    python bench/ros_runtime.py --preset 20x20_10 --per-process 1 10 --time-limit 40
+
+Output is Markdown, ready for the README.  Speed is measured here, not in tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from gatgs_ros.config import load_config  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+BIN = Path(os.environ.get("GATGS_VENV", REPO / ".venv")) / "lib" / "gatgs_ros"
+
+
+def percentile(values, fraction):
+    """Return the nearest-rank percentile of ``values``."""
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, max(0, round(fraction * (len(ordered) - 1))))]
+
+
+def _proc_kib(pid: int, path: str, field: str) -> int:
+    try:
+        with open(f"/proc/{pid}/{path}") as fh:
+            for line in fh:
+                if line.startswith(field):
+                    return int(line.split()[1])
+    except (FileNotFoundError, ProcessLookupError, PermissionError):
+        pass
+    return 0
+
+
+class MemorySampler(threading.Thread):
+    """Sum RSS and PSS over a set of processes every ``period`` s; keep the peaks."""
+
+    def __init__(self, pids, period: float):
+        super().__init__(daemon=True)
+        self.pids = list(pids)
+        self.period = period
+        self.peak_rss = self.peak_pss = 0
+        self._stop_event = threading.Event()
+
+    def run(self):
+        """Sample until stopped."""
+        while not self._stop_event.is_set():
+            rss = sum(_proc_kib(p, "status", "VmRSS:") for p in self.pids)
+            pss = sum(_proc_kib(p, "smaps_rollup", "Pss:") for p in self.pids)
+            self.peak_rss = max(self.peak_rss, rss)
+            self.peak_pss = max(self.peak_pss, pss)
+            self._stop_event.wait(self.period)
+
+    def stop(self):
+        """End the sampling."""
+        self._stop_event.set()
+        self.join()
+
+
+def _ros_args(params):
+    out = ["--ros-args"]
+    for key, value in params.items():
+        if isinstance(value, (list, tuple)):
+            value = "[" + ",".join(str(v) for v in value) + "]"
+        out += ["-p", f"{key}:={value}"]
+    return out
+
+
+def ros_episode(preset, seed, case_index, variant, model, per_process, time_limit, cfg,
+                folder: Path):
+    """Run one episode through grid_sim and agent processes; return its numbers."""
+    from gatgs_ros.core.cases import get_preset
+
+    n = get_preset(preset).num_agents
+    case = {"preset": preset, "seed": seed, "case_index": case_index}
+    result_file = folder / "result.json"
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    sim_params = {**case, "result_file": result_file, "time_limit": time_limit,
+                  "step_deadline_s": cfg["step_deadline_s"],
+                  "startup_timeout_s": cfg["startup_timeout_s"]}
+    agent_params = {**case, "variant": variant, "feature_timeout_s": cfg["feature_timeout_s"]}
+    if model:
+        agent_params["model"] = model
+    else:
+        agent_params.update(model="untrained", untrained_seed=cfg["untrained_seed"],
+                            untrained_gain=cfg["untrained_gain"])
+    procs = []
+    began = time.perf_counter()
+    try:
+        with open(folder / "grid_sim.log", "w") as log:
+            procs.append(subprocess.Popen([str(BIN / "grid_sim"), *_ros_args(sim_params)],
+                                          stdout=log, stderr=subprocess.STDOUT, env=env,
+                                          start_new_session=True))
+        for k in range(0, n, per_process):
+            ids = list(range(k, min(n, k + per_process)))
+            with open(folder / f"agents_{k}.log", "w") as log:
+                procs.append(subprocess.Popen(
+                    [str(BIN / "agent"), *_ros_args({**agent_params, "robot_ids": ids})],
+                    stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True))
+        sampler = MemorySampler([p.pid for p in procs], float(cfg["memory_poll_s"]))
+        sampler.start()
+        code = procs[0].wait()
+        sampler.stop()
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(20)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+    wall = time.perf_counter() - began
+    result = json.loads(result_file.read_text())
+    steps = result["step_wall_s"]
+    return {"code": code, "processes": len(procs), "steps": len(steps),
+            "steps_per_s": len(steps) / sum(steps), "median_ms": 1e3 * statistics.median(steps),
+            "p95_ms": 1e3 * percentile(steps, 0.95),
+            "startup_s": result["wall"]["init_s"] + result["wall"]["connect_s"],
+            "wall_s": wall, "peak_rss_gib": sampler.peak_rss / 2 ** 20,
+            "peak_pss_gib": sampler.peak_pss / 2 ** 20, "result": result}
+
+
+def in_process_episode(preset, seed, case_index, variant, model, time_limit, cfg):
+    """Roll the same case out in-process, timing each ``Planner.step``."""
+    from gatgs_ros.core.astar import DistanceCache
+    from gatgs_ros.core.cases import generate_cases
+    from gatgs_ros.core.shielding import apply_actions
+    from gatgs_ros.policy.api import Planner, Policy
+
+    case = generate_cases(preset, case_index + 1, seed)[case_index]
+    policy = Policy.load(model, variant) if model else Policy.untrained(
+        variant, int(cfg["untrained_seed"]), float(cfg["untrained_gain"]))
+    planner = Planner(policy, case.gmap, case.goals, DistanceCache(case.gmap))
+    positions = list(case.starts)
+    paths = [[p] for p in positions]
+    walls = []
+    while len(walls) < time_limit and positions != list(case.goals):
+        began = time.perf_counter()
+        step = planner.step(positions)
+        positions = apply_actions(positions, step.actions)
+        walls.append(time.perf_counter() - began)
+        for path, cell in zip(paths, positions):
+            path.append(cell)
+    return {"steps": len(walls), "steps_per_s": len(walls) / sum(walls),
+            "median_ms": 1e3 * statistics.median(walls),
+            "p95_ms": 1e3 * percentile(walls, 0.95), "paths": paths}
+
+
+def main(argv=None) -> int:
+    """Run the benchmark and print a Markdown table."""
+    cfg = load_config("ros_bench")
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--preset", help="one preset instead of the config's runs")
+    parser.add_argument("--per-process", type=int, nargs="+",
+                        help="robots per agent process (with --preset)")
+    parser.add_argument("--time-limit", type=int, default=cfg["time_limit"],
+                        help="steps per episode; 0 = the episode's own limit")
+    parser.add_argument("--model", default="", help="checkpoint (default: untrained)")
+    parser.add_argument("--variant", default=cfg["variant"])
+    parser.add_argument("--seed", type=int, default=cfg["seed"])
+    parser.add_argument("--case-index", type=int, default=cfg["case_index"])
+    parser.add_argument("--json", help="also write every number to this file")
+    args = parser.parse_args(argv)
+    runs = cfg["runs"]
+    if args.preset:
+        runs = [{"preset": args.preset, "per_process": args.per_process or [1]}]
+    rows = []
+    print(f"ROS runtime vs in-process, {os.cpu_count()} CPUs, variant {args.variant}, "
+          f"model {args.model or 'untrained (gain %s)' % cfg['untrained_gain']}\n")
+    print("| preset | robots/process | processes | steps | ROS steps/s | ROS median / p95 ms "
+          "| in-process steps/s | in-process median / p95 ms | ROS/in-process speed "
+          "| fleet peak RSS / PSS GiB | startup s | same paths |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for run in runs:
+        preset = run["preset"]
+        limit = args.time_limit
+        if limit <= 0:
+            from gatgs_ros.core.astar import DistanceCache
+            from gatgs_ros.core.cases import generate_cases
+            from gatgs_ros.ros.grid_sim_node import episode_time_limit
+
+            case = generate_cases(preset, args.case_index + 1, args.seed)[args.case_index]
+            limit = episode_time_limit(case, DistanceCache(case.gmap), load_config("sim"))[0]
+        local = in_process_episode(preset, args.seed, args.case_index, args.variant,
+                                   args.model, limit, cfg)
+        for k in run["per_process"]:
+            with tempfile.TemporaryDirectory(prefix="gatgs_bench_") as tmp:
+                ros = ros_episode(preset, args.seed, args.case_index, args.variant,
+                                  args.model, int(k), limit, cfg, Path(tmp))
+            same = [[tuple(c) for c in p] for p in ros["result"]["trajectories"]] == \
+                [[tuple(c) for c in p] for p in local["paths"]]
+            row = {"preset": preset, "per_process": int(k), **{
+                key: v for key, v in ros.items() if key != "result"},
+                "in_process": {key: v for key, v in local.items() if key != "paths"},
+                "ratio": ros["steps_per_s"] / local["steps_per_s"], "same_paths": same}
+            rows.append(row)
+            print(f"| {preset} | {k} | {ros['processes'] - 1} | {ros['steps']} "
+                  f"| {ros['steps_per_s']:.1f} | {ros['median_ms']:.1f} / {ros['p95_ms']:.1f} "
+                  f"| {local['steps_per_s']:.1f} | {local['median_ms']:.1f} / "
+                  f"{local['p95_ms']:.1f} | {row['ratio']:.2f} "
+                  f"| {ros['peak_rss_gib']:.2f} / {ros['peak_pss_gib']:.2f} "
+                  f"| {ros['startup_s']:.1f} | {'yes' if same else 'NO'} |", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

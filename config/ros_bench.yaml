@@ -1,0 +1,22 @@
+# bench/ros_runtime.py: the ROS runtime against the in-process simulator on the
+# same cases.  Each run is one preset with the robots split K per agent process.
+runs:
+  - {preset: 20x20_10, per_process: [1, 10]}
+  - {preset: 35x35_30, per_process: [1, 10, 30]}
+  - {preset: 65x65_100, per_process: [10, 25]}
+seed: 0
+case_index: 0
+variant: gat_gs
+# Without --model: an untrained net of this seed and gain (gain ~8 makes its
+# actions react to neighbours, so the feature exchange is exercised).  It rarely
+# reaches its goals, so episodes run to the time limit.
+untrained_seed: 0
+untrained_gain: 8.0
+# Steps per episode; 0 = the episode's own limit (3 x the expert makespan).
+time_limit: 0
+# Generous, so no robot misses a step on a loaded machine.
+step_deadline_s: 120.0
+feature_timeout_s: 60.0
+startup_timeout_s: 600.0
+# How often the fleet's memory is sampled from /proc.
+memory_poll_s: 0.25

@@ -1,0 +1,219 @@
+"""Helpers of the ROS runtime tests: cases on disk, a model, and a fleet of processes.
+
+Every process a test starts runs in its own session (process group) and is killed
+in :meth:`Fleet.close`, which the tests call from ``finally``/``with``.  Waits have
+timeouts only as hang guards; nothing asserts on timing.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+VENV = Path(os.environ.get("GATGS_VENV", REPO / ".venv"))
+BIN = VENV / "lib" / "gatgs_ros"
+HANG_GUARD_S = 240.0
+
+
+def write_case(folder: Path, height: int, width: int, agents: int, seed: int,
+               name: str = "case"):
+    """Draw a random case, write it as ``.map``/``.scen``; return (map, scen, case)."""
+    from gatgs_ros.core.cases import random_case, random_map
+    from gatgs_ros.core.movingai import load_case, write_map, write_scen
+
+    rng = np.random.default_rng(seed)
+    gmap = random_map(height, width, 0.1, rng)
+    case = random_case(gmap, agents, rng, name=name)
+    folder.mkdir(parents=True, exist_ok=True)
+    map_path, scen_path = folder / f"{name}.map", folder / f"{name}.scen"
+    write_map(gmap, map_path)
+    write_scen(case, scen_path, map_path.name)
+    return map_path, scen_path, load_case(map_path, scen_path, allow_overlap=True)
+
+
+def model_for_tests(folder: Path, variant: str = "gat_gs") -> Path:
+    """A checkpoint for the tests: the shipped model if there is one, else a made one.
+
+    Untrained nets at the default init barely react to one agent more or less in
+    the FOV, so GAT-GS would never communicate and the transfer counts would prove
+    nothing.  The made checkpoint is ``build_net`` with a fixed seed and gain 8
+    (the policy's "lively" untrained net): its counterfactual tests change actions.
+    """
+    from gatgs_ros.config import load_config, share_dir
+    from gatgs_ros.policy.variants import load_variant
+
+    v = load_variant(variant)
+    shipped = share_dir() / load_config("policy")["eval"]["models_dir"] / f"{v.weights}.pt"
+    if shipped.is_file():
+        return shipped
+    from gatgs_ros.policy.checkpoint import save_checkpoint
+    from gatgs_ros.policy.model import build_net
+
+    net = build_net(v.architecture(), seed=1, gain=8.0)
+    return save_checkpoint(folder / f"{variant}_test.pt", net, v, {"made_by": "tests"})
+
+
+def in_process(case, model: Path, variant: str, time_limit: int):
+    """The in-process simulator's episode for the same case, model and limit."""
+    from gatgs_ros.policy.api import Policy
+    from gatgs_ros.policy.simulator import simulate
+
+    return simulate(case, Policy.load(model, variant), time_limit=time_limit)
+
+
+def transfers_per_agent(episode) -> List[int]:
+    """Features each agent received over the whole in-process episode."""
+    n = len(episode.paths)
+    return [sum(step[i] for step in episode.transfers) for i in range(n)]
+
+
+class Proc:
+    """One started process: its output is collected line by line in a thread."""
+
+    def __init__(self, name: str, argv: Sequence[str], log: Path):
+        self.name = name
+        self.log = log
+        self.lines: List[str] = []
+        self._cond = threading.Condition()
+        self.popen = subprocess.Popen(
+            [str(a) for a in argv], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True, env=os.environ.copy(), start_new_session=True)
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self):
+        with open(self.log, "w") as out:
+            for line in self.popen.stdout:
+                out.write(line)
+                out.flush()
+                with self._cond:
+                    self.lines.append(line)
+                    self._cond.notify_all()
+        with self._cond:
+            self._cond.notify_all()
+
+    def wait_for(self, pattern: str, timeout: float = HANG_GUARD_S) -> Optional[re.Match]:
+        """Block until an output line matches ``pattern`` (or the process ends)."""
+        regex = re.compile(pattern)
+        end = time.monotonic() + timeout
+        seen = 0
+        with self._cond:
+            while True:
+                for line in self.lines[seen:]:
+                    found = regex.search(line)
+                    if found:
+                        return found
+                seen = len(self.lines)
+                if self.popen.poll() is not None and not self._thread.is_alive():
+                    return None
+                left = end - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cond.wait(min(left, 0.5))
+
+    def output(self) -> str:
+        """Everything printed so far."""
+        with self._cond:
+            return "".join(self.lines)
+
+    def kill(self, sig=signal.SIGKILL) -> None:
+        """Send ``sig`` to the process group."""
+        try:
+            os.killpg(self.popen.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def stop(self, grace: float = 10.0) -> None:
+        """SIGTERM the group, then SIGKILL what is left; reap."""
+        if self.popen.poll() is None:
+            self.kill(signal.SIGTERM)
+            try:
+                self.popen.wait(grace)
+            except subprocess.TimeoutExpired:
+                pass
+        self.kill(signal.SIGKILL)
+        self.popen.wait()
+        self._thread.join(5)
+
+
+class Fleet:
+    """grid_sim plus agent processes on one case (a context manager that cleans up)."""
+
+    def __init__(self, folder: Path, case_args: Dict[str, object],
+                 sim_params: Dict[str, object] = None, agent_params: Dict[str, object] = None):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.case_args = dict(case_args)
+        self.sim_params = dict(sim_params or {})
+        self.agent_params = dict(agent_params or {})
+        self.result_file = self.folder / "result.json"
+        self.sim: Optional[Proc] = None
+        self.agents: Dict[str, Proc] = {}
+
+    @staticmethod
+    def _ros_args(params: Dict[str, object]) -> List[str]:
+        out = ["--ros-args"]
+        for key, value in params.items():
+            if isinstance(value, (list, tuple)):
+                value = "[" + ", ".join(str(v) for v in value) + "]"
+            out += ["-p", f"{key}:={value}"]
+        return out
+
+    def start_sim(self, **extra) -> Proc:
+        """Start grid_sim on the case."""
+        params = {**self.case_args, "result_file": self.result_file, **self.sim_params,
+                  **extra}
+        self.sim = Proc("grid_sim", [BIN / "grid_sim", *self._ros_args(params)],
+                        self.folder / "grid_sim.log")
+        return self.sim
+
+    def start_agents(self, robot_ids: Sequence[int], tag: str = None, **extra) -> Proc:
+        """Start one agent process hosting ``robot_ids``."""
+        tag = tag or "agents_" + "_".join(str(i) for i in robot_ids)
+        params = {**self.case_args, **self.agent_params, "robot_ids": list(robot_ids),
+                  **extra}
+        proc = Proc(tag, [BIN / "agent", *self._ros_args(params)], self.folder / f"{tag}.log")
+        self.agents[tag] = proc
+        return proc
+
+    def wait_sim(self, timeout: float = HANG_GUARD_S) -> int:
+        """Wait for grid_sim's exit code (hang guard ``timeout``)."""
+        try:
+            return self.sim.popen.wait(timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f"grid_sim did not finish within {timeout} s:\n"
+                                 + self.sim.output()[-3000:]) from None
+
+    def result(self) -> dict:
+        """The result JSON grid_sim wrote."""
+        return json.loads(self.result_file.read_text())
+
+    def logs(self) -> str:
+        """The tail of every process's output, for failure messages."""
+        parts = []
+        for proc in [self.sim, *self.agents.values()]:
+            if proc is not None:
+                parts.append(f"--- {proc.name} ---\n{proc.output()[-2000:]}")
+        return "\n".join(parts)
+
+    def close(self) -> None:
+        """Stop every process this fleet started."""
+        for proc in [*self.agents.values(), self.sim]:
+            if proc is not None:
+                proc.stop()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

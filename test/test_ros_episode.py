@@ -1,0 +1,140 @@
+"""grid_sim's bookkeeping without ROS: ownership, rejections, deadlines, cross-check."""
+
+import pytest
+
+from gatgs_ros.core.grid import DOWN, RIGHT, STAY
+from gatgs_ros.core.shielding import apply_actions
+
+pytest.importorskip("rclpy")
+from gatgs_ros.ros.episode import EpisodeBook  # noqa: E402
+
+
+def _book(n=2, limit=10):
+    starts = [(0, i * 2) for i in range(n)]
+    goals = [(1, i * 2) for i in range(n)]
+    return EpisodeBook(starts, goals, limit, lambda pos, acts: apply_actions(pos, acts))
+
+
+def _msg(robot, step, action=STAY, instance="a", received=(), served=(), sent=None,
+         failed=0, timed_out=0):
+    return {"step": step, "robot_id": robot, "action": action, "mode": 0,
+            "received_from": list(received), "requests_sent": len(received) + failed
+            if sent is None else sent, "requests_failed": failed,
+            "requests_timed_out": timed_out, "served_to": list(served), "decide_s": 0.0,
+            "instance_id": instance}
+
+
+def test_step_moves_and_success():
+    """Check a step closes once every robot reported and moves them."""
+    book = _book()
+    assert book.waiting_for() == {0, 1}
+    assert book.offer(_msg(0, 0, DOWN, "a"), 0) == (True, "accepted")
+    assert book.waiting_for() == {1}
+    assert book.offer(_msg(1, 0, DOWN, "b"), 1)[0]
+    book.close_step()
+    assert book.positions == [(1, 0), (1, 2)] and book.success() and book.finished()
+    assert book.messages["action"] == 2
+
+
+@pytest.mark.parametrize("msg, topic, reason", [
+    (_msg(5, 0), 0, "unknown_robot"),
+    (_msg(1, 0), 0, "unknown_robot"),
+    (_msg(0, 0), None, "unknown_robot"),
+    (_msg(0, 1), 0, "future_step"),
+])
+def test_rejections(msg, topic, reason):
+    """Check unknown ids, wrong topics and future steps are rejected by reason."""
+    book = _book()
+    assert book.offer(msg, topic) == (False, reason)
+    assert book.rejections[reason] == 1 and book.rejection_samples[0]["reason"] == reason
+
+
+def test_duplicate_stale_repeated():
+    """Check a second instance, an old step and a repeat are rejected and counted."""
+    book = _book()
+    assert book.offer(_msg(0, 0, instance="a"), 0)[0]
+    assert book.offer(_msg(0, 0, instance="b"), 0) == (False, "duplicate_id")
+    assert book.offer(_msg(0, 0, instance="a"), 0) == (False, "repeated_step")
+    book.offer(_msg(1, 0, instance="c"), 1)
+    book.close_step()
+    assert book.offer(_msg(0, 0, instance="a"), 0) == (False, "stale_step")
+    assert book.offer(_msg(0, 0, instance="b"), 0) == (False, "stale_step")
+    assert dict(book.rejections) == {"unknown_robot": 0, "stale_step": 2, "future_step": 0,
+                                     "duplicate_id": 1, "repeated_step": 1}
+
+
+def test_miss_lost_and_rejoin():
+    """Check a robot that misses the deadline stays, is lost, and a new instance rejoins."""
+    book = _book()
+    book.offer(_msg(0, 0, RIGHT, "a"), 0)
+    book.offer(_msg(1, 0, DOWN, "b"), 1)
+    book.close_step()
+    book.offer(_msg(0, 1, DOWN, "a"), 0)
+    assert book.waiting_for() == {1}
+    closed = book.close_step()  # the deadline passed without robot 1
+    assert closed["missed"] == [1] and closed["actions"] == [DOWN, STAY]
+    assert book.robots[1].lost and book.waiting_for() == {0}
+    # A restarted robot 1 (new instance) takes over.
+    assert book.offer(_msg(1, 2, STAY, "b2"), 1)[0]
+    assert not book.robots[1].lost
+    lost = book.lost_robots()
+    assert lost == [{"robot": 1, "first_missed_step": 1, "missed_steps": [1],
+                     "rejoined": [{"step": 2, "instance_id": "b2"}], "lost_at_end": False}]
+
+
+def test_slow_robot_is_waited_for_again():
+    """Check a stale message from a lost robot's own instance makes it live again."""
+    book = _book()
+    book.offer(_msg(0, 0, instance="a"), 0)
+    book.close_step()
+    assert book.robots[1].lost
+    assert book.offer(_msg(1, 0, instance="b"), 1) == (False, "stale_step")
+    assert not book.robots[1].lost and book.waiting_for() == {0, 1}
+
+
+def test_cross_check_matches_received_and_served():
+    """Check transfers i<-j are matched against j's late served_to report."""
+    book = _book(3)
+    book.offer(_msg(0, 0, instance="a", received=[1, 2]), 0)
+    book.offer(_msg(1, 0, instance="b", received=[0]), 1)
+    book.offer(_msg(2, 0, instance="c"), 2)
+    book.close_step()
+    book.begin_final_round()
+    book.offer(_msg(0, 1, instance="a", served=[1]), 0)
+    book.offer(_msg(1, 1, instance="b", served=[0]), 1)
+    book.offer(_msg(2, 1, instance="c", served=[0, 1]), 2)
+    check = book.cross_check()
+    assert check["received"] == 3 and check["served"] == 4 and check["matched"] == 3
+    assert check["served_not_received"] == [[0, 1, 2, 1]]
+    assert not check["consistent"] and check["received_not_served"] == []
+    assert book.messages["feature_request"] == 3 and book.messages["feature_reply"] == 3
+    assert [r.transfers for r in book.robots] == [2, 1, 0]
+
+
+def test_cross_check_unverified_without_report():
+    """Check a transfer from a replier that never reported is unverified, not a mismatch."""
+    book = _book(2)
+    book.offer(_msg(0, 0, instance="a", received=[1]), 0)
+    book.offer(_msg(1, 0, instance="b"), 1)
+    book.close_step()
+    book.begin_final_round()
+    book.offer(_msg(0, 1, instance="a"), 0)
+    book.close_step()  # robot 1 never reports
+    check = book.cross_check()
+    assert check["consistent"] and check["unverified"] == [[0, 0, 1, 1]]
+
+
+def test_time_limit_rule_matches_simulator():
+    """Check grid_sim's time limit is the in-process simulator's on a real case."""
+    from gatgs_ros.config import load_config
+    from gatgs_ros.core.astar import DistanceCache
+    from gatgs_ros.core.cases import generate_cases
+    from gatgs_ros.policy.simulator import _time_limit, expert_reference
+    from gatgs_ros.ros.grid_sim_node import episode_time_limit
+
+    case = generate_cases("20x20_10", 1, 0)[0]
+    distances = DistanceCache(case.gmap)
+    cfg = load_config("sim")
+    limit, source, expert = episode_time_limit(case, distances, cfg)
+    assert (limit, source) == _time_limit(case, expert_reference(case, distances), distances,
+                                          cfg)

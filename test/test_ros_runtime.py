@@ -1,0 +1,380 @@
+"""The distributed runtime end to end: real grid_sim and agent processes over real DDS.
+
+Isolated domain and loopback discovery come from conftest; every process is started
+in its own session and killed in ``finally``/``with``.  Deadlines and request
+timeouts are generous and only guard against hangs: nothing asserts on timing.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.ros
+rclpy = pytest.importorskip("rclpy")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from ros_support import (  # noqa: E402
+    BIN, HANG_GUARD_S, REPO, Fleet, in_process, model_for_tests, transfers_per_agent,
+    write_case,
+)
+
+TIME_LIMIT = 40
+# Generous: a loaded 2-core machine must never miss a deadline in the equivalence runs.
+CALM_SIM = {"time_limit": TIME_LIMIT, "step_deadline_s": 60.0}
+CALM_AGENT = {"feature_timeout_s": 30.0}
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    return tmp_path_factory.mktemp("ros_runtime")
+
+
+@pytest.fixture(scope="module")
+def model(workdir):
+    return model_for_tests(workdir)
+
+
+@pytest.fixture(scope="module")
+def cases(workdir):
+    """Small dense cases (robots see each other often) and one preset case."""
+    from gatgs_ros.core.cases import generate_cases
+
+    out = {}
+    for name, h, w, n, seed in (("small", 10, 10, 5, 3), ("mid", 14, 14, 7, 11)):
+        map_path, scen_path, case = write_case(workdir / "cases", h, w, n, seed, name)
+        out[name] = ({"map": map_path, "scen": scen_path}, case)
+    out["preset"] = ({"preset": "20x20_10", "seed": 0, "case_index": 2},
+                     generate_cases("20x20_10", 3, 0)[2])
+    return out
+
+
+def _paths(rows):
+    return [[tuple(c) for c in p] for p in rows]
+
+
+def _expert_steps(episode):
+    return [sum(1 for step in episode.modes if step[i] == "expert")
+            for i in range(len(episode.paths))]
+
+
+def _run_fleet(folder, case_args, n, variant, model, per_process=None):
+    with Fleet(folder, case_args, CALM_SIM,
+               {"variant": variant, "model": model, **CALM_AGENT}) as fleet:
+        fleet.start_sim()
+        ids = list(range(n))
+        step = per_process or n
+        for k in range(0, n, step):
+            fleet.start_agents(ids[k:k + step])
+        code = fleet.wait_sim()
+        assert fleet.result_file.is_file(), fleet.logs()
+        return code, fleet.result(), fleet
+
+
+def _assert_same_as_in_process(result, expected, code):
+    assert _paths(result["trajectories"]) == _paths(expected.paths)
+    assert result["transfers_per_agent"] == transfers_per_agent(expected)
+    assert result["comm_frequency"] == expected.comm_frequency
+    assert result["expert_steps_per_agent"] == _expert_steps(expected)
+    assert result["success"] == expected.success
+    assert code == (0 if expected.success else 1)
+    assert result["requests"] == {"sent": expected.comm_frequency, "failed": 0,
+                                  "timed_out": 0}
+    check = result["cross_check"]
+    assert check["consistent"] and not check["unverified"]
+    assert check["received"] == check["served"] == check["matched"] == expected.comm_frequency
+    kinds = result["messages_by_kind"]
+    assert kinds["feature_request"] == kinds["feature_reply"] == expected.comm_frequency
+    assert kinds["sense"] == kinds["action"] == len(expected.paths) * (result["steps"] + 1)
+    assert not result["lost_robots"] and sum(result["rejected"]["by_reason"].values()) == 0
+
+
+@pytest.mark.timeout(400)
+@pytest.mark.parametrize("variant", ["gat_gs", "gat_g"])
+def test_ros_run_equals_in_process(variant, cases, model, tmp_path):
+    """Check trajectories and per-agent transfers equal the in-process simulator's."""
+    total_comm = 0
+    for name, (case_args, case) in cases.items():
+        expected = in_process(case, model, variant, TIME_LIMIT)
+        code, result, fleet = _run_fleet(tmp_path / name, case_args, case.num_agents,
+                                         variant, model)
+        try:
+            _assert_same_as_in_process(result, expected, code)
+        except AssertionError:
+            print(fleet.logs())
+            raise
+        total_comm += expected.comm_frequency
+    assert total_comm > 0, "the cases must exercise the feature exchange"
+
+
+def _pids(run_dir: Path):
+    pids = [int(line.split()[0]) for line in (run_dir / "agent_pids").read_text().split("\n")
+            if line.strip()]
+    return pids + [int((run_dir / "grid_sim.pid").read_text())]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def _kill_leftovers(pids):
+    for pid in pids:
+        try:
+            os.killpg(pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
+@pytest.mark.timeout(400)
+def test_run_episode_script_ten_agents_one_process_each(cases, model, tmp_path):
+    """Check run_episode.sh runs 10 agent processes end to end, same as in-process."""
+    case_args, case = cases["preset"]
+    run_dir = tmp_path / "run"
+    cmd = ["bash", str(REPO / "scripts" / "run_episode.sh"), "--preset", "20x20_10",
+           "--seed", "0", "--case-index", "2", "--model", str(model), "--per-process", "1",
+           "--time-limit", str(TIME_LIMIT), "--deadline", "60", "--run-dir", str(run_dir),
+           "--agent-param", "feature_timeout_s:=30.0", "--timeout", str(int(HANG_GUARD_S))]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        out, _ = proc.communicate(timeout=HANG_GUARD_S + 60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait(30)
+    pids = _pids(run_dir)
+    try:
+        assert len(pids) == 11, out
+        assert not [p for p in pids if _alive(p)], "run_episode.sh left processes behind"
+        result = json.loads((run_dir / "result.json").read_text())
+        expected = in_process(case, model, "gat_gs", TIME_LIMIT)
+        _assert_same_as_in_process(result, expected, proc.returncode)
+        assert "communication frequency" in out and str(run_dir / "result.json") in out
+    finally:
+        _kill_leftovers(pids)
+
+
+@pytest.mark.timeout(300)
+def test_run_episode_script_cleans_up_on_interrupt(cases, model, tmp_path):
+    """Check Ctrl-C (SIGINT) on run_episode.sh stops every process it started."""
+    run_dir = tmp_path / "run"
+    cmd = ["bash", str(REPO / "scripts" / "run_episode.sh"), "--map",
+           str(cases["small"][0]["map"]), "--scen", str(cases["small"][0]["scen"]),
+           "--model", str(model), "--per-process", "3", "--time-limit", "1000",
+           "--step-period", "0.2", "--run-dir", str(run_dir),
+           "--sim-param", "log_progress_every:=1"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    pids = []
+    try:
+        log = run_dir / "grid_sim.log"
+        end = time.monotonic() + HANG_GUARD_S
+        while time.monotonic() < end and not (log.is_file() and "step 2:" in log.read_text()):
+            assert proc.poll() is None, proc.stdout.read()
+            time.sleep(0.2)
+        pids = _pids(run_dir)
+        assert len(pids) == 3 and all(_alive(p) for p in pids)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=120)
+        assert proc.returncode == 130, out
+        assert not [p for p in pids if _alive(p)], "processes left after Ctrl-C"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        _kill_leftovers(pids)
+
+
+def _viewed_while_dead(result, robot, first, until, fov=(7, 7)):
+    """Whether another robot had ``robot`` in its FOV while it was dead."""
+    paths = result["trajectories"]
+    for t in range(first, min(until, len(paths[robot]) - 1)):
+        r0, c0 = paths[robot][t]
+        for i, path in enumerate(paths):
+            if i != robot and abs(path[t][0] - r0) <= fov[0] // 2 \
+                    and abs(path[t][1] - c0) <= fov[1] // 2:
+                return True
+    return False
+
+
+@pytest.mark.timeout(400)
+def test_killed_agent_does_not_stall_and_a_restart_rejoins(cases, model, tmp_path):
+    """Check a SIGKILLed robot stays, is recorded, and its restart rejoins the episode."""
+    case_args, case = cases["small"]
+    victim = 2
+    others = [i for i in range(case.num_agents) if i != victim]
+    sim = {"time_limit": 2000, "step_deadline_s": 3.0, "step_period_s": 0.1,
+           "log_progress_every": 1}
+    with Fleet(tmp_path, case_args, sim,
+               {"variant": "gat_g", "model": model, "feature_timeout_s": 0.5}) as fleet:
+        grid = fleet.start_sim()
+        first = fleet.start_agents([victim], tag="victim")
+        fleet.start_agents(others)
+        assert grid.wait_for(r"step 3:"), fleet.logs()
+        first.kill(signal.SIGKILL)
+        missed = grid.wait_for(rf"step (\d+): no action from robots \[{victim}\]")
+        assert missed, fleet.logs()
+        fleet.start_agents([victim], tag="restarted")
+        rejoined = grid.wait_for(rf"robot {victim} rejoined at step (\d+)")
+        assert rejoined, fleet.logs()
+        rejoin_step = int(rejoined.group(1))
+        assert grid.wait_for(rf"step {rejoin_step + 5}:"), fleet.logs()
+        grid.kill(signal.SIGINT)
+        assert fleet.wait_sim() == 1
+        result = fleet.result()
+    assert result["message"].startswith("interrupted")
+    lost = {x["robot"]: x for x in result["lost_robots"]}
+    assert list(lost) == [victim], result["lost_robots"]
+    record = lost[victim]
+    dead_from = record["first_missed_step"]
+    assert dead_from == int(missed.group(1)) >= 3
+    assert record["rejoined"][0]["step"] == rejoin_step and not record["lost_at_end"]
+    path = result["trajectories"][victim]
+    assert all(c == path[dead_from] for c in path[dead_from:rejoin_step + 1]), \
+        "a dead robot must stay where it died"
+    assert result["steps"] > rejoin_step + 4, "the episode went on after the rejoin"
+    if _viewed_while_dead(result, victim, dead_from, rejoin_step):
+        assert result["requests"]["timed_out"] >= 1
+    check = result["cross_check"]
+    assert not check["received_not_served"]
+
+
+class FakeRobot:
+    """Robot ``robot`` of the case played by the test, and a troublemaker.
+
+    It answers every sense with "stay" and a made-up ``served_to`` (which the
+    cross-check must catch), never answers its feature service (requests to it
+    time out), and from step 2 on sends into robot 0's topic a second instance's
+    action, a stale step and an unknown id, plus an action on /robot_99/action.
+    It also asks robot 0 for a past step's features, which must be refused.
+    """
+
+    def __init__(self, context, robot: int):
+        from gatgs_msgs.msg import RobotAction, RobotSense
+        from gatgs_msgs.srv import GetFeatures
+        from rclpy.callback_groups import ReentrantCallbackGroup
+        from rclpy.task import Future
+
+        from gatgs_ros.ros import protocol
+
+        self.robot = robot
+        self.RobotAction = RobotAction
+        self.node = rclpy.create_node("fake", context=context)
+        qos = protocol.step_qos(10)
+        self.own = self.node.create_publisher(RobotAction, protocol.action_topic(robot), qos)
+        self.into_0 = self.node.create_publisher(RobotAction, protocol.action_topic(0), qos)
+        self.stranger = self.node.create_publisher(RobotAction, protocol.action_topic(99), qos)
+        group = ReentrantCallbackGroup()  # the silent service must not block the rest
+        self.node.create_subscription(RobotSense, protocol.sense_topic(robot), self._sense, qos,
+                                      callback_group=group)
+        self.never = Future()
+
+        async def silent(request, response):
+            await self.never
+            return response
+
+        self.node.create_service(GetFeatures, protocol.features_service(robot), silent,
+                                 callback_group=group)
+        self.client = self.node.create_client(GetFeatures, protocol.features_service(0),
+                                              callback_group=group)
+        self.refusals = []
+        self.GetFeatures = GetFeatures
+
+    def _action(self, step, robot, instance, served=()):
+        return self.RobotAction(step=step, robot_id=robot, action=4, mode=0,
+                                served_to=list(served), instance_id=instance)
+
+    def _sense(self, msg):
+        step = int(msg.step)
+        self.own.publish(self._action(step, self.robot, "fake-robot",
+                                      served=[0] if step > 0 else []))
+        if msg.final or step < 2:
+            return
+        self.into_0.publish(self._action(step, 0, "impostor"))
+        self.into_0.publish(self._action(step - 1, 0, "impostor"))
+        self.into_0.publish(self._action(step, 99, "stranger"))
+        self.stranger.publish(self._action(step, 99, "stranger"))
+        if self.client.service_is_ready() and len(self.refusals) < 3:
+            # Step - 2 is surely past for robot 0 (step - 1 closed with its action).
+            fut = self.client.call_async(self.GetFeatures.Request(
+                step=step - 2, requester_id=self.robot))
+            fut.add_done_callback(lambda f: self.refusals.append(f.result()))
+
+
+@pytest.mark.timeout(300)
+def test_fake_node_is_rejected_and_timeouts_are_counted(cases, model, tmp_path, rclpy_context):
+    """Check duplicate id, stale step, unknown robot, silent peer and cross-check lies."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    case_args, case = cases["small"]
+    fake_id = case.num_agents - 1
+    sim = {"time_limit": 20, "step_deadline_s": 30.0, "step_period_s": 0.1,
+           "graph_scan_period_s": 0.2}
+    fake = FakeRobot(rclpy_context, fake_id)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(fake.node)
+    try:
+        with Fleet(tmp_path, case_args, sim,
+                   {"variant": "gat_g", "model": model, "feature_timeout_s": 1.0}) as fleet:
+            fleet.start_sim()
+            fleet.start_agents(list(range(fake_id)))
+            end = time.monotonic() + HANG_GUARD_S
+            while fleet.sim.popen.poll() is None and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            assert fleet.wait_sim(10) in (0, 1), fleet.logs()
+            result = fleet.result()
+    finally:
+        executor.shutdown()
+        fake.node.destroy_node()
+    rejected = result["rejected"]["by_reason"]
+    assert rejected["duplicate_id"] >= 1 and rejected["stale_step"] >= 1, rejected
+    assert rejected["unknown_robot"] >= 2, rejected
+    assert any(s["topic_robot"] is None for s in result["rejected"]["samples"])
+    assert fake.refusals and all(not r.ok for r in fake.refusals)
+    # Robots that asked the silent fake for features timed out, and decided anyway.
+    assert result["requests"]["timed_out"] >= 1
+    assert result["requests"]["failed"] >= result["requests"]["timed_out"]
+    assert not result["lost_robots"]
+    check = result["cross_check"]
+    assert not check["consistent"]
+    assert any(row[1] == 0 and row[2] == fake_id for row in check["served_not_received"])
+    assert not check["received_not_served"]
+
+
+def _run_alone(exe, params, timeout=120):
+    args = [str(BIN / exe), "--ros-args"]
+    for key, value in params.items():
+        args += ["-p", f"{key}:={value}"]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=timeout)
+    return done.returncode, done.stdout + done.stderr
+
+
+@pytest.mark.timeout(300)
+def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
+    """Check a missing model, FOV mismatch, unknown robot id and bad case exit 2."""
+    base = {"preset": "20x20_10", "robot_id": 0}
+    runs = [
+        ("agent", {**base, "model": tmp_path / "missing.pt"}, "model file not found"),
+        ("agent", {**base, "model": model, "fov": "[5, 5]"}, "does not fit"),
+        ("agent", {"preset": "20x20_10", "robot_id": 12, "model": model},
+         "robot id 12 is not in the case"),
+        ("agent", {"robot_id": 1, "model": model}, "no goal"),
+        ("grid_sim", {"preset": "nope"}, "bad case"),
+        ("grid_sim", {"map": tmp_path / "none.map", "scen": tmp_path / "none.scen"},
+         "bad case"),
+    ]
+    for exe, params, needle in runs:
+        code, out = _run_alone(exe, params)
+        fatal = [line for line in out.splitlines() if "FATAL" in line]
+        assert code == 2, (exe, params, out)
+        assert len(fatal) == 1 and needle in fatal[0], (exe, params, out)
+        assert "Traceback" not in out
