@@ -64,7 +64,7 @@ def test_brains_reproduce_planner(variant, preset, seed):
         assert actions == step.actions
         assert requests == step.requests
         assert transfers == step.transfers
-        assert np.array_equal(planner.features, np.stack([b.feature.numpy() for b in brains]))
+        assert np.array_equal(planner.features, np.stack([b.feature for b in brains]))
         total += sum(transfers)
         positions = apply_actions(positions, actions)
     assert total > 0  # the communication paths were exercised

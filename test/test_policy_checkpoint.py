@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -23,7 +24,7 @@ def test_round_trip_and_shared_weights(tmp_path):
     loaded = Policy.load(path)
     assert loaded.variant.name == "gat_gs"
     obs = (torch.rand(5, 4, 7, 7) < 0.3).double()
-    assert torch.equal(loaded.embed(obs), policy.embed(obs))
+    assert np.array_equal(loaded.embed(obs), policy.embed(obs))
 
 
 def test_mismatch_missing_and_corrupt(tmp_path):

@@ -3,6 +3,7 @@
 import copy
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -52,28 +53,26 @@ def test_gat_dimensions_make_skip_defined():
 def test_attention_sums_to_one_and_ignores_unselected(exact):
     """Check alpha sums to one over S_i plus self and agents outside S_i change nothing."""
     p = _lively("gat_gs")
-    feats = p.embed(_obs(6))
+    feats = torch.from_numpy(p.embed(_obs(6)))
     own, neigh = feats[:2], feats[2:].reshape(2, 2, -1).clone()
     mask = torch.tensor([[True, False], [True, True]])
-    if exact:
-        out, alpha = p.engine.aggregate(own, neigh, mask, return_attention=True)
-    else:
+
+    def run():
+        if exact:
+            out, alpha = p.engine.aggregate(own, neigh, mask, return_attention=True)
+            return torch.from_numpy(out), torch.from_numpy(alpha)
         with torch.no_grad():
             out, alpha = p.net.aggregator(own.float(), neigh.float(), mask,
                                           return_attention=True)
+        return out.double(), alpha.double()
+
+    out, alpha = run()
     assert alpha.shape == (2, 4, 3)
-    tol = 1e-6
-    assert torch.allclose(alpha.sum(-1).double(), torch.ones(2, 4, dtype=torch.float64),
-                          atol=tol)
+    assert torch.allclose(alpha.sum(-1), torch.ones(2, 4, dtype=torch.float64), atol=1e-6)
     assert (alpha[0, :, 2] == 0).all() and (alpha[1] > 0).all()
     neigh[0, 1] = torch.rand(64, dtype=torch.float64) * 100  # not in S_0
-    if exact:
-        again = p.engine.aggregate(own, neigh, mask)
-        assert torch.equal(again[0], out[0])
-    else:
-        with torch.no_grad():
-            again = p.net.aggregator(own.float(), neigh.float(), mask)
-        assert torch.allclose(again[0], out[0])
+    again, _ = run()
+    assert torch.equal(again[0], out[0]) if exact else torch.allclose(again[0], out[0])
 
 
 @pytest.mark.parametrize("variant", ["gat_gs", "gnn", "magat_b"])
@@ -93,7 +92,7 @@ def test_exact_engine_matches_float_net(variant):
         f32_feats = p.net.cnn(obs.float()).double()
         f32 = p.net(obs.float(), nbr).double()
     feats = p.embed(obs)
-    mask, idx = nbr >= 0, nbr.clamp(min=0)
+    mask, idx = (nbr >= 0).numpy(), nbr.clamp(min=0).numpy()
     if variant == "gnn":
         taps = [feats]
         for _ in range(p.engine.taps):
@@ -101,6 +100,7 @@ def test_exact_engine_matches_float_net(variant):
         logits = p.engine.logits(p.engine.graph_filter(taps))
     else:
         logits = p.engine.logits(p.engine.aggregate(feats, feats[idx], mask))
+    feats, logits = torch.from_numpy(feats), torch.from_numpy(logits)
 
     def close(got, f32_got, want):
         err, f32_err = (got - want).abs().max(), (f32_got - want).abs().max()
@@ -117,33 +117,33 @@ def test_engine_is_batch_invariant(variant):
     p = _lively(variant)
     obs = _obs(40, seed=2)
     full = p.embed(obs)
-    assert torch.equal(full, full.float().double())  # features are exact float32
+    assert np.array_equal(full, full.astype(np.float32))  # features are exact float32
     for n in (1, 2, 7):
-        assert torch.equal(torch.cat([p.embed(obs[i:i + n]) for i in range(0, 40, n)]), full)
-    nbr = torch.randint(-1, 40, (40, 5), generator=torch.Generator().manual_seed(1))
-    mask, idx = nbr >= 0, nbr.clamp(min=0)
+        parts = np.concatenate([p.embed(obs[i:i + n]) for i in range(0, 40, n)])
+        assert np.array_equal(parts, full)
+    nbr = torch.randint(-1, 40, (40, 5), generator=torch.Generator().manual_seed(1)).numpy()
+    mask, idx = nbr >= 0, np.maximum(nbr, 0)
+    eng = p.engine
     for q in range(0, 40, 7):
         sel = idx[q][mask[q]]
-        one = torch.ones(1, len(sel), dtype=torch.bool)
+        one = np.ones((1, len(sel)), dtype=bool)
         if variant == "gnn":
-            assert torch.equal(p.engine.shift(full[sel][None], one)[0],
-                               p.engine.shift(full[idx], mask)[q])
+            alone = eng.shift(full[sel][None], one)[0]
+            assert np.array_equal(alone, eng.shift(full[idx], mask)[q])
         else:
             # padding the slot list (a wider batch) must not change the bits either
-            wide = torch.cat([full[sel], torch.zeros(3, 64, dtype=torch.float64)])[None]
-            pad = torch.cat([one, torch.zeros(1, 3, dtype=torch.bool)], 1)
-            batch = p.engine.logits(p.engine.aggregate(full, full[idx], mask))[q]
-            assert torch.equal(p.engine.logits(p.engine.aggregate(full[q:q + 1],
-                                                                  full[sel][None], one))[0],
-                               batch)
-            assert torch.equal(p.engine.logits(p.engine.aggregate(full[q:q + 1], wide,
-                                                                  pad))[0], batch)
+            wide = np.concatenate([full[sel], np.zeros((3, 64))])[None]
+            pad = np.concatenate([one, np.zeros((1, 3), dtype=bool)], 1)
+            batch = eng.logits(eng.aggregate(full, full[idx], mask))[q]
+            assert np.array_equal(eng.logits(eng.aggregate(full[q:q + 1], full[sel][None],
+                                                           one))[0], batch)
+            assert np.array_equal(eng.logits(eng.aggregate(full[q:q + 1], wide, pad))[0], batch)
 
 
 def test_deterministic_exp_and_sigmoid_are_accurate():
     """Check the libm-free exp and sigmoid agree with torch's to ~1e-12."""
-    x = torch.linspace(-30, 0, 2001, dtype=torch.float64)
-    assert torch.allclose(exp_det(x), torch.exp(x), rtol=1e-12, atol=0)
-    z = torch.linspace(-30, 30, 2001, dtype=torch.float64)
-    assert torch.allclose(sigmoid_det(z), torch.sigmoid(z), rtol=1e-12, atol=1e-300)
-    assert exp_det(torch.tensor([-1000.0], dtype=torch.float64)).item() < math.exp(-49)
+    x = np.linspace(-30, 0, 2001)
+    assert np.allclose(exp_det(x), np.exp(x), rtol=1e-12, atol=0)
+    z = np.linspace(-30, 30, 2001)
+    assert np.allclose(sigmoid_det(z), 1 / (1 + np.exp(-z)), rtol=1e-12, atol=1e-300)
+    assert exp_det(np.array([-1000.0]))[0] < math.exp(-49)

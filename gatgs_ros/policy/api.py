@@ -79,7 +79,7 @@ class Policy:
         self.net = net.eval()
         self.engine = ExactEngine(self.net, self.variant.exact)
         self.cache_size = int(self.variant.inference.get("embedding_cache", 0))
-        self._cache: Dict[bytes, torch.Tensor] = {}
+        self._cache: Dict[bytes, np.ndarray] = {}
         self.cache_hits = self.cache_misses = 0
 
     @classmethod
@@ -98,7 +98,7 @@ class Policy:
         return cls(net, variant if variant is not None else meta["variant"])
 
     # The four model calls of a step, for any batch (one agent or all of them).
-    def embed(self, obs) -> torch.Tensor:
+    def embed(self, obs) -> np.ndarray:
         """CNN features ``[B, H]`` of observations ``[B, 4, r_h, r_w]``.
 
         ``uint8`` observations go through a bounded cache keyed by their bytes:
@@ -111,7 +111,7 @@ class Policy:
             return self.engine.embed(obs)
         obs = obs.reshape(-1, *obs.shape[-3:])
         keys = [row.tobytes() for row in obs]
-        rows: List[Optional[torch.Tensor]] = [self._cache.get(k) for k in keys]
+        rows: List[Optional[np.ndarray]] = [self._cache.get(k) for k in keys]
         missing = [i for i, r in enumerate(rows) if r is None]
         self.cache_hits += len(rows) - len(missing)
         self.cache_misses += len(missing)
@@ -124,7 +124,7 @@ class Policy:
                 del self._cache[next(iter(self._cache))]
         if not rows:
             return self.engine.embed(obs)
-        return torch.stack(rows)
+        return np.stack(rows)
 
     def skip_actions(self, features) -> List[int]:
         """Arg-max actions of the MLP fed the CNN feature directly (the counterfactual test)."""
@@ -137,26 +137,29 @@ class Policy:
     def aggregate_and_decide_batch(self, own_features: Sequence,
                                    neighbour_features: Sequence[Sequence]) -> List[int]:
         """:meth:`aggregate_and_decide` for many agents at once (same bits per agent)."""
-        own = torch.stack([_as_feature(f) for f in own_features])
+        own = np.stack([_as_feature(f) for f in own_features])
         neigh = _stack_neighbours(neighbour_features, own.shape[1])
-        mask = torch.zeros(neigh.shape[:2], dtype=torch.bool)
+        mask = np.zeros(neigh.shape[:2], dtype=bool)
         for q, r in enumerate(neighbour_features):
             mask[q, :len(r)] = True
         return argmax_actions(self.engine.logits(self.engine.aggregate(own, neigh, mask)))
 
 
-def _stack_neighbours(rows: Sequence[Sequence], width: int) -> torch.Tensor:
+def _stack_neighbours(rows: Sequence[Sequence], width: int) -> np.ndarray:
     """Pad per-agent neighbour feature lists to ``[Q, M, H]`` (zeros where missing)."""
     m = max((len(r) for r in rows), default=0)
-    out = torch.zeros(len(rows), m, width, dtype=DT)
+    out = np.zeros((len(rows), m, width), dtype=DT)
     for q, r in enumerate(rows):
         for k, f in enumerate(r):
             out[q, k] = _as_feature(f)
     return out
 
 
-def _as_feature(x) -> torch.Tensor:
-    return x.to(DT) if torch.is_tensor(x) else torch.as_tensor(np.asarray(x), dtype=DT)
+def _as_feature(x) -> np.ndarray:
+    """Return a received feature (numpy or torch, float32 or float64) as float64 (exact)."""
+    if torch.is_tensor(x):
+        x = x.detach().cpu().numpy()
+    return np.asarray(x, dtype=DT)
 
 
 class AgentBrain:
@@ -195,9 +198,9 @@ class AgentBrain:
         self.obs: Optional[np.ndarray] = None
         self.candidates: List[Neighbour] = []
         self.requests: Tuple[int, ...] = ()
-        self.feature: Optional[torch.Tensor] = None
-        self._received: Dict[int, List[torch.Tensor]] = {}
-        self._taps: List[torch.Tensor] = []
+        self.feature: Optional[np.ndarray] = None
+        self._received: Dict[int, List[np.ndarray]] = {}
+        self._taps: List[np.ndarray] = []
 
     # -- phase 1: state, path, observation, what to evaluate ---------------------
     def static_path(self, position: Cell) -> List[Cell]:
@@ -267,7 +270,7 @@ class AgentBrain:
         return np.zeros(shape, dtype=np.uint8)
 
     # -- phase 2: the embedding and the counterfactual test ----------------------
-    def set_embedding(self, feature: torch.Tensor, own_action: Optional[int] = None,
+    def set_embedding(self, feature: np.ndarray, own_action: Optional[int] = None,
                       counterfactual_actions: Sequence[int] = ()) -> Tuple[int, ...]:
         """Store the own feature; with candidates, turn the skip actions into ``S_i``."""
         self.feature = feature
@@ -287,11 +290,14 @@ class AgentBrain:
     @property
     def feature_array(self) -> np.ndarray:
         """The own feature as ``float32`` (exact: the engine puts it on a 24-bit grid)."""
-        return self.feature.numpy().astype(np.float32)
+        return self.feature.astype(np.float32)
 
     def message(self, round_: int = 0) -> torch.Tensor:
-        """Return what this agent serves in exchange round ``round_`` (feature or ``x^(r)``)."""
-        return self._taps[round_]
+        """Return what this agent serves in exchange round ``round_`` (feature or ``x^(r)``).
+
+        A float64 tensor whose values are exactly float32 (send it as float32).
+        """
+        return torch.from_numpy(self._taps[round_])
 
     def receive(self, round_: int, messages: Mapping[int, object]) -> None:
         """Take the messages of round ``round_`` from the agents in ``requests``."""
@@ -333,7 +339,7 @@ def _embed_and_select(policy: Policy, brains: Sequence[AgentBrain]) -> None:
         sel_rows.append(feats[cf_start:cf_start + k])
         spans.append((i, k))
         cf_start += k
-    actions = policy.skip_actions(torch.cat(sel_rows))
+    actions = policy.skip_actions(np.concatenate(sel_rows))
     at = 0
     chosen = {}
     for i, k in spans:
@@ -348,7 +354,7 @@ def _shift(brains: Sequence[AgentBrain], round_: int, policy: Policy) -> None:
     """One graph-filter round for ``brains`` (their received round messages) in one batch."""
     h = brains[0].feature.shape[0]
     neigh = _stack_neighbours([b._received[round_] for b in brains], h)
-    mask = torch.zeros(neigh.shape[:2], dtype=torch.bool)
+    mask = np.zeros(neigh.shape[:2], dtype=bool)
     for q, b in enumerate(brains):
         mask[q, :len(b._received[round_])] = True
     shifted = policy.engine.shift(neigh, mask)
@@ -368,7 +374,7 @@ def _decide(policy: Policy, brains: Sequence[AgentBrain]) -> List[int]:
     group = [brains[q] for q in learned]
     engine = policy.engine
     if policy.variant.aggregator == "graph_filter":
-        taps = [torch.stack([b._taps[k] for b in group]) for k in range(policy.variant.rounds + 1)]
+        taps = [np.stack([b._taps[k] for b in group]) for k in range(policy.variant.rounds + 1)]
         logits = engine.logits(engine.graph_filter(taps))
     else:
         chosen = policy.aggregate_and_decide_batch(
@@ -435,7 +441,7 @@ class Planner:
             if v.aggregator == "graph_filter" and talking:
                 _shift(talking, r, self.policy)
         proposed = _decide(self.policy, self.brains)
-        self.features = torch.stack([b.feature for b in self.brains]).numpy()
+        self.features = np.stack([b.feature for b in self.brains])
         actions = shield(self.gmap, positions, proposed, self.vertex_tie) if shielding \
             else list(proposed)
         return StepResult(actions=actions, proposed=proposed,
