@@ -65,7 +65,7 @@ from .model import GATLayer, GraphFilter, MagatLayer, PolicyNet
 DT = np.float64
 _MARGIN = 1.0 + 2.0 ** -30  # covers the rounding of the bound computations
 _EXP_LIMIT = 1000  # grids stay within float64's normal range
-_TORCH_MATMUL_FLOPS = 2_000_000  # products above this many multiply-adds go to torch
+_TORCH_MATMUL_FLOPS = 200_000  # products above this many multiply-adds go to torch
 
 
 def exponent(bound: float) -> int:
