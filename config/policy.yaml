@@ -101,6 +101,10 @@ eval:
 #     inside the FOV: agents only know who they see)
 #   weights: which trained checkpoint the variant uses (variants that differ
 #     only at inference share one)
+# Each ablation removes one component: GAT-S keeps the strategy switch (only
+# the static-path channel and its quadrants go), GAT-G keeps path channel and
+# switch.  The published baselines (GNN, MAGAT-B) have neither path channel
+# nor switch; their observation keeps the same four channels, channel 3 empty.
 variants:
   gat_gs:
     use_path_channel: true

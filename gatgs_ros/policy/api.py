@@ -20,9 +20,11 @@ Two levels, one implementation:
       policy = Policy.load("models/gat_gs.pt")      # or Policy.untrained("gat_gs", seed=0)
       planner = Planner(policy, gmap, goals)
       positions = list(starts)
-      while not all(p == g for p, g in zip(positions, goals)):
+      for t in range(time_limit):
+          if positions == list(goals):
+              break
           step = planner.step(positions)            # shielded actions + communication
-          positions = apply_actions(positions, step.actions)
+          positions = apply_actions(positions, step.actions)  # core.shielding
 
   It calls the very same per-agent methods and batches only the network
   evaluations (:class:`~gatgs_ros.policy.exact.ExactEngine` is exact, so a
