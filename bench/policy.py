@@ -10,8 +10,9 @@ Two numbers per preset (default 20x20_10 and 65x65_100):
   least one counterfactual; target median <= 2 ms.
 * **Batched simulator episodes**: :func:`gatgs_ros.policy.simulator.simulate`
   with the expert's 3x-makespan limit (the expert solve is not timed); wall
-  seconds per episode and agent decisions per second; target <= 10 s for one
-  65x65/100 episode.
+  seconds (and process CPU seconds: on a shared machine the wall time includes
+  waiting for a core) per episode and agent decisions per second; target
+  <= 10 s for one 65x65/100 episode.
 
 Without ``--model`` an untrained net with ``--gain`` (default 8, so its
 actions react to its neighbours and the counterfactual path is exercised) is
@@ -24,6 +25,7 @@ slowest case.  Output is Markdown, ready for the README.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import sys
@@ -91,17 +93,19 @@ def one_agent(args, preset):
 
 
 def episodes(args, preset):
-    """Run seeded episodes; returns [(wall s, steps, decisions/s, cache hit rate)]."""
+    """Run seeded episodes; returns [(wall s, steps, decisions/s, cache hit rate, CPU s)]."""
     rows = []
     for case in generate_cases(preset, args.episodes, args.seed):
         distances = DistanceCache(case.gmap)
         expert = expert_reference(case, distances)
         policy = make_policy(args)
+        cpu = time.process_time()
         res = simulate(case, policy, expert=expert, distances=distances)
+        cpu = time.process_time() - cpu
         decisions = res.steps * case.num_agents
         hits = policy.cache_hits / max(1, policy.cache_hits + policy.cache_misses)
         rows.append((res.wall_time, res.steps, decisions / max(res.wall_time, 1e-9), hits,
-                     res.success))
+                     cpu))
     return rows
 
 
@@ -120,19 +124,21 @@ def main(argv=None):
     threads = load_config("sim").get("torch_threads")
     if threads:
         torch.set_num_threads(int(threads))
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"policy benchmark: variant {args.variant}, "
           f"{'model ' + args.model if args.model else f'untrained (gain {args.gain})'}, "
           f"{platform.processor() or platform.machine()}, torch {torch.__version__}, "
-          f"{torch.get_num_threads()} thread(s)\n")
+          f"{torch.get_num_threads()} thread(s), {os.cpu_count()} CPUs, load {load:.1f}\n")
     print("| preset | one-agent decision median ms | p95 ms | with counterfactuals: median ms "
-          "| samples | episode wall s (each) | steps | decisions/s | cache hits |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| samples | episode wall s (each) | CPU s | steps | decisions/s | cache hits |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for preset in args.presets:
         times, with_cf = one_agent(args, preset)
         rows = episodes(args, preset)
         cf = f"{statistics.median(with_cf):.2f} ({len(with_cf)})" if with_cf else "-"
         print(f"| {preset} | {statistics.median(times):.2f} | {percentile(times, 0.95):.2f} | "
               f"{cf} | {len(times)} | {', '.join(f'{r[0]:.2f}' for r in rows)} | "
+              f"{', '.join(f'{r[4]:.2f}' for r in rows)} | "
               f"{', '.join(str(r[1]) for r in rows)} | "
               f"{statistics.mean(r[2] for r in rows):.0f} | "
               f"{statistics.mean(r[3] for r in rows):.0%} |")
