@@ -136,9 +136,9 @@ def _from_bench(folder: Path, case: Optional[str], method: Optional[str]) -> Epi
         if not expert["solved"]:
             raise EpisodeError(f"the expert did not solve {expert['case']} "
                                f"({expert['reason']})")
-        flat, guided, label = expert["paths"], [], expert_name
+        encoded, guided, label = expert["paths"], [], expert_name
     else:
-        episodes = [r for r in read_jsonl(_bench_file(folder, "episodes"))
+        episodes = [r for r in read_jsonl(_bench_file(folder, "episodes"), json.dumps(method))
                     if r["method"] == method and _match_case(r, case)]
         if not episodes:
             raise EpisodeError(f"no episode of method {method!r} on case {case!r} in "
@@ -149,9 +149,9 @@ def _from_bench(folder: Path, case: Optional[str], method: Optional[str]) -> Epi
         if expert is None:
             raise EpisodeError(f"the case of {episode['case']} (seed {episode['seed']}) is "
                                "missing from experts.jsonl")
-        flat, guided, label = episode["paths"], episode["expert_steps"], method
+        encoded, guided, label = episode["paths"], episode["expert_steps"], method
     c = case_from_record(expert)
-    paths = decode_paths(flat, c.gmap.width)
+    paths = decode_paths(encoded, c.gmap.width)
     if paths and [p[0] for p in paths] != list(c.starts):
         raise EpisodeError(f"the episode of {c.name} does not start at the case's starts")
     return Episode(c.gmap, list(c.starts), list(c.goals), paths,

@@ -6,9 +6,11 @@ crash is ignored on reading and closed with a newline before the next append,
 so it never glues onto a good record.  Later lines win over earlier ones with
 the same key.
 
-Paths are stored compactly: each cell as the flat index ``row * width + col``,
-each agent's path trimmed after its arrival (:func:`gatgs_ros.core.metrics.trim_paths`)
-and padded back on reading.
+Paths are stored compactly, one string per agent: the start cell as the flat
+index ``row * width + col``, a colon, then one letter per move (``u d l r s``, the
+actions of :mod:`gatgs_ros.core.grid`), e.g. ``"376:rrdds"``.  Each path is
+trimmed after its arrival (:func:`gatgs_ros.core.metrics.trim_paths`) and padded
+back on reading.  A 100-agent, 300-step episode takes about 30 kB.
 """
 
 from __future__ import annotations
@@ -17,19 +19,26 @@ import json
 from pathlib import Path
 from typing import Callable, Dict, Hashable, Iterable, Iterator, List, Sequence
 
-from gatgs_ros.core.grid import Cell
+from gatgs_ros.core.grid import Cell, action_between, apply_action
 from gatgs_ros.core.metrics import pad_paths, trim_paths
 
+# One letter per action id (UP, DOWN, LEFT, RIGHT, STAY of gatgs_ros.core.grid).
+MOVE_LETTERS = "udlrs"
 
-def read_jsonl(path) -> Iterator[dict]:
-    """Yield the JSON objects of ``path``, one a line; skip blank and unreadable lines."""
+
+def read_jsonl(path, contains: str = "") -> Iterator[dict]:
+    """Yield the JSON objects of ``path``, one a line; skip blank and unreadable lines.
+
+    With ``contains``, lines without that text are skipped unparsed (a cheap
+    prefilter for big files, e.g. ``'"gat_gs"'``).
+    """
     path = Path(path)
     if not path.is_file():
         return
     with path.open() as fh:
         for line in fh:
             line = line.strip()
-            if not line:
+            if not line or contains not in line:
                 continue
             try:
                 obj = json.loads(line)
@@ -79,14 +88,27 @@ class JsonlWriter:
 
 
 def encode_paths(paths: Sequence[Sequence[Cell]], goals: Sequence[Cell],
-                 width: int) -> List[List[int]]:
-    """Paths as flat cell indices, each trimmed after its arrival."""
-    return [[int(r) * width + int(c) for r, c in path] for path in trim_paths(paths, goals)]
+                 width: int) -> List[str]:
+    """Encode paths as ``"<start index>:<move letters>"``, each trimmed after its arrival."""
+    out = []
+    for path in trim_paths(paths, goals):
+        moves = "".join(MOVE_LETTERS[action_between(a, b)] for a, b in zip(path, path[1:]))
+        out.append(f"{int(path[0][0]) * width + int(path[0][1])}:{moves}")
+    return out
 
 
-def decode_paths(flat: Sequence[Sequence[int]], width: int) -> List[List[Cell]]:
-    """Inverse of :func:`encode_paths`: ``(row, col)`` paths padded to one length."""
-    return pad_paths([[divmod(int(v), width) for v in path] for path in flat])
+def decode_paths(encoded: Sequence[str], width: int) -> List[List[Cell]]:
+    """Invert :func:`encode_paths`: ``(row, col)`` paths padded to one length."""
+    paths = []
+    for text in encoded:
+        start, _, moves = str(text).partition(":")
+        cell = divmod(int(start), width)
+        path = [cell]
+        for letter in moves:
+            cell = apply_action(cell, MOVE_LETTERS.index(letter))
+            path.append(cell)
+        paths.append(path)
+    return pad_paths(paths)
 
 
 def expert_steps(modes: Sequence[Sequence[str]], num_agents: int,
