@@ -68,9 +68,11 @@ decimals:
 figures:
   dpi: 120
   panel_size: [5.0, 3.6]
-  # Shaded band: the success rate's confidence interval.
-  band_alpha: 0.15
-  marker_size: 5
+  # The success rate's confidence interval is drawn as error bars; the methods
+  # are shifted sideways by `dodge` (x units: one preset = 1) so they stay apart.
+  dodge: 0.06
+  capsize: 2
+  marker_size: 4
   reference_style: {color: "0.4", linestyle: "--", linewidth: 1.0}
 
 # The paper's numbers (section 5.4, Table 2) that report.md sets ours beside.

@@ -125,3 +125,14 @@ def test_cli_runs_and_rejects_bad_input(tmp_path, capsys):
     assert main(["bench", "--presets", "nope", "--out", str(tmp_path)]) == EXIT_BAD_INPUT
     assert main(["bench", "--methods", "gat_zz", "--out", str(tmp_path)]) == EXIT_BAD_INPUT
     assert "unknown method" in capsys.readouterr().err
+
+
+def test_render_draws_a_bench_episode(bench, tmp_path):
+    from PIL import Image
+
+    spec, _ = bench
+    record = next(r for r in read_jsonl(spec.file("cases")) if r["method"] == "gat_g")
+    assert main(["render", str(spec.file("cases")), "--case", record["case"],
+                 "--method", "gat_g", "--out", str(tmp_path)]) == EXIT_OK
+    with Image.open(tmp_path / f"{record['case']}_gat_g.gif") as im:
+        assert im.n_frames == record["steps"] + 1

@@ -3,7 +3,7 @@
 Panels as in the paper: (a) success, category 1; (b) success, category 2;
 (c) f_v, category 1; (d) f_v, category 2.  One line per learned method (the
 expert's row is 1 and 0 by definition and left out), the success rate's Wilson
-interval as a band, and the paper's statements of section 5.4 as grey dashed
+interval as error bars (methods dodged sideways), and the paper's statements of section 5.4 as grey dashed
 references.  Written once as a 2 x 2 figure and once per panel.
 """
 
@@ -67,18 +67,21 @@ def draw_panel(ax, kind: str, category: Sequence[str], summaries: Sequence[Summa
     xs = list(range(len(presets)))
     methods = list(dict.fromkeys(s.method for s in summaries if s.method != expert))
     by = {(s.preset, s.method): s for s in summaries}
-    for method in methods:
+    for k, method in enumerate(methods):
         rows = [by.get((p, method)) for p in presets]
+        label = config["labels"].get(method, method)
+        # Methods side by side around each preset, so their intervals stay apart.
+        shifted = [x + (k - (len(methods) - 1) / 2.0) * fig_cfg["dodge"] for x in xs]
         if kind == "success":
             ys = [r.success_rate if r else math.nan for r in rows]
+            low = [y - r.ci_low if r else math.nan for y, r in zip(ys, rows)]
+            high = [r.ci_high - y if r else math.nan for y, r in zip(ys, rows)]
+            ax.errorbar(shifted, ys, yerr=[low, high], marker="o",
+                        markersize=fig_cfg["marker_size"], capsize=fig_cfg["capsize"],
+                        label=label)
         else:
             ys = [r.fv_mean if r else math.nan for r in rows]
-        line, = ax.plot(xs, ys, marker="o", markersize=fig_cfg["marker_size"],
-                        label=config["labels"].get(method, method))
-        if kind == "success":
-            ax.fill_between(xs, [r.ci_low if r else math.nan for r in rows],
-                            [r.ci_high if r else math.nan for r in rows],
-                            color=line.get_color(), alpha=fig_cfg["band_alpha"], linewidth=0)
+            ax.plot(shifted, ys, marker="o", markersize=fig_cfg["marker_size"], label=label)
     _references(ax, kind, presets, category_2, config)
     ax.set_xticks(xs)
     ax.set_xticklabels([_tick(p, category_2) for p in presets], fontsize="small")
