@@ -331,10 +331,14 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
                "accuracy": right / max(seen, 1), "team_steps": len(data.samples),
                "decisions": data.samples.decisions(), "trajectories": data.trajectories}
         check = epoch % int(oe["every_epochs"]) == 0
-        if check or epoch == int(cfg["epochs"]):
+        budget = cfg.get("time_budget_min")
+        out_of_time = (budget is not None
+                       and time.perf_counter() - began > 60.0 * float(budget))
+        if check or epoch == int(cfg["epochs"]) or out_of_time:
             # The online expert runs every C epochs only (so a run stopped and
             # resumed trains exactly like one that never stopped); the last
-            # epoch is validated in any case.
+            # epoch, and one that stops for the time budget, is validated in
+            # any case (so best.pt exists).
             report = Report()
             if check:
                 picks = np.random.default_rng([seed, epoch, 1]).choice(
@@ -373,8 +377,7 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
         plot_log(rows, files["log_png"], f"{variant} ({preset})")
         log(f"epoch {epoch}: loss {row['loss']:.4f}, accuracy {row['accuracy']:.3f}, "
             f"{row['team_steps']} team steps, {row['epoch_s']} s")
-        budget = cfg.get("time_budget_min")
-        if budget is not None and time.perf_counter() - began > 60.0 * float(budget):
+        if out_of_time and epoch < int(cfg["epochs"]):
             status = "time_budget"
             break
     return {"status": status, "epoch": epoch, "best": best, "out": str(out),
