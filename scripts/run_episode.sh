@@ -2,7 +2,7 @@
 # Run one episode through the ROS runtime: grid_sim plus one agent node per robot.
 #
 #   run_episode.sh (--preset P [--seed S] [--case-index K] | --map M --scen S [--agents N])
-#                  [--variant gat_gs] [--model PATH|untrained] [--per-process K]
+#                  [--variant gat_gs] [--model PATH|untrained] [--per-process K|auto]
 #                  [--deadline SEC] [--time-limit STEPS] [--step-period SEC]
 #                  [--run-dir DIR] [--result FILE] [--timeout SEC] [--json]
 #                  [--sim-param KEY:=VALUE]... [--agent-param KEY:=VALUE]...
@@ -10,6 +10,9 @@
 # Uses a fresh ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless they
 # are set.  Without --model it uses the shipped model of the variant
 # (models/<variant>.pt); when none is shipped it says so and runs an untrained model.
+# --per-process: robots per agent process; auto (default) = about two processes per
+# CPU core, which measured fastest (one process per robot costs ~250 MB each and
+# loses to context switches beyond a few processes per core; see the README).
 # Logs and the result JSON go to --run-dir (default: a temporary folder, kept).
 # Prints a summary (--json: the whole result) and exits with grid_sim's code:
 # 0 success, 1 failed episode, 2 bad input.  Every process it started is stopped on
@@ -17,12 +20,12 @@
 # config/grid_sim.yaml / config/agent.yaml (repeat the option per parameter).
 set -uo pipefail
 
-usage() { sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 die() { echo "run_episode.sh: $*" >&2; exit 2; }
 
 here=$(cd "$(dirname "$0")" && pwd)
 preset="" seed=0 case_index=0 map="" scen="" agents=0 variant=gat_gs model=""
-per_process=1 deadline="" time_limit="" step_period="" run_dir="" result=""
+per_process=auto deadline="" time_limit="" step_period="" run_dir="" result=""
 timeout=0 json=0
 sim_args=() agent_args=()
 while [ $# -gt 0 ]; do
@@ -74,6 +77,11 @@ else
 from gatgs_ros.core.movingai import load_case
 print(load_case('$map', '$scen', $agents or None, allow_overlap=True).num_agents)") \
     || die "cannot read the case $map + $scen"
+fi
+
+if [ "$per_process" = auto ]; then
+  procs=$(( 2 * $(nproc) ))
+  per_process=$(( (n + procs - 1) / procs ))
 fi
 
 if [ -z "$model" ]; then

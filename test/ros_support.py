@@ -42,23 +42,19 @@ def write_case(folder: Path, height: int, width: int, agents: int, seed: int,
 
 
 def model_for_tests(folder: Path, variant: str = "gat_gs") -> Path:
-    """A checkpoint for the tests: the shipped model if there is one, else a made one.
+    """A checkpoint for the tests: an untrained net of fixed seed, made "lively".
 
     Untrained nets at the default init barely react to one agent more or less in
     the FOV, so GAT-GS would never communicate and the transfer counts would prove
-    nothing.  The made checkpoint is ``build_net`` with a fixed seed and gain 8
-    (the policy's "lively" untrained net): its counterfactual tests change actions.
+    nothing; and a shipped model changes as training goes on.  This is
+    ``build_net`` with seed 1 and gain 8 (the policy's lively untrained net),
+    saved as a checkpoint so the agents load it as they load a trained one.
     """
-    from gatgs_ros.config import load_config, share_dir
+    from gatgs_ros.policy.checkpoint import save_checkpoint
+    from gatgs_ros.policy.model import build_net
     from gatgs_ros.policy.variants import load_variant
 
     v = load_variant(variant)
-    shipped = share_dir() / load_config("policy")["eval"]["models_dir"] / f"{v.weights}.pt"
-    if shipped.is_file():
-        return shipped
-    from gatgs_ros.policy.checkpoint import save_checkpoint
-    from gatgs_ros.policy.model import build_net
-
     net = build_net(v.architecture(), seed=1, gain=8.0)
     return save_checkpoint(folder / f"{variant}_test.pt", net, v, {"made_by": "tests"})
 

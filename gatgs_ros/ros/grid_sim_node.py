@@ -11,8 +11,9 @@ tell what they served for the last step, and writes the result JSON.  The
 bookkeeping (who may speak, rejections, counts, cross-check) is
 :class:`~gatgs_ros.ros.episode.EpisodeBook`; this node only moves messages.
 
-Exit codes: 0 every robot reached its goal, 1 a failed episode (time limit, or
-the robots never showed up), 2 bad input.
+Exit codes: 0 every robot reached its goal, 1 a failed episode (time limit, the
+robots never showed up, or a signal stopped it mid-way: the partial result is
+still written), 2 bad input.  A signal before step 0 is a clean stop (0).
 """
 
 from __future__ import annotations
@@ -328,8 +329,11 @@ class GridSimNode(Node):
         self._finish(state, why)
 
     def on_interrupt(self) -> None:
-        """Save what the episode got to when a signal stops the node (exit code 1)."""
-        if self._state != "done":
+        """Save what the episode got to when a signal stops it mid-way (exit code 1).
+
+        Stopped before step 0 (still waiting for robots) it exits 0 and writes nothing.
+        """
+        if self._state not in ("done", "startup"):
             self._finish(EpisodeStatus.STATE_FAILED, f"interrupted at step {self.book.step}",
                          publish=False)
 

@@ -72,6 +72,13 @@ def run_nodes(factory, args=None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         interrupted()
         code = exit_code()
+    except Exception:  # noqa: BLE001 - see below
+        # A signal can shut the context down between the ok() check and the wait set
+        # that spin_once builds, which then raises RCLError: still a clean stop.
+        if rclpy.ok():
+            raise
+        interrupted()
+        code = exit_code()
     finally:
         for node in nodes:
             executor.remove_node(node)
