@@ -43,6 +43,8 @@ from .aggregation import Summary, aggregate, exclusions
 from .store import JsonlWriter, encode_paths, expert_steps, latest_by, read_jsonl
 
 BLOCKED_CHAR, FREE_CHAR = "@", "."
+# One thread per worker for every math library, so the cores go to parallel cases.
+BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 GROUPS = {"category_1": CATEGORY_1, "category_2": CATEGORY_2}
 
 
@@ -343,7 +345,18 @@ class _Runner:
         if not self._ready:
             if self.workers > 1:
                 ctx = multiprocessing.get_context("spawn")
-                self.pool = ctx.Pool(self.workers, initializer=init_worker)
+                # The BLAS pools start with the workers' numpy import, before any
+                # initializer runs: only the inherited environment reaches them.
+                saved = {k: os.environ.get(k) for k in BLAS_THREAD_VARS}
+                os.environ.update({k: "1" for k in BLAS_THREAD_VARS})
+                try:
+                    self.pool = ctx.Pool(self.workers, initializer=init_worker)
+                finally:
+                    for key, value in saved.items():
+                        if value is None:
+                            os.environ.pop(key, None)
+                        else:
+                            os.environ[key] = value
             else:
                 init_worker()
             self._ready = True
