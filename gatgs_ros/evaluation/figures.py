@@ -3,8 +3,9 @@
 Panels as in the paper: (a) success, category 1; (b) success, category 2;
 (c) f_v, category 1; (d) f_v, category 2.  One line per learned method (the
 expert's row is 1 and 0 by definition and left out), the success rate's Wilson
-interval as error bars (methods dodged sideways), and the paper's statements of section 5.4 as grey dashed
-references.  Written once as a 2 x 2 figure and once per panel.
+interval as error bars (methods dodged sideways), and the paper's statements of
+section 5.4 as grey dashed references.  Written once as a 2 x 2 figure and once
+per panel.
 """
 
 from __future__ import annotations
