@@ -5,7 +5,9 @@ process) it starts ``grid_sim`` and the agents on a fresh ROS domain (loopback
 only), lets the episode run, and reads the step wall times from the result JSON;
 then it rolls the same case, model and limit out in-process through
 :class:`gatgs_ros.policy.api.Planner`, timing each step.  It reports steps per
-second and per-step latency (median, p95) of both and their ratio, the fleet's
+second and per-step latency (median, p95) of both and their ratio (the ROS run's
+first step, which waits for the feature services to be discovered, is also shown
+apart), the fleet's
 peak memory (sum over every process of RSS, and of PSS, which counts shared
 pages once), the startup time, and whether the trajectories agree.
 
@@ -139,7 +141,9 @@ def ros_episode(preset, seed, case_index, variant, model, per_process, time_limi
     result = json.loads(result_file.read_text())
     steps = result["step_wall_s"]
     return {"code": code, "processes": len(procs), "steps": len(steps),
-            "steps_per_s": len(steps) / sum(steps), "median_ms": 1e3 * statistics.median(steps),
+            "steps_per_s": len(steps) / sum(steps), "first_step_ms": 1e3 * steps[0],
+            "later_steps_per_s": (len(steps) - 1) / sum(steps[1:]) if len(steps) > 1 else None,
+            "median_ms": 1e3 * statistics.median(steps),
             "p95_ms": 1e3 * percentile(steps, 0.95),
             "startup_s": result["wall"]["init_s"] + result["wall"]["connect_s"],
             "wall_s": wall, "peak_rss_gib": sampler.peak_rss / 2 ** 20,
@@ -193,10 +197,11 @@ def main(argv=None) -> int:
     rows = []
     print(f"ROS runtime vs in-process, {os.cpu_count()} CPUs, variant {args.variant}, "
           f"model {args.model or 'untrained (gain %s)' % cfg['untrained_gain']}\n")
-    print("| preset | robots/process | processes | steps | ROS steps/s | ROS median / p95 ms "
-          "| in-process steps/s | in-process median / p95 ms | ROS/in-process speed "
+    print("| preset | robots/process | processes | steps | ROS steps/s (after step 0) "
+          "| ROS median / p95 ms | ROS step 0 ms | in-process steps/s "
+          "| in-process median / p95 ms | ROS/in-process speed "
           "| fleet peak RSS / PSS GiB | startup s | same paths |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for run in runs:
         preset = run["preset"]
         limit = args.time_limit
@@ -220,8 +225,10 @@ def main(argv=None) -> int:
                 "in_process": {key: v for key, v in local.items() if key != "paths"},
                 "ratio": ros["steps_per_s"] / local["steps_per_s"], "same_paths": same}
             rows.append(row)
+            later = ros["later_steps_per_s"]
             print(f"| {preset} | {k} | {ros['processes'] - 1} | {ros['steps']} "
-                  f"| {ros['steps_per_s']:.1f} | {ros['median_ms']:.1f} / {ros['p95_ms']:.1f} "
+                  f"| {ros['steps_per_s']:.1f} ({later or 0:.1f}) "
+                  f"| {ros['median_ms']:.1f} / {ros['p95_ms']:.1f} | {ros['first_step_ms']:.0f} "
                   f"| {local['steps_per_s']:.1f} | {local['median_ms']:.1f} / "
                   f"{local['p95_ms']:.1f} | {row['ratio']:.2f} "
                   f"| {ros['peak_rss_gib']:.2f} / {ros['peak_pss_gib']:.2f} "

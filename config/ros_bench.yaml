@@ -1,9 +1,11 @@
 # bench/ros_runtime.py: the ROS runtime against the in-process simulator on the
 # same cases.  Each run is one preset with the robots split K per agent process.
+# per_process 1 is one process per robot; the middle values are what
+# run_episode.sh's "auto" picks on 2 cores (about two processes per core).
 runs:
-  - {preset: 20x20_10, per_process: [1, 10]}
-  - {preset: 35x35_30, per_process: [1, 10, 30]}
-  - {preset: 65x65_100, per_process: [10, 25]}
+  - {preset: 20x20_10, per_process: [1, 3, 10]}
+  - {preset: 35x35_30, per_process: [1, 8, 30]}
+  - {preset: 65x65_100, per_process: [10, 25, 50]}
 seed: 0
 case_index: 0
 variant: gat_gs

@@ -131,7 +131,9 @@ class GridSimNode(Node):
         self._stranger_subs = {}
         self._logged = {}
         self.step_wall: List[float] = []
+        self.sim_busy: List[float] = []  # per step: this node's own work, seconds
         self._step_began = 0.0
+        self._busy = 0.0
         self._startup_s = None
         self.result = None
         self._finished_at = None
@@ -232,6 +234,7 @@ class GridSimNode(Node):
             pub.publish(msg)
         book.count("sense", book.num_robots)
         timer.reset()
+        self._busy = time.perf_counter() - self._step_began
 
     def _on_action(self, msg: RobotAction, topic_robot: Optional[int]) -> None:
         summary = protocol.action_summary(msg)
@@ -268,6 +271,7 @@ class GridSimNode(Node):
     def _end_step(self, timed_out: bool) -> None:
         self._deadline_timer.cancel()
         self._report_timer.cancel()
+        ended = time.perf_counter()
         book = self.book
         final = book.final_round
         closed = book.close_step()
@@ -282,8 +286,9 @@ class GridSimNode(Node):
             self._state = "done"
             self._write_result()
             return
-        self.step_wall.append(time.perf_counter() - self._step_began)
         self._publish_world()
+        self.step_wall.append(time.perf_counter() - self._step_began)
+        self.sim_busy.append(self._busy + time.perf_counter() - ended)
         every = int(self.cfg["log_progress_every"])
         if every > 0 and book.step % every == 0:
             self.get_logger().info(f"step {book.step}: {sum(book.at_goal())}/"
@@ -410,6 +415,7 @@ class GridSimNode(Node):
                      "steps_per_s": (len(walls) / total) if total > 0 else None,
                      "step_median_s": statistics.median(walls) if walls else None,
                      "step_p95_s": percentile(walls, 0.95),
+                     "sim_busy_median_s": statistics.median(self.sim_busy or [0.0]),
                      "decide_median_s": statistics.median(
                          [d for r in book.robots for d in r.decide_s] or [0.0])},
             "exit_code": EXIT_OK if success else EXIT_FAILED,
