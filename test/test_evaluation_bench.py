@@ -136,3 +136,24 @@ def test_render_draws_a_bench_episode(bench, tmp_path):
                  "--method", "gat_g", "--out", str(tmp_path)]) == EXIT_OK
     with Image.open(tmp_path / f"{record['case']}_gat_g.gif") as im:
         assert im.n_frames == record["steps"] + 1
+
+
+def test_cases_the_expert_cannot_solve_are_left_out_of_every_method(tmp_path, monkeypatch):
+    import gatgs_ros.evaluation.bench as bench_module
+
+    solve = bench_module.solve_expert
+
+    def fail_case_1(task):
+        record = solve(task)
+        if record["index"] == 1:
+            record.update(solved=False, reason="time_limit", makespan=None, flowtime=None,
+                          paths=None)
+        return record
+
+    monkeypatch.setattr(bench_module, "solve_expert", fail_case_1)
+    spec = _spec(tmp_path, methods=["gat_gs", "gat_g"])
+    result = run_bench(spec)
+    assert result.excluded == {PRESET: [(f"{PRESET}_0001", "time_limit")]}
+    assert [s.cases for s in result.summaries] == [1, 1, 1]
+    assert {r["index"] for r in read_jsonl(spec.file("cases"))} == {0}
+    assert f"{PRESET}_0001 (time_limit)" in spec.file("report").read_text()
