@@ -44,6 +44,8 @@ def run(args) -> int:
     """Run or resume the bench and print where the outputs are."""
     from gatgs_ros.evaluation.bench import BenchError, BenchSpec, run_bench  # noqa: PLC0415
 
+    if args.untrained and args.models:
+        raise UsageError("--untrained and --models exclude each other")
     try:
         spec = BenchSpec.from_config(
             args.out, presets=args.presets, methods=args.methods, cases=args.cases,
