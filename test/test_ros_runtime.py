@@ -317,14 +317,14 @@ def test_fake_node_is_rejected_and_timeouts_are_counted(cases, model, tmp_path, 
 
     case_args, case = cases["small"]
     fake_id = case.num_agents - 1
-    sim = {"time_limit": 20, "step_deadline_s": 30.0, "step_period_s": 0.1,
+    sim = {"time_limit": 15, "step_deadline_s": 30.0, "step_period_s": 0.1,
            "graph_scan_period_s": 0.2}
     fake = FakeRobot(rclpy_context, fake_id)
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(fake.node)
     try:
         with Fleet(tmp_path, case_args, sim,
-                   {"variant": "gat_g", "model": model, "feature_timeout_s": 1.0}) as fleet:
+                   {"variant": "gat_g", "model": model, "feature_timeout_s": 0.5}) as fleet:
             fleet.start_sim()
             fleet.start_agents(list(range(fake_id)))
             end = time.monotonic() + HANG_GUARD_S

@@ -17,6 +17,7 @@ past step.  ``robot_ids`` hosts several robots on one executor in one process.
 
 from __future__ import annotations
 
+import heapq
 import os
 import sys
 import time
@@ -82,13 +83,56 @@ def resolve_model(settings: dict):
         raise NodeExit(EXIT_BAD_INPUT, f"model {model} does not fit: {err}")
 
 
+class Alarms:
+    """Callbacks due at given times, driven by one reusable timer of the node.
+
+    Creating and destroying an rclpy timer for every wait costs about a millisecond
+    each, a large share of a step when 25 robots share a process.  This timer runs
+    only while something is due and ticks every ``tick_s``, so a callback fires
+    between its time and one tick later.
+    """
+
+    def __init__(self, node: Node, tick_s: float, group):
+        self._heap: list = []
+        self._seq = 0
+        self._timer = node.create_timer(tick_s, self._tick, callback_group=group,
+                                        autostart=False)
+        self._running = False
+
+    def at(self, when: float, callback) -> list:
+        """Call ``callback()`` at monotonic time ``when``; returns a handle for :meth:`drop`."""
+        entry = [when, self._seq, callback]
+        self._seq += 1
+        heapq.heappush(self._heap, entry)
+        if not self._running:
+            self._timer.reset()
+            self._running = True
+        return entry
+
+    @staticmethod
+    def drop(entry: list) -> None:
+        """Forget a pending callback."""
+        entry[2] = None
+
+    def _tick(self) -> None:
+        now = time.monotonic()
+        while self._heap and (self._heap[0][0] <= now or self._heap[0][2] is None):
+            _, _, callback = heapq.heappop(self._heap)
+            if callback is not None:
+                callback()
+        if not self._heap:
+            self._timer.cancel()
+            self._running = False
+
+
 class RobotAgent(Node):
     """One robot: senses, thinks, exchanges features, decides (see the module doc)."""
 
     def __init__(self, robot_id: int, settings: dict, policy, goal: Optional[tuple]):
         super().__init__("agent", namespace=protocol.robot_namespace(robot_id),
                          start_parameter_services=bool(settings["parameter_services"]))
-        declare_config(self, load_config("agent"), LIST_TYPES)
+        if settings["parameter_services"]:  # only visible (and worth the events) then
+            declare_config(self, load_config("agent"), LIST_TYPES)
         self.robot_id = int(robot_id)
         self.settings = settings
         self.policy = policy
@@ -119,6 +163,9 @@ class RobotAgent(Node):
                                  protocol.latched_qos(), callback_group=self.group)
         self.create_service(GetFeatures, "get_features", self._serve,
                             callback_group=self.group)
+        # Request timeouts (resolution a tenth of the timeout) and discovery polls.
+        self._timeouts = Alarms(self, self.timeout_s / 10.0, self.group)
+        self._polls = Alarms(self, self.poll_s, self.group)
         self.get_logger().info(
             f"agent robot_id={self.robot_id} started (variant {policy.variant.name}, "
             f"goal {goal}, instance {self.instance_id})")
@@ -174,9 +221,6 @@ class RobotAgent(Node):
             return
         self._enter_step(step)
         neighbours = protocol.sense_neighbours(msg)
-        if self.settings["preconnect_visible"]:
-            for j, _, _ in neighbours:
-                self._client(j)
         brain = self.brain
         requests = brain.think((msg.row, msg.col), neighbours)
         self._offer((step, 0), brain.feature_array)
@@ -204,6 +248,10 @@ class RobotAgent(Node):
         action = brain.decide()
         mode = RobotAction.MODE_EXPERT if brain.mode == EXPERT else RobotAction.MODE_LEARNED
         self._publish(step, action, mode, received, sent, failed, timed_out, began)
+        if self.settings["preconnect_visible"]:
+            # After the action is out: creating a client costs milliseconds.
+            for j, _, _ in neighbours:
+                self._client(j)
 
     def _enter_step(self, step: int) -> None:
         """Make ``step`` current: past values and waiters go, late waiters are refused."""
@@ -234,13 +282,11 @@ class RobotAgent(Node):
             self._peers[peer] = client
         return client
 
-    async def _sleep(self, seconds: float) -> None:
+    async def _poll_wait(self) -> None:
+        """Wait one discovery poll period."""
         fut = Future()
-        timer = self.create_timer(seconds, lambda: self._resolve(fut, None),
-                                  callback_group=self.group)
+        self._polls.at(time.monotonic() + self.poll_s, lambda: self._resolve(fut, None))
         await fut
-        timer.cancel()
-        self.destroy_timer(timer)
 
     async def _exchange(self, step: int, round_: int, peers) -> Tuple[dict, int, int, int]:
         """Ask every peer for its round value: (replies, sent, failed, timed out).
@@ -252,24 +298,24 @@ class RobotAgent(Node):
         clients = {j: self._client(j) for j in peers}
         while not all(c.service_is_ready() for c in clients.values()) \
                 and time.monotonic() < deadline:
-            await self._sleep(self.poll_s)
+            await self._poll_wait()
         futures = {}
         for j, client in clients.items():
             if client.service_is_ready():
                 futures[j] = client.call_async(GetFeatures.Request(
                     step=step, requester_id=self.robot_id, exchange_round=round_))
         unsent = len(peers) - len(futures)
-        remaining = deadline - time.monotonic()
-        timer = None
-        if remaining > 0 and not all(f.done() for f in futures.values()):
+        waiting = time.monotonic() < deadline and not all(f.done() for f in futures.values())
+        alarm = None
+        if waiting:
             def expire():
                 for f in futures.values():
                     if not f.done():
                         f.cancel()
-            timer = self.create_timer(remaining, expire, callback_group=self.group)
+            alarm = self._timeouts.at(deadline, expire)
         replies, failed, timed_out = {}, unsent, unsent
         for j, fut in futures.items():
-            if timer is not None:
+            if waiting:
                 await fut
             reply = fut.result() if fut.done() and not fut.cancelled() else None
             if reply is None:
@@ -280,9 +326,8 @@ class RobotAgent(Node):
                 replies[j] = list(reply.features)
             else:
                 failed += 1
-        if timer is not None:
-            timer.cancel()
-            self.destroy_timer(timer)
+        if alarm is not None:
+            Alarms.drop(alarm)
         return replies, len(futures), failed, timed_out
 
     # -- serving ---------------------------------------------------------------
@@ -312,11 +357,10 @@ class RobotAgent(Node):
                               or step == self.step and round_ > 0):
             fut = Future()
             self._waiters.setdefault(key, []).append(fut)
-            timer = self.create_timer(self.timeout_s, lambda: self._resolve(fut, None),
-                                      callback_group=self.group)
+            alarm = self._timeouts.at(time.monotonic() + self.timeout_s,
+                                      lambda: self._resolve(fut, None))
             value = await fut
-            timer.cancel()
-            self.destroy_timer(timer)
+            Alarms.drop(alarm)
         if value is None:
             response.ok = False
             response.message = f"no value for step {step} round {round_} " \
