@@ -378,3 +378,30 @@ def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
         assert code == 2, (exe, params, out)
         assert len(fatal) == 1 and needle in fatal[0], (exe, params, out)
         assert "Traceback" not in out
+
+
+@pytest.mark.timeout(200)
+def test_startup_timeout_fails_the_episode_and_names_the_missing(tmp_path):
+    """Check grid_sim gives up on robots that never connect: exit 1, ids in the result."""
+    result_file = tmp_path / "r.json"
+    code, out = _run_alone("grid_sim", {"preset": "20x20_10", "time_limit": 10,
+                                        "startup_timeout_s": 1.0,
+                                        "result_file": result_file})
+    assert code == 1, out
+    result = json.loads(result_file.read_text())
+    assert result["startup_missing"] == list(range(10)) and not result["success"]
+    assert result["steps"] == 0 and "never connected" in result["message"]
+
+
+@pytest.mark.timeout(200)
+def test_run_episode_script_reports_an_agent_refusing_its_parameters(cases, tmp_path):
+    """Check run_episode.sh stops at once with exit 2 and the agent's FATAL line."""
+    run_dir = tmp_path / "run"
+    cmd = ["bash", str(REPO / "scripts" / "run_episode.sh"), "--map",
+           str(cases["small"][0]["map"]), "--scen", str(cases["small"][0]["scen"]),
+           "--model", str(tmp_path / "missing.pt"), "--per-process", "5",
+           "--time-limit", "10", "--run-dir", str(run_dir)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=HANG_GUARD_S)
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "model file not found" in done.stderr
+    assert not [p for p in _pids(run_dir) if _alive(p)]
