@@ -190,6 +190,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=cfg["seed"])
     parser.add_argument("--case-index", type=int, default=cfg["case_index"])
     parser.add_argument("--json", help="also write every number to this file")
+    parser.add_argument("--keep-logs", help="keep every run's logs and result under this folder")
     args = parser.parse_args(argv)
     runs = cfg["runs"]
     if args.preset:
@@ -215,9 +216,15 @@ def main(argv=None) -> int:
         local = in_process_episode(preset, args.seed, args.case_index, args.variant,
                                    args.model, limit, cfg)
         for k in run["per_process"]:
-            with tempfile.TemporaryDirectory(prefix="gatgs_bench_") as tmp:
+            if args.keep_logs:
+                folder = Path(args.keep_logs) / f"{preset}_{k}"
+                folder.mkdir(parents=True, exist_ok=True)
                 ros = ros_episode(preset, args.seed, args.case_index, args.variant,
-                                  args.model, int(k), limit, cfg, Path(tmp))
+                                  args.model, int(k), limit, cfg, folder)
+            else:
+                with tempfile.TemporaryDirectory(prefix="gatgs_bench_") as tmp:
+                    ros = ros_episode(preset, args.seed, args.case_index, args.variant,
+                                      args.model, int(k), limit, cfg, Path(tmp))
             same = [[tuple(c) for c in p] for p in ros["result"]["trajectories"]] == \
                 [[tuple(c) for c in p] for p in local["paths"]]
             row = {"preset": preset, "per_process": int(k), **{

@@ -130,7 +130,8 @@ class RobotAgent(Node):
 
     def __init__(self, robot_id: int, settings: dict, policy, goal: Optional[tuple]):
         super().__init__("agent", namespace=protocol.robot_namespace(robot_id),
-                         start_parameter_services=bool(settings["parameter_services"]))
+                         start_parameter_services=bool(settings["parameter_services"]),
+                         parameter_overrides=list(protocol.LEAN_NODE_OVERRIDES))
         if settings["parameter_services"]:  # only visible (and worth the events) then
             declare_config(self, load_config("agent"), LIST_TYPES)
         self.robot_id = int(robot_id)
@@ -154,13 +155,16 @@ class RobotAgent(Node):
         # other callbacks out, or two robots waiting on each other deadlock.
         self.group = ReentrantCallbackGroup()
         qos = protocol.step_qos(int(settings["qos_depth"]))
-        self._action_pub = self.create_publisher(RobotAction, "action", qos)
+        self._action_pub = self.create_publisher(RobotAction, "action", qos,
+                                                 event_callbacks=protocol.lean_pub())
         self.create_subscription(RobotSense, "sense", self._on_sense, qos,
-                                 callback_group=self.group)
+                                 callback_group=self.group, event_callbacks=protocol.lean_sub())
         self.create_subscription(OccupancyGrid, protocol.MAP_TOPIC, self._on_map,
-                                 protocol.latched_qos(), callback_group=self.group)
+                                 protocol.latched_qos(), callback_group=self.group,
+                                 event_callbacks=protocol.lean_sub())
         self.create_subscription(EpisodeStatus, protocol.STATUS_TOPIC, self._on_status,
-                                 protocol.latched_qos(), callback_group=self.group)
+                                 protocol.latched_qos(), callback_group=self.group,
+                                 event_callbacks=protocol.lean_sub())
         self.create_service(GetFeatures, "get_features", self._serve,
                             callback_group=self.group)
         # Request timeouts (resolution a tenth of the timeout) and discovery polls.
@@ -208,9 +212,12 @@ class RobotAgent(Node):
         began = time.perf_counter()
         step = int(msg.step)
         if msg.final:
-            self._publish(step, STAY, RobotAction.MODE_LEARNED, [], 0, 0, 0, began)
+            await self._publish(step, STAY, RobotAction.MODE_LEARNED, [], 0, 0, 0, began,
+                                float(msg.deadline_s))
             return
         if self.brain is None:
+            if self._pending_sense is None:
+                self.get_logger().info(f"sense for step {step} before /map: waiting for it")
             self._pending_sense = msg
             return
         if step <= self.step:
@@ -247,7 +254,8 @@ class RobotAgent(Node):
                 self._offer((step, round_ + 1), brain.message(round_ + 1))
         action = brain.decide()
         mode = RobotAction.MODE_EXPERT if brain.mode == EXPERT else RobotAction.MODE_LEARNED
-        self._publish(step, action, mode, received, sent, failed, timed_out, began)
+        await self._publish(step, action, mode, received, sent, failed, timed_out, began,
+                            float(msg.deadline_s))
         if self.settings["preconnect_visible"]:
             # After the action is out: creating a client costs milliseconds.
             for j, _, _ in neighbours:
@@ -264,7 +272,18 @@ class RobotAgent(Node):
         for old in [s for s in self._served if s < step - 1]:
             del self._served[old]
 
-    def _publish(self, step, action, mode, received, sent, failed, timed_out, began) -> None:
+    async def _publish(self, step, action, mode, received, sent, failed, timed_out, began,
+                       deadline_s: float) -> None:
+        """Publish the action once grid_sim's subscription is matched on our side.
+
+        grid_sim starts when *it* sees every robot's action publisher, which does not
+        mean the publisher has discovered grid_sim's subscription yet; a reliable,
+        volatile message published before that would be lost.  So wait for the match
+        (polling, at most until the step's deadline) before the first publish.
+        """
+        give_up = time.monotonic() + deadline_s
+        while self._action_pub.get_subscription_count() == 0 and time.monotonic() < give_up:
+            await self._poll_wait()
         msg = RobotAction(step=step, robot_id=self.robot_id, action=int(action), mode=mode,
                           received_from=[int(j) for j in received], requests_sent=sent,
                           requests_failed=failed, requests_timed_out=timed_out,

@@ -78,7 +78,8 @@ class GridSimNode(Node):
     def __init__(self):
         defaults = load_config("grid_sim")
         super().__init__("grid_sim",
-                         start_parameter_services=bool(defaults["parameter_services"]))
+                         start_parameter_services=bool(defaults["parameter_services"]),
+                         parameter_overrides=list(protocol.LEAN_NODE_OVERRIDES))
         try:
             cfg = declare_config(self, defaults, {"fov": int})
         except Exception as err:  # noqa: BLE001 - any bad override is one clear line
@@ -122,11 +123,13 @@ class GridSimNode(Node):
                                                 protocol.latched_qos())
         self.clock_pub = self.create_publisher(Clock, protocol.CLOCK_TOPIC, 10)
         self.marker_pub = self.create_publisher(MarkerArray, protocol.MARKERS_TOPIC, 1)
-        self.sense_pubs = [self.create_publisher(RobotSense, protocol.sense_topic(i), qos)
+        self.sense_pubs = [self.create_publisher(RobotSense, protocol.sense_topic(i), qos,
+                                                 event_callbacks=protocol.lean_pub())
                            for i in range(n)]
         self.action_subs = [
             self.create_subscription(RobotAction, protocol.action_topic(i),
-                                     lambda msg, i=i: self._on_action(msg, i), qos)
+                                     lambda msg, i=i: self._on_action(msg, i), qos,
+                                     event_callbacks=protocol.lean_sub())
             for i in range(n)]
         self._stranger_subs = {}
         self._logged = {}

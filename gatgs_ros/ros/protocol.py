@@ -17,6 +17,8 @@ from __future__ import annotations
 from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 MAP_TOPIC = "/map"
@@ -63,6 +65,24 @@ def step_qos(depth: int) -> QoSProfile:
     return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+# Lean entities.  rclpy rebuilds its wait set from every entity of every node on
+# each spin, so with many robots in a process its cost grows with their count:
+# the default QoS-event handlers (two waitables per publisher and subscription,
+# which only warn about incompatible QoS) and the type-description service of
+# each node are left out.
+LEAN_NODE_OVERRIDES = [Parameter("start_type_description_service", value=False)]
+
+
+def lean_sub() -> SubscriptionEventCallbacks:
+    """Return subscription event callbacks without rclpy's default handlers."""
+    return SubscriptionEventCallbacks(use_default_callbacks=False)
+
+
+def lean_pub() -> PublisherEventCallbacks:
+    """Return publisher event callbacks without rclpy's default handlers."""
+    return PublisherEventCallbacks(use_default_callbacks=False)
 
 
 def grid_to_occupancy(grid: np.ndarray, msg) -> None:
