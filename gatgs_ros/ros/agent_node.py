@@ -125,10 +125,46 @@ class Alarms:
             self._running = False
 
 
+class ProcessShared:
+    """What the robots of one process share: feature clients and the alarm timers.
+
+    rclpy's wait set grows with every client and timer of every node in the
+    process, and each is rebuilt on every spin.  A client to robot ``j`` serves
+    every local robot (a request names its requester), so one per peer and
+    process is enough; the two alarm timers likewise.  They live on the first
+    robot's node.
+    """
+
+    def __init__(self):
+        self.owner: Optional[Node] = None
+        self.group = ReentrantCallbackGroup()
+        self.peers: Dict[int, object] = {}
+        self.timeouts: Optional[Alarms] = None
+        self.polls: Optional[Alarms] = None
+
+    def adopt(self, node: Node, timeout_s: float, poll_s: float) -> None:
+        """Make ``node`` the owner of the timers unless there is one already."""
+        if self.owner is None:
+            self.owner = node
+            # Request timeouts (resolution a tenth of the timeout) and discovery polls.
+            self.timeouts = Alarms(node, timeout_s / 10.0, self.group)
+            self.polls = Alarms(node, poll_s, self.group)
+
+    def client(self, peer: int):
+        """Return the process's client of robot ``peer``'s feature service."""
+        found = self.peers.get(peer)
+        if found is None:
+            found = self.owner.create_client(GetFeatures, protocol.features_service(peer),
+                                             callback_group=self.group)
+            self.peers[peer] = found
+        return found
+
+
 class RobotAgent(Node):
     """One robot: senses, thinks, exchanges features, decides (see the module doc)."""
 
-    def __init__(self, robot_id: int, settings: dict, policy, goal: Optional[tuple]):
+    def __init__(self, robot_id: int, settings: dict, policy, goal: Optional[tuple],
+                 shared: Optional[ProcessShared] = None):
         super().__init__("agent", namespace=protocol.robot_namespace(robot_id),
                          start_parameter_services=bool(settings["parameter_services"]),
                          parameter_overrides=list(protocol.LEAN_NODE_OVERRIDES))
@@ -149,11 +185,11 @@ class RobotAgent(Node):
         self._values: Dict[Tuple[int, int], list] = {}      # (step, round) -> features
         self._waiters: Dict[Tuple[int, int], List[Future]] = {}
         self._served: Dict[int, List[int]] = {}             # step -> requesters served
-        self._peers = {}
+        self.shared = shared if shared is not None else ProcessShared()
         # Reentrant: a coroutine suspended in one callback (a step awaiting its replies,
         # a service call awaiting this robot's embedding) must not lock the node's
         # other callbacks out, or two robots waiting on each other deadlock.
-        self.group = ReentrantCallbackGroup()
+        self.group = self.shared.group
         qos = protocol.step_qos(int(settings["qos_depth"]))
         self._action_pub = self.create_publisher(RobotAction, "action", qos,
                                                  event_callbacks=protocol.lean_pub())
@@ -167,9 +203,8 @@ class RobotAgent(Node):
                                  event_callbacks=protocol.lean_sub())
         self.create_service(GetFeatures, "get_features", self._serve,
                             callback_group=self.group)
-        # Request timeouts (resolution a tenth of the timeout) and discovery polls.
-        self._timeouts = Alarms(self, self.timeout_s / 10.0, self.group)
-        self._polls = Alarms(self, self.poll_s, self.group)
+        self.shared.adopt(self, self.timeout_s, self.poll_s)
+        self._timeouts, self._polls = self.shared.timeouts, self.shared.polls
         self.get_logger().info(
             f"agent robot_id={self.robot_id} started (variant {policy.variant.name}, "
             f"goal {goal}, instance {self.instance_id})")
@@ -294,12 +329,7 @@ class RobotAgent(Node):
     # -- requesting ------------------------------------------------------------
 
     def _client(self, peer: int):
-        client = self._peers.get(peer)
-        if client is None:
-            client = self.create_client(GetFeatures, protocol.features_service(peer),
-                                        callback_group=self.group)
-            self._peers[peer] = client
-        return client
+        return self.shared.client(peer)
 
     async def _poll_wait(self) -> None:
         """Wait one discovery poll period."""
@@ -440,7 +470,8 @@ def build_agents() -> List[RobotAgent]:
         print(f"[WARN] robots {ids}: UNTRAINED model (random weights, seed "
               f"{settings['untrained_seed']}, gain {settings['untrained_gain']})",
               file=sys.stderr)
-    return [RobotAgent(i, settings, policy, goals[i]) for i in ids]
+    shared = ProcessShared()
+    return [RobotAgent(i, settings, policy, goals[i], shared) for i in ids]
 
 
 def main(args=None) -> int:
