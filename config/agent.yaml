@@ -33,6 +33,10 @@ case_index: 0
 # the robot decides without it.  A request for a step this robot has not reached
 # yet waits at most as long.
 feature_timeout_s: 5.0
+# A request unanswered this long is sent again (a reply can be lost while a new
+# client and its server are still discovering each other); the server counts a
+# requester once per step.
+feature_retry_s: 1.0
 # How often a pending request checks whether the peer's service is discovered.
 service_poll_s: 0.005
 # Create the feature client of every robot seen in the FOV at once, so discovery

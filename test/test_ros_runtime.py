@@ -83,13 +83,15 @@ def _assert_same_as_in_process(result, expected, code):
     assert result["expert_steps_per_agent"] == _expert_steps(expected)
     assert result["success"] == expected.success
     assert code == (0 if expected.success else 1)
-    assert result["requests"] == {"sent": expected.comm_frequency, "failed": 0,
-                                  "timed_out": 0}
+    # A request may be sent again while a new peer is being discovered: sent >= transfers.
+    assert result["requests"]["sent"] >= expected.comm_frequency
+    assert result["requests"]["failed"] == result["requests"]["timed_out"] == 0
     check = result["cross_check"]
     assert check["consistent"] and not check["unverified"]
     assert check["received"] == check["served"] == check["matched"] == expected.comm_frequency
     kinds = result["messages_by_kind"]
-    assert kinds["feature_request"] == kinds["feature_reply"] == expected.comm_frequency
+    assert kinds["feature_request"] == result["requests"]["sent"]
+    assert kinds["feature_reply"] == expected.comm_frequency
     assert kinds["sense"] == kinds["action"] == len(expected.paths) * (result["steps"] + 1)
     assert not result["lost_robots"] and sum(result["rejected"]["by_reason"].values()) == 0
 

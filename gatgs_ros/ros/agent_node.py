@@ -142,12 +142,13 @@ class ProcessShared:
         self.timeouts: Optional[Alarms] = None
         self.polls: Optional[Alarms] = None
 
-    def adopt(self, node: Node, timeout_s: float, poll_s: float) -> None:
+    def adopt(self, node: Node, timeout_s: float, retry_s: float, poll_s: float) -> None:
         """Make ``node`` the owner of the timers unless there is one already."""
         if self.owner is None:
             self.owner = node
-            # Request timeouts (resolution a tenth of the timeout) and discovery polls.
-            self.timeouts = Alarms(node, timeout_s / 10.0, self.group)
+            # Request retries and timeouts (resolution a tenth of the timeout, a
+            # quarter of the retry interval) and discovery polls.
+            self.timeouts = Alarms(node, min(timeout_s / 10.0, retry_s / 4.0), self.group)
             self.polls = Alarms(node, poll_s, self.group)
 
     def client(self, peer: int):
@@ -178,6 +179,7 @@ class RobotAgent(Node):
         self.exit_code = EXIT_OK
         self.stop_requested = False
         self.timeout_s = float(settings["feature_timeout_s"])
+        self.retry_s = float(settings["feature_retry_s"])
         self.poll_s = float(settings["service_poll_s"])
         self.brain = None
         self.step = -1
@@ -185,6 +187,7 @@ class RobotAgent(Node):
         self._values: Dict[Tuple[int, int], list] = {}      # (step, round) -> features
         self._waiters: Dict[Tuple[int, int], List[Future]] = {}
         self._served: Dict[int, List[int]] = {}             # step -> requesters served
+        self._served_keys = set()                           # (step, round, requester)
         self.shared = shared if shared is not None else ProcessShared()
         # Reentrant: a coroutine suspended in one callback (a step awaiting its replies,
         # a service call awaiting this robot's embedding) must not lock the node's
@@ -203,7 +206,7 @@ class RobotAgent(Node):
                                  event_callbacks=protocol.lean_sub())
         self.create_service(GetFeatures, "get_features", self._serve,
                             callback_group=self.group)
-        self.shared.adopt(self, self.timeout_s, self.poll_s)
+        self.shared.adopt(self, self.timeout_s, self.retry_s, self.poll_s)
         self._timeouts, self._polls = self.shared.timeouts, self.shared.polls
         self.get_logger().info(
             f"agent robot_id={self.robot_id} started (variant {policy.variant.name}, "
@@ -306,6 +309,7 @@ class RobotAgent(Node):
                 self._resolve(fut, None)
         for old in [s for s in self._served if s < step - 1]:
             del self._served[old]
+        self._served_keys = {k for k in self._served_keys if k[0] >= step - 1}
 
     async def _publish(self, step, action, mode, received, sent, failed, timed_out, began,
                        deadline_s: float) -> None:
@@ -340,44 +344,58 @@ class RobotAgent(Node):
     async def _exchange(self, step: int, round_: int, peers) -> Tuple[dict, int, int, int]:
         """Ask every peer for its round value: (replies, sent, failed, timed out).
 
-        A peer whose service is not discovered before the timeout counts as sent
-        nothing, failed and timed out; a refusal (``ok=false``) as failed only.
+        A request unanswered after ``feature_retry_s`` is sent again (a reply can be
+        lost while a new client and the server are still discovering each other;
+        the server counts a requester once per step and round), until
+        ``feature_timeout_s``.  A peer whose service is not discovered in time
+        counts as failed and timed out; a refusal (``ok=false``) as failed only.
+        ``sent`` counts requests on the wire, retries included.
         """
-        deadline = time.monotonic() + self.timeout_s
+        now = time.monotonic()
+        deadline = now + self.timeout_s
         clients = {j: self._client(j) for j in peers}
         while not all(c.service_is_ready() for c in clients.values()) \
                 and time.monotonic() < deadline:
             await self._poll_wait()
-        futures = {}
-        for j, client in clients.items():
-            if client.service_is_ready():
-                futures[j] = client.call_async(GetFeatures.Request(
-                    step=step, requester_id=self.robot_id, exchange_round=round_))
-        unsent = len(peers) - len(futures)
-        waiting = time.monotonic() < deadline and not all(f.done() for f in futures.values())
-        alarm = None
-        if waiting:
-            def expire():
-                for f in futures.values():
-                    if not f.done():
-                        f.cancel()
-            alarm = self._timeouts.at(deadline, expire)
-        replies, failed, timed_out = {}, unsent, unsent
-        for j, fut in futures.items():
-            if waiting:
-                await fut
-            reply = fut.result() if fut.done() and not fut.cancelled() else None
-            if reply is None:
-                clients[j].remove_pending_request(fut)
-                failed += 1
-                timed_out += 1
-            elif reply.ok and reply.step == step:
-                replies[j] = list(reply.features)
-            else:
-                failed += 1
-        if alarm is not None:
+        request = GetFeatures.Request(step=step, requester_id=self.robot_id,
+                                      exchange_round=round_)
+        pending = {j: [] for j, c in clients.items() if c.service_is_ready()}
+        unsent = len(peers) - len(pending)
+        replies, failed, timed_out, sent = {}, unsent, unsent, 0
+        resend_at = {j: 0.0 for j in pending}
+        while pending:
+            now = time.monotonic()
+            for j, futures in pending.items():
+                if now >= resend_at[j] and not any(f.done() for f in futures):
+                    futures.append(clients[j].call_async(request))
+                    resend_at[j] = now + self.retry_s
+                    sent += 1
+            wake = Future()
+            for futures in pending.values():
+                for f in futures:
+                    f.add_done_callback(lambda _f: self._resolve(wake, None))
+            alarm = self._timeouts.at(min([deadline, *(resend_at[j] for j in pending)]),
+                                      lambda: self._resolve(wake, None))
+            if not any(f.done() for fs in pending.values() for f in fs):
+                await wake
             Alarms.drop(alarm)
-        return replies, len(futures), failed, timed_out
+            expired = time.monotonic() >= deadline
+            for j in list(pending):
+                done = [f for f in pending[j] if f.done()]
+                if not done and not expired:
+                    continue
+                for f in pending.pop(j):
+                    if f not in done[:1]:
+                        clients[j].remove_pending_request(f)
+                reply = done[0].result() if done else None
+                if reply is None:
+                    failed += 1
+                    timed_out += 1
+                elif reply.ok and reply.step == step:
+                    replies[j] = list(reply.features)
+                else:
+                    failed += 1
+        return replies, sent, failed, timed_out
 
     # -- serving ---------------------------------------------------------------
 
@@ -417,7 +435,10 @@ class RobotAgent(Node):
             return response
         response.ok = True
         response.features = value
-        self._served.setdefault(step, []).append(int(request.requester_id))
+        requester = int(request.requester_id)
+        if (step, round_, requester) not in self._served_keys:  # a retry counts once
+            self._served_keys.add((step, round_, requester))
+            self._served.setdefault(step, []).append(requester)
         return response
 
 
