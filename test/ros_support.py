@@ -42,7 +42,7 @@ def write_case(folder: Path, height: int, width: int, agents: int, seed: int,
 
 
 def model_for_tests(folder: Path, variant: str = "gat_gs") -> Path:
-    """A checkpoint for the tests: an untrained net of fixed seed, made "lively".
+    """Make the tests' checkpoint: an untrained net of fixed seed, made "lively".
 
     Untrained nets at the default init barely react to one agent more or less in
     the FOV, so GAT-GS would never communicate and the transfer counts would prove
@@ -60,7 +60,7 @@ def model_for_tests(folder: Path, variant: str = "gat_gs") -> Path:
 
 
 def in_process(case, model: Path, variant: str, time_limit: int):
-    """The in-process simulator's episode for the same case, model and limit."""
+    """Run the in-process simulator on the same case, model and limit."""
     from gatgs_ros.policy.api import Policy
     from gatgs_ros.policy.simulator import simulate
 
@@ -191,11 +191,11 @@ class Fleet:
                                  + self.sim.output()[-3000:]) from None
 
     def result(self) -> dict:
-        """The result JSON grid_sim wrote."""
+        """Return the result JSON grid_sim wrote."""
         return json.loads(self.result_file.read_text())
 
     def logs(self) -> str:
-        """The tail of every process's output, for failure messages."""
+        """Return the tail of every process's output, for failure messages."""
         parts = []
         for proc in [self.sim, *self.agents.values()]:
             if proc is not None:
