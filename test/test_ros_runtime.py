@@ -114,6 +114,22 @@ def test_ros_run_equals_in_process(variant, cases, model, tmp_path):
     assert total_comm > 0, "the cases must exercise the feature exchange"
 
 
+@pytest.mark.timeout(200)
+@pytest.mark.parametrize("variant", ["gat_s", "gat_gs_nos", "magat_b", "gnn"])
+def test_other_variants_equal_in_process(variant, cases, workdir, tmp_path):
+    """Check the ablations and baselines too, the GNN's three exchange rounds included."""
+    model = model_for_tests(workdir, variant)
+    case_args, case = cases["small"]
+    expected = in_process(case, model, variant, TIME_LIMIT)
+    code, result, fleet = _run_fleet(tmp_path, case_args, case.num_agents, variant, model)
+    try:
+        _assert_same_as_in_process(result, expected, code)
+    except AssertionError:
+        print(fleet.logs())
+        raise
+    assert expected.comm_frequency > 0
+
+
 def _pids(run_dir: Path):
     pids = [int(line.split()[0]) for line in (run_dir / "agent_pids").read_text().split("\n")
             if line.strip()]
