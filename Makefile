@@ -10,8 +10,12 @@ PYTEST_ARGS ?=
 setup:
 	@bash tools/bootstrap.sh
 
+# run_episode.sh exits 1 when the episode ran but not every robot reached its goal in
+# the time limit: the demo did its job and printed the outcome, so that is no error.
 demo: setup
-	@$(ENV) && bash scripts/run_episode.sh --preset 20x20_10 --seed 0
+	@$(ENV) && bash scripts/run_episode.sh --preset 20x20_10 --seed 0; rc=$$?; \
+	  if [ $$rc -eq 1 ]; then echo "demo: episode finished, not every robot reached its goal"; \
+	  exit 0; fi; exit $$rc
 
 test: setup
 	@$(ENV) && python -m pytest test $(PYTEST_ARGS)
