@@ -72,3 +72,20 @@ def load_yaml(path) -> dict:
 def load_config(name: str, overrides: dict = None) -> dict:
     """Load ``config/<name>.yaml`` and merge ``overrides`` into it."""
     return deep_update(load_yaml(config_dir() / f"{name}.yaml"), overrides or {})
+
+
+def load_preset(name: str, section: str, preset: str, overrides: dict = None) -> dict:
+    """Resolve ``config/<name>.yaml``'s ``section`` for one of its ``presets``.
+
+    The section's keys are the defaults, ``presets[preset]`` is merged over them,
+    then the ``overrides`` that are not ``None`` (unset command-line flags).
+    Raises ``KeyError`` naming the known presets for an unknown one.
+    """
+    cfg = load_config(name)[section]
+    presets = cfg.pop("presets")
+    if preset not in presets:
+        raise KeyError(f"unknown {section} preset {preset!r}; known: {', '.join(presets)}")
+    cfg = deep_update(cfg, presets[preset])
+    cfg = deep_update(cfg, {k: v for k, v in (overrides or {}).items() if v is not None})
+    cfg["preset"] = preset
+    return cfg

@@ -47,7 +47,7 @@ from typing import Any, Dict, Iterator, List, Optional, Sequence
 
 import numpy as np
 
-from gatgs_ros.config import deep_update, load_config
+from gatgs_ros.config import load_config, load_preset
 from gatgs_ros.core.cases import Case, get_preset, random_case, random_map, validate_case
 from gatgs_ros.core.ecbs import solve_ecbs
 from gatgs_ros.core.grid import GridMap, action_between
@@ -66,14 +66,7 @@ class DatasetError(ValueError):
 def dataset_config(preset: str = "default", overrides: Optional[Dict[str, Any]] = None
                    ) -> Dict[str, Any]:
     """Return the ``dataset:`` section of ``config/training.yaml`` resolved for ``preset``."""
-    section = load_config("training")["dataset"]
-    presets = section.pop("presets")
-    if preset not in presets:
-        raise KeyError(f"unknown dataset preset {preset!r}; known: {', '.join(presets)}")
-    cfg = deep_update(section, presets[preset])
-    cfg = deep_update(cfg, {k: v for k, v in (overrides or {}).items() if v is not None})
-    cfg["preset"] = preset
-    return cfg
+    return load_preset("training", "dataset", preset, overrides)
 
 
 def identity(cfg: Dict[str, Any]) -> Dict[str, Any]:

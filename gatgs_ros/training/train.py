@@ -37,7 +37,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from gatgs_ros.config import deep_update, load_config
+from gatgs_ros.config import load_preset
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.policy.api import Policy
 from gatgs_ros.policy.checkpoint import save_checkpoint
@@ -64,14 +64,10 @@ class TrainingError(ValueError):
 def train_config(preset: str = "default", overrides: Optional[Dict[str, Any]] = None
                  ) -> Dict[str, Any]:
     """Return the ``train:`` section of ``config/training.yaml`` resolved for ``preset``."""
-    section = load_config("training")["train"]
-    presets = section.pop("presets")
-    if preset not in presets:
-        raise TrainingError(f"unknown training preset {preset!r}; known: {', '.join(presets)}")
-    cfg = deep_update(section, presets[preset])
-    cfg = deep_update(cfg, {k: v for k, v in (overrides or {}).items() if v is not None})
-    cfg["preset"] = preset
-    return cfg
+    try:
+        return load_preset("training", "train", preset, overrides)
+    except KeyError as err:
+        raise TrainingError(err.args[0]) from None
 
 
 def resolve_variant(name: str) -> str:
