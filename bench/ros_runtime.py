@@ -35,6 +35,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from gatgs_ros.config import load_config  # noqa: E402
+from gatgs_ros.ros.params import ros_args  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(os.environ.get("GATGS_VENV", REPO / ".venv")) / "lib" / "gatgs_ros"
@@ -82,15 +83,6 @@ class MemorySampler(threading.Thread):
         self.join()
 
 
-def _ros_args(params):
-    out = ["--ros-args"]
-    for key, value in params.items():
-        if isinstance(value, (list, tuple)):
-            value = "[" + ",".join(str(v) for v in value) + "]"
-        out += ["-p", f"{key}:={value}"]
-    return out
-
-
 def ros_episode(preset, seed, case_index, variant, model, per_process, time_limit, cfg,
                 folder: Path):
     """Run one episode through grid_sim and agent processes; return its numbers."""
@@ -114,14 +106,14 @@ def ros_episode(preset, seed, case_index, variant, model, per_process, time_limi
     began = time.perf_counter()
     try:
         with open(folder / "grid_sim.log", "w") as log:
-            procs.append(subprocess.Popen([str(BIN / "grid_sim"), *_ros_args(sim_params)],
+            procs.append(subprocess.Popen([str(BIN / "grid_sim"), *ros_args(sim_params)],
                                           stdout=log, stderr=subprocess.STDOUT, env=env,
                                           start_new_session=True))
         for k in range(0, n, per_process):
             ids = list(range(k, min(n, k + per_process)))
             with open(folder / f"agents_{k}.log", "w") as log:
                 procs.append(subprocess.Popen(
-                    [str(BIN / "agent"), *_ros_args({**agent_params, "robot_ids": ids})],
+                    [str(BIN / "agent"), *ros_args({**agent_params, "robot_ids": ids})],
                     stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True))
         sampler = MemorySampler([p.pid for p in procs], float(cfg["memory_poll_s"]))
         sampler.start()

@@ -19,6 +19,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from gatgs_ros.ros.params import ros_args
+
 REPO = Path(__file__).resolve().parent.parent
 VENV = Path(os.environ.get("GATGS_VENV", REPO / ".venv"))
 BIN = VENV / "lib" / "gatgs_ros"
@@ -156,20 +158,11 @@ class Fleet:
         self.sim: Optional[Proc] = None
         self.agents: Dict[str, Proc] = {}
 
-    @staticmethod
-    def _ros_args(params: Dict[str, object]) -> List[str]:
-        out = ["--ros-args"]
-        for key, value in params.items():
-            if isinstance(value, (list, tuple)):
-                value = "[" + ", ".join(str(v) for v in value) + "]"
-            out += ["-p", f"{key}:={value}"]
-        return out
-
     def start_sim(self, **extra) -> Proc:
         """Start grid_sim on the case."""
         params = {**self.case_args, "result_file": self.result_file, **self.sim_params,
                   **extra}
-        self.sim = Proc("grid_sim", [BIN / "grid_sim", *self._ros_args(params)],
+        self.sim = Proc("grid_sim", [BIN / "grid_sim", *ros_args(params)],
                         self.folder / "grid_sim.log")
         return self.sim
 
@@ -178,7 +171,7 @@ class Fleet:
         tag = tag or "agents_" + "_".join(str(i) for i in robot_ids)
         params = {**self.case_args, **self.agent_params, "robot_ids": list(robot_ids),
                   **extra}
-        proc = Proc(tag, [BIN / "agent", *self._ros_args(params)], self.folder / f"{tag}.log")
+        proc = Proc(tag, [BIN / "agent", *ros_args(params)], self.folder / f"{tag}.log")
         self.agents[tag] = proc
         return proc
 

@@ -8,7 +8,7 @@ an empty list that nobody overrides reads back as ``[]``.
 
 from __future__ import annotations
 
-from typing import Any, Dict, Mapping
+from typing import Any, Dict, List, Mapping
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterUninitializedException
@@ -66,3 +66,13 @@ def declare_config(node, cfg: Mapping[str, Any],
             value = list(value)
         values[name] = value
     return values
+
+
+def ros_args(params: Mapping[str, Any]) -> List[str]:
+    """Return the ``--ros-args -p key:=value ...`` command line that sets ``params``."""
+    out = ["--ros-args"]
+    for key, value in params.items():
+        if isinstance(value, (list, tuple)):
+            value = "[" + ",".join(str(v) for v in value) + "]"
+        out += ["-p", f"{key}:={value}"]
+    return out
