@@ -67,17 +67,23 @@ def _goals(ax, episode: Episode, colours, size: float, cfg: dict):
                edgecolors=colours, linewidths=1.2)
 
 
+def _canvas(episode: Episode):
+    """Set up what every picture shares: config, colours, the map, the goals."""
+    cfg = _config()
+    n = len(episode.paths)
+    colours = _colours(n, cfg)
+    fig, ax, ppc = _figure(episode, cfg)
+    _goals(ax, episode, colours, (cfg["goal_size"] * ppc) ** 2, cfg)
+    return cfg, n, colours, fig, ax, ppc
+
+
 def _frame(fig) -> Image.Image:
     return Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
 
 
 def write_gif(episode: Episode, path) -> Path:
     """Write the animation (``T + 1`` frames) to ``path``."""
-    cfg = _config()
-    n = len(episode.paths)
-    colours = _colours(n, cfg)
-    fig, ax, ppc = _figure(episode, cfg)
-    _goals(ax, episode, colours, (cfg["goal_size"] * ppc) ** 2, cfg)
+    cfg, n, colours, fig, ax, ppc = _canvas(episode)
     agents = ax.scatter(*_xy([p[0] for p in episode.paths]).T,
                         s=(cfg["agent_size"] * ppc) ** 2, c=colours, edgecolors=colours,
                         linewidths=1.5, zorder=3)
@@ -120,11 +126,7 @@ def _segments(path, guided) -> Tuple[list, list]:
 
 def write_paths_png(episode: Episode, path) -> Path:
     """Write the final-paths picture to ``path``."""
-    cfg = _config()
-    n = len(episode.paths)
-    colours = _colours(n, cfg)
-    fig, ax, ppc = _figure(episode, cfg)
-    _goals(ax, episode, colours, (cfg["goal_size"] * ppc) ** 2, cfg)
+    cfg, n, colours, fig, ax, ppc = _canvas(episode)
     lines = {"solid": ([], []), "dashed": ([], [])}
     for i, p in enumerate(episode.paths):
         for style, segs in zip(lines, _segments(p, episode.expert[i])):
