@@ -94,6 +94,13 @@ train:
     default:
       epochs: 60
       lr_milestones: [200, 400]
+    # The paper's settings with a 10x learning rate (1e-3, halved at epochs
+    # 40 and 70): the default run plateaued at lr 1e-4 well before its end,
+    # and this 2-core machine affords ~100 epochs in two hours, not 600.
+    fast:
+      lr: 1.0e-3
+      epochs: 100
+      lr_milestones: [40, 70]
     # Section 5.1.
     paper:
       epochs: 600

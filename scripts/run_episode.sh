@@ -6,6 +6,7 @@
 #                  [--deadline SEC] [--time-limit STEPS] [--step-period SEC]
 #                  [--run-dir DIR] [--result FILE] [--timeout SEC] [--json]
 #                  [--sim-param KEY:=VALUE]... [--agent-param KEY:=VALUE]...
+#                  [--sim-netns NS] [--agent-netns NS[,NS...]]
 #
 # Uses a fresh ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless they
 # are set.  Without --model it uses the shipped model of the variant
@@ -18,15 +19,18 @@
 # 0 success, 1 failed episode, 2 bad input.  Every process it started is stopped on
 # exit, Ctrl-C or SIGTERM.  --sim-param/--agent-param set any parameter of
 # config/grid_sim.yaml / config/agent.yaml (repeat the option per parameter).
+# --sim-netns/--agent-netns run grid_sim / the agents inside network namespaces
+# (root; scripts/netns_fleet.sh makes them): the robots are split into contiguous
+# blocks, one per agent namespace, whose logs go to DIR/<namespace>/.
 set -uo pipefail
 
-usage() { sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,24p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 die() { echo "run_episode.sh: $*" >&2; exit 2; }
 
 here=$(cd "$(dirname "$0")" && pwd)
 preset="" seed=0 case_index=0 map="" scen="" agents=0 variant=gat_gs model=""
 per_process=auto deadline="" time_limit="" step_period="" run_dir="" result=""
-timeout=0 json=0
+timeout=0 json=0 sim_netns="" agent_netns=""
 sim_args=() agent_args=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -48,6 +52,8 @@ while [ $# -gt 0 ]; do
     --json) json=1; shift ;;
     --sim-param) sim_args+=(-p "$2"); shift 2 ;;
     --agent-param) agent_args+=(-p "$2"); shift 2 ;;
+    --sim-netns) sim_netns=$2; shift 2 ;;
+    --agent-netns) agent_netns=$2; shift 2 ;;
     -h|--help) usage ;;
     *) die "unknown option $1 (--help lists them)" ;;
   esac
@@ -111,13 +117,22 @@ sim_params=("${case_args[@]}" -p "result_file:=$result")
 [ -n "$step_period" ] && sim_params+=(-p "step_period_s:=$step_period")
 agent_params=("${case_args[@]}" -p "variant:=$variant" -p "model:=$model")
 
+# The agent namespaces ("" = this one) and a command prefix per namespace.
+IFS=, read -r -a hosts <<< "$agent_netns"
+[ ${#hosts[@]} -gt 0 ] || hosts=("")
+for ns in "$sim_netns" "${hosts[@]}"; do
+  [ -z "$ns" ] || ip netns exec "$ns" true 2>/dev/null \
+    || die "cannot enter network namespace $ns (it must exist, and this needs root)"
+done
+in_ns() { if [ -n "$1" ]; then echo ip netns exec "$1"; fi; }
+
 set -m  # every background job in its own process group, so cleanup reaches all
-sim_pid="" spawn_pid=""
+sim_pid="" spawn_pids=()
 cleanup() {
   local pgid
   trap - EXIT INT TERM
-  for pgid in $spawn_pid $sim_pid; do kill -TERM -- "-$pgid" 2>/dev/null; done
-  for pgid in $spawn_pid $sim_pid; do
+  for pgid in "${spawn_pids[@]}" $sim_pid; do kill -TERM -- "-$pgid" 2>/dev/null; done
+  for pgid in "${spawn_pids[@]}" $sim_pid; do
     for _ in $(seq 50); do kill -0 -- "-$pgid" 2>/dev/null || break; sleep 0.1; done
     kill -KILL -- "-$pgid" 2>/dev/null
   done
@@ -129,32 +144,46 @@ trap 'exit 143' TERM
 
 echo "run_episode.sh: $n robots, variant $variant, model $model, ROS_DOMAIN_ID=$ROS_DOMAIN_ID," \
      "logs in $run_dir" >&2
-grid_sim --ros-args "${sim_params[@]}" "${sim_args[@]}" > "$run_dir/grid_sim.log" 2>&1 &
+# shellcheck disable=SC2046  # in_ns prints a word list on purpose
+$(in_ns "$sim_netns") grid_sim --ros-args "${sim_params[@]}" "${sim_args[@]}" \
+  > "$run_dir/grid_sim.log" 2>&1 &
 sim_pid=$!
-bash "$here/spawn_agents.sh" "$n" --per-process "$per_process" --run-dir "$run_dir" \
-  -- "${agent_params[@]}" "${agent_args[@]}" > "$run_dir/spawn.log" 2>&1 &
-spawn_pid=$!
+k=${#hosts[@]}
+for ((h = 0; h < k; h++)); do
+  lo=$(( h * n / k )) hi=$(( (h + 1) * n / k ))
+  [ "$hi" -gt "$lo" ] || continue
+  dir=$run_dir${hosts[h]:+/${hosts[h]}}
+  mkdir -p "$dir"
+  [ -z "${hosts[h]}" ] || echo "run_episode.sh: robots $lo-$((hi - 1)) in ${hosts[h]}" >&2
+  # shellcheck disable=SC2046
+  $(in_ns "${hosts[h]}") bash "$here/spawn_agents.sh" "$((hi - lo))" \
+    --ids "$(seq -s, "$lo" "$((hi - 1))")" --per-process "$per_process" --run-dir "$dir" \
+    -- "${agent_params[@]}" "${agent_args[@]}" > "$dir/spawn.log" 2>&1 &
+  spawn_pids+=($!)
+done
 echo "$sim_pid" > "$run_dir/grid_sim.pid"
 
 began=$SECONDS
 code=""
-while kill -0 "$sim_pid" 2>/dev/null; do
-  if [ -n "$spawn_pid" ] && ! kill -0 "$spawn_pid" 2>/dev/null; then
-    wait "$spawn_pid"; agents_code=$?
-    spawn_pid=""
+running=("${spawn_pids[@]}")
+while [ -z "$code" ] && kill -0 "$sim_pid" 2>/dev/null; do
+  still=()
+  for pid in "${running[@]}"; do
+    if kill -0 "$pid" 2>/dev/null; then still+=("$pid"); continue; fi
+    wait "$pid"; agents_code=$?
     if [ "$agents_code" -eq 2 ]; then
       echo "run_episode.sh: an agent refused its parameters:" >&2
-      grep -h -m1 -E "FATAL|Error|error" "$run_dir"/agents_*.log >&2
+      grep -h -m1 -E "FATAL|Error|error" "$run_dir"/agents_*.log "$run_dir"/*/agents_*.log \
+        >&2 2>/dev/null
       code=2
-      break
     fi
-  fi
-  if [ "$timeout" -gt 0 ] && [ $((SECONDS - began)) -ge "$timeout" ]; then
+  done
+  running=("${still[@]}")
+  if [ -z "$code" ] && [ "$timeout" -gt 0 ] && [ $((SECONDS - began)) -ge "$timeout" ]; then
     echo "run_episode.sh: no result after $timeout s: giving up" >&2
     code=1
-    break
   fi
-  sleep 0.2
+  [ -n "$code" ] || sleep 0.2
 done
 if [ -z "$code" ]; then
   wait "$sim_pid"; code=$?

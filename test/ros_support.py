@@ -75,6 +75,65 @@ def transfers_per_agent(episode) -> List[int]:
     return [sum(step[i] for step in episode.transfers) for i in range(n)]
 
 
+def same_paths(rows) -> List[List[tuple]]:
+    """Return trajectories as lists of tuples (JSON gives lists), for comparing."""
+    return [[tuple(c) for c in p] for p in rows]
+
+
+def expert_steps(episode) -> List[int]:
+    """Count the expert-guided steps of each agent of an in-process episode."""
+    return [sum(1 for step in episode.modes if step[i] == "expert")
+            for i in range(len(episode.paths))]
+
+
+def assert_same_as_in_process(result, expected, code):
+    """Assert a grid_sim result equals the in-process episode, with clean counts."""
+    assert same_paths(result["trajectories"]) == same_paths(expected.paths)
+    assert result["transfers_per_agent"] == transfers_per_agent(expected)
+    assert result["comm_frequency"] == expected.comm_frequency
+    assert result["expert_steps_per_agent"] == expert_steps(expected)
+    assert result["success"] == expected.success
+    assert code == (0 if expected.success else 1)
+    # A request may be sent again while a new peer is being discovered: sent >= transfers.
+    assert result["requests"]["sent"] >= expected.comm_frequency
+    assert result["requests"]["failed"] == result["requests"]["timed_out"] == 0
+    check = result["cross_check"]
+    assert check["consistent"] and not check["unverified"]
+    assert check["received"] == check["served"] == check["matched"] == expected.comm_frequency
+    kinds = result["messages_by_kind"]
+    assert kinds["feature_request"] == result["requests"]["sent"]
+    assert kinds["feature_reply"] == expected.comm_frequency
+    assert kinds["sense"] == kinds["action"] == len(expected.paths) * (result["steps"] + 1)
+    assert not result["lost_robots"] and sum(result["rejected"]["by_reason"].values()) == 0
+
+
+def pids_of_run(run_dir: Path) -> List[int]:
+    """Return the agent (every DIR/**/agent_pids) and grid_sim pids of a run_episode.sh run."""
+    pids = []
+    for listing in sorted(Path(run_dir).rglob("agent_pids")):
+        pids += [int(line.split()[0]) for line in listing.read_text().split("\n")
+                 if line.strip()]
+    return pids + [int((Path(run_dir) / "grid_sim.pid").read_text())]
+
+
+def alive(pid: int) -> bool:
+    """Tell whether a process of this id exists."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def kill_leftovers(pids) -> None:
+    """SIGKILL the process groups of ``pids`` (cleanup after a failed test)."""
+    for pid in pids:
+        try:
+            os.killpg(pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
 class Proc:
     """One started process: its output is collected line by line in a thread."""
 

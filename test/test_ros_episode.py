@@ -79,6 +79,7 @@ def test_miss_lost_and_rejoin():
     assert not book.robots[1].lost
     lost = book.lost_robots()
     assert lost == [{"robot": 1, "first_missed_step": 1, "missed_steps": [1],
+                     "absent_steps": 1, "absent_spans": [[1, 1]],
                      "rejoined": [{"step": 2, "instance_id": "b2"}], "lost_at_end": False}]
 
 
@@ -90,6 +91,10 @@ def test_slow_robot_is_waited_for_again():
     assert book.robots[1].lost
     assert book.offer(_msg(1, 0, instance="b"), 1) == (False, "stale_step")
     assert not book.robots[1].lost and book.waiting_for() == {0, 1}
+    assert book.lost_robots() == [{"robot": 1, "first_missed_step": 0, "missed_steps": [0],
+                                   "absent_steps": 1, "absent_spans": [[0, 0]],
+                                   "rejoined": [{"step": 1, "instance_id": "b"}],
+                                   "lost_at_end": False}]
 
 
 def test_cross_check_matches_received_and_served():
@@ -109,6 +114,20 @@ def test_cross_check_matches_received_and_served():
     assert not check["consistent"] and check["received_not_served"] == []
     assert book.messages["feature_request"] == 3 and book.messages["feature_reply"] == 3
     assert [r.transfers for r in book.robots] == [2, 1, 0]
+
+
+def test_cross_check_accepts_a_late_reply_to_a_timed_out_request():
+    """Check a reply served after its requester timed out (a cut link) is no mismatch."""
+    book = _book(2)
+    book.offer(_msg(0, 0, instance="a", failed=1, timed_out=1), 0)
+    book.offer(_msg(1, 0, instance="b"), 1)
+    book.close_step()
+    book.begin_final_round()
+    book.offer(_msg(0, 1, instance="a"), 0)
+    book.offer(_msg(1, 1, instance="b", served=[0]), 1)
+    check = book.cross_check()
+    assert check["served_not_received"] == [[0, 0, 1, 1]] and check["consistent"]
+    assert book.robots[0].requests_timed_out == 1
 
 
 def test_cross_check_unverified_without_report():

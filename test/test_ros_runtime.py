@@ -20,8 +20,8 @@ rclpy = pytest.importorskip("rclpy")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from ros_support import (  # noqa: E402
-    BIN, HANG_GUARD_S, REPO, Fleet, in_process, model_for_tests, transfers_per_agent,
-    write_case,
+    BIN, HANG_GUARD_S, REPO, Fleet, alive, assert_same_as_in_process, in_process,
+    kill_leftovers, model_for_tests, pids_of_run, write_case,
 )
 
 TIME_LIMIT = 40
@@ -54,15 +54,6 @@ def cases(workdir):
     return out
 
 
-def _paths(rows):
-    return [[tuple(c) for c in p] for p in rows]
-
-
-def _expert_steps(episode):
-    return [sum(1 for step in episode.modes if step[i] == "expert")
-            for i in range(len(episode.paths))]
-
-
 def _run_fleet(folder, case_args, n, variant, model, per_process=None):
     with Fleet(folder, case_args, CALM_SIM,
                {"variant": variant, "model": model, **CALM_AGENT}) as fleet:
@@ -76,26 +67,6 @@ def _run_fleet(folder, case_args, n, variant, model, per_process=None):
         return code, fleet.result(), fleet
 
 
-def _assert_same_as_in_process(result, expected, code):
-    assert _paths(result["trajectories"]) == _paths(expected.paths)
-    assert result["transfers_per_agent"] == transfers_per_agent(expected)
-    assert result["comm_frequency"] == expected.comm_frequency
-    assert result["expert_steps_per_agent"] == _expert_steps(expected)
-    assert result["success"] == expected.success
-    assert code == (0 if expected.success else 1)
-    # A request may be sent again while a new peer is being discovered: sent >= transfers.
-    assert result["requests"]["sent"] >= expected.comm_frequency
-    assert result["requests"]["failed"] == result["requests"]["timed_out"] == 0
-    check = result["cross_check"]
-    assert check["consistent"] and not check["unverified"]
-    assert check["received"] == check["served"] == check["matched"] == expected.comm_frequency
-    kinds = result["messages_by_kind"]
-    assert kinds["feature_request"] == result["requests"]["sent"]
-    assert kinds["feature_reply"] == expected.comm_frequency
-    assert kinds["sense"] == kinds["action"] == len(expected.paths) * (result["steps"] + 1)
-    assert not result["lost_robots"] and sum(result["rejected"]["by_reason"].values()) == 0
-
-
 @pytest.mark.timeout(400)
 @pytest.mark.parametrize("variant", ["gat_gs", "gat_g"])
 def test_ros_run_equals_in_process(variant, cases, model, tmp_path):
@@ -106,7 +77,7 @@ def test_ros_run_equals_in_process(variant, cases, model, tmp_path):
         code, result, fleet = _run_fleet(tmp_path / name, case_args, case.num_agents,
                                          variant, model)
         try:
-            _assert_same_as_in_process(result, expected, code)
+            assert_same_as_in_process(result, expected, code)
         except AssertionError:
             print(fleet.logs())
             raise
@@ -123,33 +94,11 @@ def test_other_variants_equal_in_process(variant, cases, workdir, tmp_path):
     expected = in_process(case, model, variant, TIME_LIMIT)
     code, result, fleet = _run_fleet(tmp_path, case_args, case.num_agents, variant, model)
     try:
-        _assert_same_as_in_process(result, expected, code)
+        assert_same_as_in_process(result, expected, code)
     except AssertionError:
         print(fleet.logs())
         raise
     assert expected.comm_frequency > 0
-
-
-def _pids(run_dir: Path):
-    pids = [int(line.split()[0]) for line in (run_dir / "agent_pids").read_text().split("\n")
-            if line.strip()]
-    return pids + [int((run_dir / "grid_sim.pid").read_text())]
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
-def _kill_leftovers(pids):
-    for pid in pids:
-        try:
-            os.killpg(pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
 
 
 @pytest.mark.timeout(400)
@@ -169,16 +118,16 @@ def test_run_episode_script_ten_agents_one_process_each(cases, model, tmp_path):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGTERM)
             proc.wait(30)
-    pids = _pids(run_dir)
+    pids = pids_of_run(run_dir)
     try:
         assert len(pids) == 11, out
-        assert not [p for p in pids if _alive(p)], "run_episode.sh left processes behind"
+        assert not [p for p in pids if alive(p)], "run_episode.sh left processes behind"
         result = json.loads((run_dir / "result.json").read_text())
         expected = in_process(case, model, "gat_gs", TIME_LIMIT)
-        _assert_same_as_in_process(result, expected, proc.returncode)
+        assert_same_as_in_process(result, expected, proc.returncode)
         assert "communication frequency" in out and str(run_dir / "result.json") in out
     finally:
-        _kill_leftovers(pids)
+        kill_leftovers(pids)
 
 
 @pytest.mark.timeout(300)
@@ -199,17 +148,17 @@ def test_run_episode_script_cleans_up_on_interrupt(cases, model, tmp_path):
         while time.monotonic() < end and not (log.is_file() and "step 2:" in log.read_text()):
             assert proc.poll() is None, proc.stdout.read()
             time.sleep(0.2)
-        pids = _pids(run_dir)
-        assert len(pids) == 3 and all(_alive(p) for p in pids)
+        pids = pids_of_run(run_dir)
+        assert len(pids) == 3 and all(alive(p) for p in pids)
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=120)
         assert proc.returncode == 130, out
-        assert not [p for p in pids if _alive(p)], "processes left after Ctrl-C"
+        assert not [p for p in pids if alive(p)], "processes left after Ctrl-C"
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-        _kill_leftovers(pids)
+        kill_leftovers(pids)
 
 
 def _viewed_while_dead(result, robot, first, until, fov=(7, 7)):
@@ -422,4 +371,4 @@ def test_run_episode_script_reports_an_agent_refusing_its_parameters(cases, tmp_
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=HANG_GUARD_S)
     assert done.returncode == 2, done.stdout + done.stderr
     assert "model file not found" in done.stderr
-    assert not [p for p in _pids(run_dir) if _alive(p)]
+    assert not [p for p in pids_of_run(run_dir) if alive(p)]

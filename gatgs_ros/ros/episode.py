@@ -14,7 +14,8 @@ The node feeds it what arrives (:meth:`EpisodeBook.offer`) and asks it what to d
 * **Deadlines.**  A live robot that has not reported when the step's deadline
   passes stays that step, is logged as a miss and becomes lost; lost robots are
   not waited for.  Any message from a lost robot's instance (even a stale one)
-  makes it live again, so a slow robot is waited for at the next step.
+  makes it live again, so a slow robot (or one whose link came back) is waited
+  for at the next step; every return of a lost robot is recorded as a rejoin.
 * **Counting.**  Transfers are what requesters report in ``received_from``; a
   replier reports whom it served for step ``t - 1`` in its step ``t`` action (and
   in the final report round), and :meth:`cross_check` matches the two.
@@ -45,6 +46,8 @@ class RobotRecord:
     requests_failed: int = 0
     requests_timed_out: int = 0
     misses: List[int] = field(default_factory=list)
+    # Every step the robot did not report for (missed, or lost and not waited for).
+    absent: List[int] = field(default_factory=list)
     rejoins: List[Tuple[int, str]] = field(default_factory=list)
     modes: List[int] = field(default_factory=list)
     decide_s: List[float] = field(default_factory=list)
@@ -135,10 +138,10 @@ class EpisodeBook:
             if step < self.step:
                 return self._reject("stale_step", msg, topic_robot)
             return self._reject("duplicate_id", msg, topic_robot)
-        if instance != robot.owner:  # first word from this robot, or a takeover
-            if robot.owner is not None:
-                robot.rejoins.append((self.step, instance))
-            robot.owner = instance
+        # Here the instance owns the robot, speaks first, or takes a lost robot over.
+        if robot.lost:  # back: a restart, or the same instance whose link came back
+            robot.rejoins.append((self.step, instance))
+        robot.owner = instance
         robot.lost = False
         if step < self.step:
             return self._reject("stale_step", msg, topic_robot)
@@ -176,6 +179,9 @@ class EpisodeBook:
         if self.final_round:
             self.actions = {}
             return {"step": self.step, "missed": missed}
+        for i, robot in enumerate(self.robots):
+            if i not in self.actions:
+                robot.absent.append(self.step)
         wanted = [self.actions.get(i, STAY) for i in range(self.num_robots)]
         new_positions = self._advance(list(self.positions), wanted)
         for i, (old, new) in enumerate(zip(self.positions, new_positions)):
@@ -199,13 +205,19 @@ class EpisodeBook:
         A transfer whose replier never reported that step (it was lost) is
         ``unverified``; otherwise every difference is listed.  ``served`` may
         exceed ``received`` only by replies that arrived after the requester's
-        timeout.
+        timeout: consistent means nothing was received unserved and no
+        requester has more late replies than timed-out requests.
         """
         received = Counter({k: n for k, n in self.received.items()
                             if (k[2], k[0]) in self.reported_served})
         unverified = self.received - received
         not_served = received - self.served
         not_received = self.served - self.received
+        late = Counter()
+        for (_, requester, _), n in not_received.items():
+            late[requester] += n
+        explained = all(0 <= r < self.num_robots and n <= self.robots[r].requests_timed_out
+                        for r, n in late.items())
 
         def listed(counter):
             return [[*k, n] for k, n in sorted(counter.items())]
@@ -216,16 +228,28 @@ class EpisodeBook:
             "received_not_served": listed(not_served),
             "served_not_received": listed(not_received),
             "unverified": listed(unverified),
-            "consistent": not not_served and not not_received,
+            "consistent": not not_served and explained,
         }
 
     def lost_robots(self) -> List[dict]:
-        """Robots that missed steps: which, first and all missed steps, rejoins."""
+        """Robots that missed steps: which, missed deadlines, absences, rejoins.
+
+        ``absent_spans`` are the ``[first, last]`` runs of steps the robot stayed
+        without reporting (after a missed deadline it is not waited for, so a
+        robot cut off for a while misses one deadline and is absent for many steps).
+        """
         out = []
         for i, r in enumerate(self.robots):
             if r.misses or r.rejoins:
+                spans: List[List[int]] = []
+                for t in r.absent:
+                    if spans and spans[-1][1] == t - 1:
+                        spans[-1][1] = t
+                    else:
+                        spans.append([t, t])
                 out.append({"robot": i, "first_missed_step": r.misses[0] if r.misses else None,
                             "missed_steps": list(r.misses),
+                            "absent_steps": len(r.absent), "absent_spans": spans,
                             "rejoined": [{"step": s, "instance_id": inst}
                                          for s, inst in r.rejoins],
                             "lost_at_end": r.lost})
