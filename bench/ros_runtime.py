@@ -9,10 +9,16 @@ second and per-step latency (median, p95) of both and their ratio (the ROS run's
 first step, which waits for the feature services to be discovered, is also shown
 apart), the fleet's
 peak memory (sum over every process of RSS, and of PSS, which counts shared
-pages once), the startup time, and whether the trajectories agree.
+pages once), the application messages per step (sense, action, feature requests
+and replies, status, clock: what grid_sim counts, not DDS's own discovery and
+acknowledgement traffic), the startup time, and whether the trajectories agree.
+
+``--hosts K`` (root) runs each episode through ``scripts/netns_fleet.sh``: grid_sim
+and the agents on K network-namespace hosts joined by a bridge, over UDP.
 
     python bench/ros_runtime.py                       # every run of the config
     python bench/ros_runtime.py --preset 20x20_10 --per-process 1 10 --time-limit 40
+    python bench/ros_runtime.py --preset 65x65_100 --per-process 25 --hosts 5
 
 Output is Markdown, ready for the README.  Speed is measured here, not in tests.
 """
@@ -59,11 +65,15 @@ def _proc_kib(pid: int, path: str, field: str) -> int:
 
 
 class MemorySampler(threading.Thread):
-    """Sum RSS and PSS over a set of processes every ``period`` s; keep the peaks."""
+    """Sum RSS and PSS over a set of processes every ``period`` s; keep the peaks.
+
+    ``pids`` is a list, or a callable returning the current list (processes
+    started by a script appear while it runs).
+    """
 
     def __init__(self, pids, period: float):
         super().__init__(daemon=True)
-        self.pids = list(pids)
+        self.pids = pids if callable(pids) else (lambda: list(pids))
         self.period = period
         self.peak_rss = self.peak_pss = 0
         self._stop_event = threading.Event()
@@ -71,8 +81,9 @@ class MemorySampler(threading.Thread):
     def run(self):
         """Sample until stopped."""
         while not self._stop_event.is_set():
-            rss = sum(_proc_kib(p, "status", "VmRSS:") for p in self.pids)
-            pss = sum(_proc_kib(p, "smaps_rollup", "Pss:") for p in self.pids)
+            pids = self.pids()
+            rss = sum(_proc_kib(p, "status", "VmRSS:") for p in pids)
+            pss = sum(_proc_kib(p, "smaps_rollup", "Pss:") for p in pids)
             self.peak_rss = max(self.peak_rss, rss)
             self.peak_pss = max(self.peak_pss, pss)
             self._stop_event.wait(self.period)
@@ -83,8 +94,83 @@ class MemorySampler(threading.Thread):
         self.join()
 
 
+def _stop(procs) -> None:
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGTERM)
+    for p in procs:
+        try:
+            p.wait(20)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+def _fleet_on_loopback(n, sim_params, agent_params, per_process, env, cfg, folder: Path):
+    """Start grid_sim and the agent processes here; wait for the end."""
+    procs = []
+    try:
+        with open(folder / "grid_sim.log", "w") as log:
+            procs.append(subprocess.Popen([str(BIN / "grid_sim"), *ros_args(sim_params)],
+                                          stdout=log, stderr=subprocess.STDOUT, env=env,
+                                          start_new_session=True))
+        for k in range(0, n, per_process):
+            ids = list(range(k, min(n, k + per_process)))
+            with open(folder / f"agents_{k}.log", "w") as log:
+                procs.append(subprocess.Popen(
+                    [str(BIN / "agent"), *ros_args({**agent_params, "robot_ids": ids})],
+                    stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True))
+        sampler = MemorySampler([p.pid for p in procs], float(cfg["memory_poll_s"]))
+        sampler.start()
+        code = procs[0].wait()
+        sampler.stop()
+    finally:
+        _stop(procs)
+    return code, len(procs), sampler
+
+
+def _run_pids(folder: Path):
+    """Return the grid_sim and agent pids a run_episode.sh run has written so far."""
+    pids = []
+    for listing in [folder / "grid_sim.pid", *folder.glob("*/agent_pids")]:
+        try:
+            pids += [int(line.split()[0]) for line in listing.read_text().splitlines()
+                     if line.strip()]
+        except (FileNotFoundError, ValueError):
+            pass
+    return pids
+
+
+def _fleet_over_hosts(hosts, case, sim_params, agent_params, per_process, env, cfg,
+                      folder: Path):
+    """Run the episode through netns_fleet.sh on ``hosts`` namespaces; wait for the end."""
+    argv = ["bash", str(REPO / "scripts" / "netns_fleet.sh"), "--hosts", str(hosts),
+            "--run-dir", str(folder), "--per-process", str(per_process)]
+    for key, value in case.items():
+        argv += [f"--{key.replace('_', '-')}", str(value)]
+    for key, value in sim_params.items():
+        if key not in case:
+            argv += ["--sim-param", f"{key}:={value}"]
+    for key, value in agent_params.items():
+        if key in ("model", "variant"):
+            argv += [f"--{key}", str(value)]
+        elif key not in case:
+            argv += ["--agent-param", f"{key}:={value}"]
+    with open(folder / "netns_fleet.log", "w") as log:
+        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                start_new_session=True)
+    try:
+        sampler = MemorySampler(lambda: _run_pids(folder), float(cfg["memory_poll_s"]))
+        sampler.start()
+        code = proc.wait()
+        sampler.stop()
+    finally:
+        _stop([proc])
+    return code, len(_run_pids(folder)), sampler
+
+
 def ros_episode(preset, seed, case_index, variant, model, per_process, time_limit, cfg,
-                folder: Path):
+                folder: Path, hosts: int = 0):
     """Run one episode through grid_sim and agent processes; return its numbers."""
     from gatgs_ros.core.cases import get_preset
 
@@ -102,37 +188,19 @@ def ros_episode(preset, seed, case_index, variant, model, per_process, time_limi
     else:
         agent_params.update(model="untrained", untrained_seed=cfg["untrained_seed"],
                             untrained_gain=cfg["untrained_gain"])
-    procs = []
     began = time.perf_counter()
-    try:
-        with open(folder / "grid_sim.log", "w") as log:
-            procs.append(subprocess.Popen([str(BIN / "grid_sim"), *ros_args(sim_params)],
-                                          stdout=log, stderr=subprocess.STDOUT, env=env,
-                                          start_new_session=True))
-        for k in range(0, n, per_process):
-            ids = list(range(k, min(n, k + per_process)))
-            with open(folder / f"agents_{k}.log", "w") as log:
-                procs.append(subprocess.Popen(
-                    [str(BIN / "agent"), *ros_args({**agent_params, "robot_ids": ids})],
-                    stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True))
-        sampler = MemorySampler([p.pid for p in procs], float(cfg["memory_poll_s"]))
-        sampler.start()
-        code = procs[0].wait()
-        sampler.stop()
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in procs:
-            try:
-                p.wait(20)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
+    if hosts:
+        code, processes, sampler = _fleet_over_hosts(hosts, case, sim_params, agent_params,
+                                                     per_process, env, cfg, folder)
+    else:
+        code, processes, sampler = _fleet_on_loopback(n, sim_params, agent_params,
+                                                      per_process, env, cfg, folder)
     wall = time.perf_counter() - began
     result = json.loads(result_file.read_text())
     steps = result["step_wall_s"]
-    return {"code": code, "processes": len(procs), "steps": len(steps),
+    messages = sum(result["messages_by_kind"].values())
+    return {"code": code, "processes": processes, "steps": len(steps),
+            "messages_per_step": messages / max(1, len(steps)),
             "steps_per_s": len(steps) / sum(steps), "first_step_ms": 1e3 * steps[0],
             "later_steps_per_s": (len(steps) - 1) / sum(steps[1:]) if len(steps) > 1 else None,
             "median_ms": 1e3 * statistics.median(steps),
@@ -183,6 +251,8 @@ def main(argv=None) -> int:
     parser.add_argument("--case-index", type=int, default=cfg["case_index"])
     parser.add_argument("--json", help="also write every number to this file")
     parser.add_argument("--keep-logs", help="keep every run's logs and result under this folder")
+    parser.add_argument("--hosts", type=int, default=0,
+                        help="run over K network-namespace hosts (root; 0 = loopback)")
     args = parser.parse_args(argv)
     runs = cfg["runs"]
     if args.preset:
@@ -190,11 +260,12 @@ def main(argv=None) -> int:
     rows = []
     print(f"ROS runtime vs in-process, {os.cpu_count()} CPUs, variant {args.variant}, "
           f"model {args.model or 'untrained (gain %s)' % cfg['untrained_gain']}\n")
-    print("| preset | robots/process | processes | steps | ROS steps/s (after step 0) "
+    print("| preset | hosts | robots/process | processes | steps | ROS steps/s (after step 0) "
           "| ROS median / p95 ms | ROS step 0 ms | in-process steps/s "
           "| in-process median / p95 ms | ROS/in-process speed "
-          "| fleet peak RSS / PSS GiB | startup s | same paths |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| fleet peak RSS / PSS GiB | messages/step | startup s | same paths |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    where = f"{args.hosts} (netns)" if args.hosts else "loopback"
     for run in runs:
         preset = run["preset"]
         limit = args.time_limit
@@ -212,25 +283,26 @@ def main(argv=None) -> int:
                 folder = Path(args.keep_logs) / f"{preset}_{k}"
                 folder.mkdir(parents=True, exist_ok=True)
                 ros = ros_episode(preset, args.seed, args.case_index, args.variant,
-                                  args.model, int(k), limit, cfg, folder)
+                                  args.model, int(k), limit, cfg, folder, args.hosts)
             else:
                 with tempfile.TemporaryDirectory(prefix="gatgs_bench_") as tmp:
                     ros = ros_episode(preset, args.seed, args.case_index, args.variant,
-                                      args.model, int(k), limit, cfg, Path(tmp))
+                                      args.model, int(k), limit, cfg, Path(tmp), args.hosts)
             same = [[tuple(c) for c in p] for p in ros["result"]["trajectories"]] == \
                 [[tuple(c) for c in p] for p in local["paths"]]
-            row = {"preset": preset, "per_process": int(k), **{
+            row = {"preset": preset, "hosts": args.hosts, "per_process": int(k), **{
                 key: v for key, v in ros.items() if key != "result"},
                 "in_process": {key: v for key, v in local.items() if key != "paths"},
                 "ratio": ros["steps_per_s"] / local["steps_per_s"], "same_paths": same}
             rows.append(row)
             later = ros["later_steps_per_s"]
-            print(f"| {preset} | {k} | {ros['processes'] - 1} | {ros['steps']} "
+            print(f"| {preset} | {where} | {k} | {ros['processes'] - 1} | {ros['steps']} "
                   f"| {ros['steps_per_s']:.1f} ({later or 0:.1f}) "
                   f"| {ros['median_ms']:.1f} / {ros['p95_ms']:.1f} | {ros['first_step_ms']:.0f} "
                   f"| {local['steps_per_s']:.1f} | {local['median_ms']:.1f} / "
                   f"{local['p95_ms']:.1f} | {row['ratio']:.2f} "
                   f"| {ros['peak_rss_gib']:.2f} / {ros['peak_pss_gib']:.2f} "
+                  f"| {ros['messages_per_step']:.0f} "
                   f"| {ros['startup_s']:.1f} | {'yes' if same else 'NO'} |", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
