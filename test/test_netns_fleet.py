@@ -35,12 +35,14 @@ HOSTS = 4  # grid_sim on host 0, the 10 robots over hosts 1..3
 def _netns_unavailable():
     if os.geteuid() != 0:
         return "needs root (network namespaces): run the tests as root"
+    name = f"gatgs-probe-{os.getpid()}"
     try:
-        probe = subprocess.run(["ip", "netns", "list"], capture_output=True, timeout=30)
+        probe = subprocess.run(["ip", "netns", "add", name], capture_output=True, timeout=30)
+        subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=30)
     except (OSError, subprocess.TimeoutExpired) as err:
         return f"ip netns is unavailable ({err})"
     if probe.returncode != 0:
-        return f"ip netns is unavailable: {probe.stderr.decode().strip()}"
+        return f"cannot create network namespaces: {probe.stderr.decode().strip()}"
     return None
 
 

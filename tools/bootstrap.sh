@@ -34,6 +34,8 @@ need_system_tools() {
   "$python" -c 'import ensurepip, venv' 2>/dev/null || missing+=(python3-venv)
   [ -f "$("$python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')/Python.h" ] \
     || missing+=(python3-dev)
+  # ip (iproute2) for the multi-host tests, which only run as root.
+  if [ "$(id -u)" = 0 ] && ! command -v ip >/dev/null; then missing+=(iproute2); fi
   if [ ${#missing[@]} -gt 0 ]; then
     if [ "$(id -u)" != 0 ]; then
       echo "[bootstrap] error: missing ${missing[*]}; install them (apt-get install ${missing[*]})" >&2
