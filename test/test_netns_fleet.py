@@ -130,10 +130,12 @@ def test_a_cut_host_is_lost_counted_and_rejoins(workdir, tmp_path):
     """Check a host cut off mid-episode: its robots are lost, requests time out, all rejoin."""
     model = model_for_tests(workdir, "gat_g")  # GAT-G asks every robot it sees
     run_dir = tmp_path / "cut"
-    code, out = _run([SCRIPT, "--hosts", HOSTS, "--discovery", "static", "--cut", "3:5:4",
+    # The deadline leaves the robots that keep their link room for a timed-out request
+    # on a loaded machine; the cut outlasts the deadline, so host 3 is lost for a while.
+    code, out = _run([SCRIPT, "--hosts", HOSTS, "--discovery", "static", "--cut", "3:5:6",
                       "--run-dir", run_dir, *CASE, "--variant", "gat_g", "--model", model,
-                      "--time-limit", 60, "--step-period", "0.1", "--deadline", "1",
-                      "--agent-param", "feature_timeout_s:=0.5",
+                      "--time-limit", 60, "--step-period", "0.1", "--deadline", "3",
+                      "--agent-param", "feature_timeout_s:=1.0",
                       "--timeout", int(HANG_GUARD_S)])
     _no_leftovers(run_dir, out)
     assert "host 3 cut after step 5" in out and "host 3 restored" in out, out
