@@ -41,6 +41,11 @@ train:
   lr_gamma: 0.5
   # Team steps (one time step of one case: all M agents) per minibatch.
   batch_team_steps: 64
+  # Weight of an auxiliary cross-entropy on the MLP applied to the CNN feature
+  # with the aggregation skipped (the "temporary actions" of 4.4.1 that choose
+  # whom GAT-GS/GAT-S ask).  0 = the paper's loss alone.  The paper never trains
+  # that path, so its temporary actions come from inputs the MLP never saw.
+  skip_loss_weight: 0.0
   epochs: 500
   # Online expert (4.6): every C epochs, n random training cases are rolled out
   # with the current policy under collision shielding.  Failed cases are
@@ -101,6 +106,12 @@ train:
       lr: 1.0e-3
       epochs: 100
       lr_milestones: [40, 70]
+    # `fast` plus the auxiliary skip loss (weight 1).
+    fast_skip:
+      lr: 1.0e-3
+      epochs: 100
+      lr_milestones: [40, 70]
+      skip_loss_weight: 1.0
     # Section 5.1.
     paper:
       epochs: 600

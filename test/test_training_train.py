@@ -48,6 +48,21 @@ def test_one_quick_epoch_lowers_the_loss(data_dir, tmp_path):
     assert after < before
 
 
+def test_skip_loss_trains_the_temporary_actions(data_dir, tmp_path):
+    """Check skip_loss_weight > 0 fits the aggregation-skipped MLP better than the paper loss."""
+    cfg = train_config("quick")
+    data = TrainingData(data_dir, "gat_gs")
+    losses = {}
+    for weight in (0.0, 1.0):
+        out = tmp_path / f"w{weight}"
+        train("gat_gs", data_dir, out, "quick",
+              {**QUICK, "epochs": 1, "skip_loss_weight": weight}, log=lambda m: None)
+        net, _ = load_checkpoint(out / "last.pt", "gat_gs")
+        losses[weight] = dataset_loss(net, data.samples, int(cfg["batch_team_steps"]),
+                                      skip=True)
+    assert losses[1.0] < losses[0.0]
+
+
 def test_resume_continues_exactly(data_dir, quick_run, tmp_path):
     out, result = quick_run
     assert result["status"] == "finished" and result["epoch"] == 2

@@ -33,6 +33,11 @@ def register(subparsers):
                         help=f"torch threads (default {cfg['threads']})")
     parser.add_argument("--time-budget-min", type=float, default=None,
                         help="stop after the epoch that passes this many minutes")
+    parser.add_argument("--lr", type=float, default=None,
+                        help="initial learning rate (default: the preset's)")
+    parser.add_argument("--skip-loss-weight", type=float, default=None,
+                        help="weight of the auxiliary loss on the aggregation-skipped "
+                        "MLP (default: the preset's; 0 = the paper's loss)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.set_defaults(func=run)
 
@@ -43,10 +48,13 @@ def run(args) -> int:
     from gatgs_ros.training.train import TrainingError, train  # noqa: PLC0415
 
     for flag, value in (("--epochs", args.epochs), ("--threads", args.threads),
-                        ("--time-budget-min", args.time_budget_min)):
+                        ("--time-budget-min", args.time_budget_min), ("--lr", args.lr)):
         if value is not None and value <= 0:
             raise UsageError(f"{flag} must be positive, got {value}")
-    overrides = {"epochs": args.epochs, "threads": args.threads,
+    if args.skip_loss_weight is not None and args.skip_loss_weight < 0:
+        raise UsageError(f"--skip-loss-weight must be >= 0, got {args.skip_loss_weight}")
+    overrides = {"epochs": args.epochs, "threads": args.threads, "lr": args.lr,
+                 "skip_loss_weight": args.skip_loss_weight,
                  "time_budget_min": args.time_budget_min,
                  "progress": False if args.no_progress else None}
     try:

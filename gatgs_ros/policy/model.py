@@ -245,7 +245,15 @@ class PolicyNet(nn.Module):
 
     def forward(self, obs: torch.Tensor, neighbours: torch.Tensor) -> torch.Tensor:
         """Batched logits ``[Q, 5]`` (see the module doc for the layout)."""
+        return self.aggregate_logits(self.cnn(obs), neighbours)
+
+    def logits_and_skip(self, obs: torch.Tensor, neighbours: torch.Tensor):
+        """Return ``forward``'s logits and ``skip_logits`` of the same CNN features."""
         feats = self.cnn(obs)
+        return self.aggregate_logits(feats, neighbours), self.skip_logits(feats)
+
+    def aggregate_logits(self, feats: torch.Tensor, neighbours: torch.Tensor) -> torch.Tensor:
+        """Return the logits from CNN features ``[Q, H]`` and neighbour rows (-1 = none)."""
         mask = neighbours >= 0
         idx = neighbours.clamp(min=0)
         if self.aggregator_kind == "graph_filter":

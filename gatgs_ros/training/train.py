@@ -295,6 +295,7 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     val_variant = (load_variant(variant) if vcfg["strategy_switch"] else data.variant)
     val_cases = data.val_cases[:int(vcfg["cases"])]
     bsz = int(cfg["batch_team_steps"])
+    skip_weight = float(cfg.get("skip_loss_weight", 0.0))
     seed = int(cfg["seed"])
     status = "finished"
     from tqdm import tqdm  # noqa: PLC0415
@@ -309,13 +310,20 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
                    disable=not progress, leave=False)
         for at in bar:
             batch = make_batch(data.samples, order[at:at + bsz], net)
-            logits = net(batch.obs, batch.neighbours)
             keep = batch.decide
             if not bool(keep.any()):
                 continue
-            loss = F.cross_entropy(logits[keep], batch.target[keep])
+            # The logged loss is the paper's (Eq. 11); the skip term only trains.
+            if skip_weight:
+                logits, skipped = net.logits_and_skip(batch.obs, batch.neighbours)
+                loss = F.cross_entropy(logits[keep], batch.target[keep])
+                objective = loss + skip_weight * F.cross_entropy(skipped[keep],
+                                                                 batch.target[keep])
+            else:
+                logits = net(batch.obs, batch.neighbours)
+                loss = objective = F.cross_entropy(logits[keep], batch.target[keep])
             opt.zero_grad()
-            loss.backward()
+            objective.backward()
             opt.step()
             n = int(keep.sum())
             total += loss.item() * n
@@ -380,8 +388,11 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
             "team_steps": len(data.samples), "trajectories": data.trajectories}
 
 
-def dataset_loss(net, samples: SampleSet, batch_team_steps: int) -> float:
-    """Mean cross-entropy over every deciding agent of ``samples``, net in eval mode."""
+def dataset_loss(net, samples: SampleSet, batch_team_steps: int, skip: bool = False) -> float:
+    """Mean cross-entropy over every deciding agent of ``samples``, net in eval mode.
+
+    ``skip``: of the MLP on the CNN feature alone (the aggregation skipped).
+    """
     was = net.training
     net.eval()
     total, seen = 0.0, 0
@@ -391,7 +402,8 @@ def dataset_loss(net, samples: SampleSet, batch_team_steps: int) -> float:
             batch = make_batch(samples, steps, net)
             keep = batch.decide
             if bool(keep.any()):
-                logits = net(batch.obs, batch.neighbours)[keep]
+                logits = (net.skip_logits(net.cnn(batch.obs)) if skip
+                          else net(batch.obs, batch.neighbours))[keep]
                 total += F.cross_entropy(logits, batch.target[keep], reduction="sum").item()
                 seen += int(keep.sum())
     net.train(was)
