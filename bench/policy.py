@@ -43,7 +43,8 @@ from gatgs_ros.core.cases import generate_cases  # noqa: E402
 from gatgs_ros.core.shielding import apply_actions  # noqa: E402
 from gatgs_ros.policy.api import AgentBrain, Planner, Policy  # noqa: E402
 from gatgs_ros.policy.observation import visible_neighbours  # noqa: E402
-from gatgs_ros.policy.simulator import expert_reference, simulate  # noqa: E402
+from gatgs_ros.core.reference import expert_reference  # noqa: E402
+from gatgs_ros.policy.simulator import simulate  # noqa: E402
 from gatgs_ros.policy.variants import load_variant  # noqa: E402
 
 

@@ -272,10 +272,12 @@ def main(argv=None) -> int:
         if limit <= 0:
             from gatgs_ros.core.astar import DistanceCache
             from gatgs_ros.core.cases import generate_cases
-            from gatgs_ros.ros.grid_sim_node import episode_time_limit
+            from gatgs_ros.core.reference import episode_time_limit, expert_reference
 
             case = generate_cases(preset, args.case_index + 1, args.seed)[args.case_index]
-            limit = episode_time_limit(case, DistanceCache(case.gmap), load_config("sim"))[0]
+            distances = DistanceCache(case.gmap)
+            limit = episode_time_limit(case, expert_reference(case, distances), distances,
+                                       load_config("sim"))[0]
         local = in_process_episode(preset, args.seed, args.case_index, args.variant,
                                    args.model, limit, cfg)
         for k in run["per_process"]:

@@ -141,19 +141,3 @@ def test_cross_check_unverified_without_report():
     book.close_step()  # robot 1 never reports
     check = book.cross_check()
     assert check["consistent"] and check["unverified"] == [[0, 0, 1, 1]]
-
-
-def test_time_limit_rule_matches_simulator():
-    """Check grid_sim's time limit is the in-process simulator's on a real case."""
-    from gatgs_ros.config import load_config
-    from gatgs_ros.core.astar import DistanceCache
-    from gatgs_ros.core.cases import generate_cases
-    from gatgs_ros.policy.simulator import _time_limit, expert_reference
-    from gatgs_ros.ros.grid_sim_node import episode_time_limit
-
-    case = generate_cases("20x20_10", 1, 0)[0]
-    distances = DistanceCache(case.gmap)
-    cfg = load_config("sim")
-    limit, source, expert = episode_time_limit(case, distances, cfg)
-    assert (limit, source) == _time_limit(case, expert_reference(case, distances), distances,
-                                          cfg)

@@ -9,7 +9,8 @@ from gatgs_ros.core.cases import Case, generate_cases
 from gatgs_ros.core.grid import GridMap
 from gatgs_ros.core.validate import first_violation
 from gatgs_ros.policy.api import Policy
-from gatgs_ros.policy.simulator import ExpertReference, expert_reference, simulate
+from gatgs_ros.core.reference import ExpertReference, expert_reference
+from gatgs_ros.policy.simulator import simulate
 from gatgs_ros.policy.variants import load_variant
 
 torch.set_num_threads(1)

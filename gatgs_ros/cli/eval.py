@@ -169,7 +169,8 @@ def run(args) -> int:
     from gatgs_ros.core.astar import DistanceCache  # noqa: PLC0415
     from gatgs_ros.core.cases import InvalidCaseError  # noqa: PLC0415
     from gatgs_ros.core.movingai import load_case  # noqa: PLC0415
-    from gatgs_ros.policy.simulator import expert_reference, simulate  # noqa: PLC0415
+    from gatgs_ros.core.reference import expert_reference  # noqa: PLC0415
+    from gatgs_ros.policy.simulator import simulate  # noqa: PLC0415
 
     threads = load_config("sim").get("torch_threads")
     if threads:

@@ -230,7 +230,8 @@ def _policy(spec: ModelSpec):
 def run_episode(task: Tuple[ModelSpec, dict, float]) -> Tuple[dict, dict]:
     """Roll one method out on one cached case; return its ``(cases, episodes)`` records."""
     from gatgs_ros.core.astar import DistanceCache  # noqa: PLC0415
-    from gatgs_ros.policy.simulator import ExpertReference, simulate  # noqa: PLC0415
+    from gatgs_ros.core.reference import ExpertReference  # noqa: PLC0415
+    from gatgs_ros.policy.simulator import simulate  # noqa: PLC0415
 
     spec, expert, factor = task
     case = case_from_record(expert)

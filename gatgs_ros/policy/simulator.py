@@ -28,6 +28,7 @@ from gatgs_ros.config import load_config
 from gatgs_ros.core import metrics
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.grid import Cell
+from gatgs_ros.core.reference import ExpertReference, episode_time_limit, expert_reference
 from gatgs_ros.core.shielding import apply_actions
 from gatgs_ros.core.validate import validate_paths
 
@@ -69,37 +70,6 @@ class EpisodeResult:
         return json.dumps(self.to_dict(requests), separators=(",", ":"))
 
 
-@dataclass
-class ExpertReference:
-    """What the time limit and ``f_v`` are measured against."""
-
-    makespan: Optional[int]
-    flowtime: Optional[int]
-    reason: str
-
-
-def expert_reference(case, distances: Optional[DistanceCache] = None,
-                     time_limit: Optional[float] = None) -> ExpertReference:
-    """Solve ``case`` with ECBS (limits from config) for its makespan and flowtime."""
-    from gatgs_ros.core.ecbs import solve_ecbs  # noqa: PLC0415 (heavy; only when needed)
-
-    if time_limit is None:
-        time_limit = load_config("sim").get("expert_time_limit_s")
-    res = solve_ecbs(case.gmap, case.starts, case.goals, time_limit=time_limit,
-                     distance_cache=distances)
-    if not res.success:
-        return ExpertReference(None, None, res.reason)
-    return ExpertReference(metrics.makespan(res.paths, case.goals),
-                           metrics.flowtime(res.paths, case.goals), "solved")
-
-
-def _time_limit(case, expert: Optional[ExpertReference], distances: DistanceCache, cfg):
-    if expert is not None and expert.makespan is not None:
-        return int(cfg["time_limit_factor"] * max(expert.makespan, 1)), "expert"
-    longest = max(distances.distance(s, g) for s, g in zip(case.starts, case.goals))
-    return int(cfg["fallback_factor"] * max(longest, 1)), "lower_bound"
-
-
 def simulate(case, policy: Policy, time_limit: Optional[int] = None,
              expert: Optional[ExpertReference] = None,
              distances: Optional[DistanceCache] = None,
@@ -115,7 +85,7 @@ def simulate(case, policy: Policy, time_limit: Optional[int] = None,
     if time_limit is None:
         if expert is None:
             expert = expert_reference(case, distances)
-        time_limit, source = _time_limit(case, expert, distances, cfg)
+        time_limit, source = episode_time_limit(case, expert, distances, cfg)
     else:
         source = "given"
     began = time.perf_counter()

@@ -36,6 +36,7 @@ from visualization_msgs.msg import MarkerArray
 from gatgs_ros.config import load_config
 from gatgs_ros.core import metrics
 from gatgs_ros.core.astar import DistanceCache
+from gatgs_ros.core.reference import episode_time_limit, expert_reference
 from gatgs_ros.core.shielding import apply_actions, shield
 
 from . import protocol
@@ -46,22 +47,6 @@ from .node_runtime import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, NodeExit, run_no
 from .params import declare_config
 
 ACTION_TOPIC_RE = re.compile(r"^/robot_(\d+)/action$")
-
-
-def episode_time_limit(case, distances: DistanceCache, sim_cfg: dict):
-    """Return the limit of :func:`gatgs_ros.policy.simulator.simulate`: (steps, source, expert).
-
-    ``time_limit_factor`` x the ECBS makespan, or ``fallback_factor`` x the
-    longest single-agent distance when ECBS finds nothing (the simulator's rule;
-    a test checks the two agree).
-    """
-    from gatgs_ros.policy.simulator import expert_reference
-
-    expert = expert_reference(case, distances)
-    if expert.makespan is not None:
-        return int(sim_cfg["time_limit_factor"] * max(expert.makespan, 1)), "expert", expert
-    longest = max(distances.distance(s, g) for s, g in zip(case.starts, case.goals))
-    return int(sim_cfg["fallback_factor"] * max(longest, 1)), "lower_bound", expert
 
 
 def percentile(values: List[float], q: float) -> Optional[float]:
@@ -110,8 +95,9 @@ class GridSimNode(Node):
         if cfg["time_limit"] > 0:
             limit, self.limit_source = int(cfg["time_limit"]), "given"
         else:
-            limit, self.limit_source, self.expert = episode_time_limit(
-                self.case, distances, sim_cfg)
+            self.expert = expert_reference(self.case, distances)
+            limit, self.limit_source = episode_time_limit(self.case, self.expert, distances,
+                                                          sim_cfg)
         self.book = EpisodeBook(self.case.starts, self.case.goals, limit, self._advance,
                                 int(cfg["keep_rejections"]))
         n = self.case.num_agents

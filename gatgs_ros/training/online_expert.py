@@ -29,7 +29,8 @@ from gatgs_ros.core.cases import Case
 from gatgs_ros.core.ecbs import solve_ecbs
 from gatgs_ros.core.metrics import pad_paths
 from gatgs_ros.policy.api import Policy
-from gatgs_ros.policy.simulator import ExpertReference, simulate
+from gatgs_ros.core.reference import ExpertReference
+from gatgs_ros.policy.simulator import simulate
 
 from .dataset import expert_actions
 
