@@ -92,6 +92,9 @@ def assert_same_as_in_process(result, expected, code):
     assert result["transfers_per_agent"] == transfers_per_agent(expected)
     assert result["comm_frequency"] == expected.comm_frequency
     assert result["expert_steps_per_agent"] == expert_steps(expected)
+    assert result["expert_guided_steps"] == [
+        [t for t, step in enumerate(expected.modes) if step[i] == "expert"]
+        for i in range(len(expected.paths))]
     assert result["success"] == expected.success
     assert code == (0 if expected.success else 1)
     # A request may be sent again while a new peer is being discovered: sent >= transfers.

@@ -86,12 +86,16 @@ def test_a_record_carrying_its_map(tmp_path):
 
 def test_grid_sim_result_names_its_case(tmp_path):
     case = generate_cases("20x20_10", 3, 5)[2]
+    guided = [[] for _ in case.starts]
+    guided[3] = [0, 4]
     result = {"case": "preset 20x20_10 seed 5 case 2", "map_size": [20, 20],
-              "success": False, "trajectories": [[list(s)] for s in case.starts]}
+              "success": False, "trajectories": [[list(s)] for s in case.starts],
+              "expert_guided_steps": guided}
     path = tmp_path / "grid_sim.json"
     path.write_text(json.dumps(result, indent=1))
     episode = load_episode(path)
     assert episode.goals == list(case.goals)
+    assert episode.expert[3] == {0, 4} and not episode.expert[0]
     write_map(case.gmap, tmp_path / "c.map")
     write_scen(case, tmp_path / "c.scen", "c.map")
     result["case"] = f"{tmp_path / 'c.map'} + {tmp_path / 'c.scen'} (all agents)"

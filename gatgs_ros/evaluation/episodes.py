@@ -15,8 +15,8 @@ Accepted inputs:
 * a ``grid_sim`` result JSON (``result_file``): ``trajectories`` as
   ``[row, col]``; its ``case`` is the node's description of the case source
   (``preset P seed S case I`` or ``MAP + SCEN (N agents)``), from which the case
-  is rebuilt.  The result holds only per-agent counts of expert steps, not
-  which steps, so a grid_sim render cannot mark expert-guided moves.
+  is rebuilt; ``expert_guided_steps[i]`` lists the steps robot ``i`` decided
+  in expert mode.
 
 Modes: the move of agent ``i`` from ``t`` to ``t + 1`` is expert-guided when
 its mode at step ``t`` is ``"expert"``.
@@ -170,6 +170,8 @@ def _paths_of(record: dict) -> List[List[Cell]]:
 
 def _expert_of(record: dict, agents: int) -> List[Set[int]]:
     out: List[Set[int]] = [set() for _ in range(agents)]
+    for i, steps in enumerate(record.get("expert_guided_steps") or []):
+        out[i].update(int(t) for t in steps)
     modes = record.get("modes")
     if modes:
         for t, step in enumerate(modes):

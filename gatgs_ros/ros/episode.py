@@ -50,6 +50,8 @@ class RobotRecord:
     absent: List[int] = field(default_factory=list)
     rejoins: List[Tuple[int, str]] = field(default_factory=list)
     modes: List[int] = field(default_factory=list)
+    # The step of each entry of ``modes`` (a robot absent for a while has gaps).
+    mode_steps: List[int] = field(default_factory=list)
     decide_s: List[float] = field(default_factory=list)
 
 
@@ -159,6 +161,7 @@ class EpisodeBook:
             robot.requests_failed += msg["requests_failed"]
             robot.requests_timed_out += msg["requests_timed_out"]
             robot.modes.append(int(msg["mode"]))
+            robot.mode_steps.append(step)
             robot.decide_s.append(float(msg["decide_s"]))
             for replier in msg["received_from"]:
                 self.received[(step, rid, int(replier))] += 1

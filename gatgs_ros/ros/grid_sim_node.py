@@ -397,6 +397,8 @@ class GridSimNode(Node):
             "shielded_moves": book.shielded_moves,
             "expert_steps_per_agent": [sum(1 for m in r.modes if m == RobotAction.MODE_EXPERT)
                                        for r in book.robots],
+            "expert_guided_steps": [[t for t, m in zip(r.mode_steps, r.modes)
+                                     if m == RobotAction.MODE_EXPERT] for r in book.robots],
             "trajectories": [[list(c) for c in p] for p in paths],
             "step_wall_s": walls,
             "wall": {"init_s": self._init_s, "connect_s": self._startup_s,
