@@ -46,6 +46,12 @@ train:
   # whom GAT-GS/GAT-S ask).  0 = the paper's loss alone.  The paper never trains
   # that path, so its temporary actions come from inputs the MLP never saw.
   skip_loss_weight: 0.0
+  # Whom a GAT-GS / GAT-S agent hears in training (other variants: ignored).
+  #   selection:  S_i chosen with the current net, exactly as at inference.
+  #   candidates: every quadrant agent N'_i (the request-reply filter of 4.4.1
+  #               applies at inference only), so the GAT learns to use
+  #               neighbours even while the temporary actions rarely ask for one.
+  request_sets: selection
   epochs: 500
   # Online expert (4.6): every C epochs, n random training cases are rolled out
   # with the current policy under collision shielding.  Failed cases are
@@ -106,12 +112,6 @@ train:
       lr: 1.0e-3
       epochs: 100
       lr_milestones: [40, 70]
-    # `fast` plus the auxiliary skip loss (weight 1).
-    fast_skip:
-      lr: 1.0e-3
-      epochs: 100
-      lr_milestones: [40, 70]
-      skip_loss_weight: 1.0
     # Section 5.1.
     paper:
       epochs: 600

@@ -63,6 +63,27 @@ def test_skip_loss_trains_the_temporary_actions(data_dir, tmp_path):
     assert losses[1.0] < losses[0.0]
 
 
+def test_candidate_request_sets_hear_every_quadrant_agent(data_dir):
+    """Check request_sets "candidates" batches every N'_i, "selection" a subset of it."""
+    data = TrainingData(data_dir, "gat_gs")
+    net = build_net(data.variant.architecture(), 3)
+    steps = np.arange(len(data.samples))
+    f = data.samples.frozen()
+    candidates = int((f["lists"][steps] >= 0).sum())
+    everyone = make_batch(data.samples, steps, net, select=False)
+    selected = make_batch(data.samples, steps, net)
+    assert everyone.requests == candidates > 0
+    assert selected.requests < everyone.requests
+    for row_all, row_sel in zip(everyone.neighbours.tolist(), selected.neighbours.tolist()):
+        assert {j for j in row_sel if j >= 0} <= {j for j in row_all if j >= 0}
+
+
+def test_bad_request_sets_is_a_clear_error(data_dir, tmp_path):
+    with pytest.raises(ValueError, match="request_sets must be one of"):
+        train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "request_sets": "all"})
+    assert not (tmp_path / "r").exists()
+
+
 def test_resume_continues_exactly(data_dir, quick_run, tmp_path):
     out, result = quick_run
     assert result["status"] == "finished" and result["epoch"] == 2

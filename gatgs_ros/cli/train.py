@@ -38,6 +38,9 @@ def register(subparsers):
     parser.add_argument("--skip-loss-weight", type=float, default=None,
                         help="weight of the auxiliary loss on the aggregation-skipped "
                         "MLP (default: the preset's; 0 = the paper's loss)")
+    parser.add_argument("--request-sets", choices=["selection", "candidates"], default=None,
+                        help="whom GAT-GS/GAT-S agents hear in training: S_i as at "
+                        "inference, or every quadrant candidate (default: the preset's)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.set_defaults(func=run)
 
@@ -54,7 +57,7 @@ def run(args) -> int:
     if args.skip_loss_weight is not None and args.skip_loss_weight < 0:
         raise UsageError(f"--skip-loss-weight must be >= 0, got {args.skip_loss_weight}")
     overrides = {"epochs": args.epochs, "threads": args.threads, "lr": args.lr,
-                 "skip_loss_weight": args.skip_loss_weight,
+                 "skip_loss_weight": args.skip_loss_weight, "request_sets": args.request_sets,
                  "time_budget_min": args.time_budget_min,
                  "progress": False if args.no_progress else None}
     try:

@@ -216,12 +216,16 @@ def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int) -> List[List[t
     return [[out.get((int(n), i), ()) for i in range(m)] for n in steps]
 
 
-def make_batch(samples: SampleSet, steps: np.ndarray, net) -> Batch:
-    """Minibatch of team steps ``steps``; selects ``S_i`` with ``net`` where the variant does."""
+def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True) -> Batch:
+    """Minibatch of team steps ``steps``; selects ``S_i`` with ``net`` where the variant does.
+
+    ``select=False`` keeps every candidate ``N'_i`` of a counterfactual variant
+    (the quadrant agents), skipping the request-reply filter.
+    """
     f = samples.frozen()
     m = f["obs"].shape[1]
     b = len(steps)
-    if samples.counterfactual:
+    if samples.counterfactual and select:
         sets = _counterfactual_sets(net, f, steps, m)
     else:
         sets = [[tuple(int(j) for j in f["lists"][n, i] if j >= 0) for i in range(m)]

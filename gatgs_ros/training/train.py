@@ -52,6 +52,9 @@ from .samples import (
 )
 
 TRAINABLE = ("gat_gs", "gat_s", "gat_g", "gnn", "magat_b")
+# Whom a GAT-GS/GAT-S agent hears in training: "selection" = S_i chosen with the
+# current net, as at inference; "candidates" = every quadrant agent N'_i.
+REQUEST_SETS = ("selection", "candidates")
 LOG_FIELDS = ("epoch", "lr", "loss", "accuracy", "team_steps", "decisions",
               "trajectories", "added_failed", "added_deviated", "online_unsolved",
               "val_success", "val_flowtime_variation", "epoch_s", "elapsed_s")
@@ -249,6 +252,9 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     began = time.perf_counter()
     variant = resolve_variant(variant)
     cfg = train_config(preset, overrides)
+    if cfg["request_sets"] not in REQUEST_SETS:
+        raise TrainingError(f"request_sets must be one of {', '.join(REQUEST_SETS)}, "
+                            f"got {cfg['request_sets']!r}")
     torch.set_num_threads(int(cfg["threads"]))
     out = Path(out_dir)
     files = {k: out / v for k, v in cfg["files"].items()}
@@ -295,7 +301,8 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     val_variant = (load_variant(variant) if vcfg["strategy_switch"] else data.variant)
     val_cases = data.val_cases[:int(vcfg["cases"])]
     bsz = int(cfg["batch_team_steps"])
-    skip_weight = float(cfg.get("skip_loss_weight", 0.0))
+    skip_weight = float(cfg["skip_loss_weight"])
+    select_in_training = cfg["request_sets"] == "selection"
     seed = int(cfg["seed"])
     status = "finished"
     from tqdm import tqdm  # noqa: PLC0415
@@ -309,7 +316,7 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
         bar = tqdm(range(0, len(order), bsz), desc=f"epoch {epoch}", unit="batch",
                    disable=not progress, leave=False)
         for at in bar:
-            batch = make_batch(data.samples, order[at:at + bsz], net)
+            batch = make_batch(data.samples, order[at:at + bsz], net, select_in_training)
             keep = batch.decide
             if not bool(keep.any()):
                 continue
