@@ -130,6 +130,18 @@ def test_cross_check_accepts_a_late_reply_to_a_timed_out_request():
     assert book.robots[0].requests_timed_out == 1
 
 
+def test_cross_check_skips_replies_to_a_requester_that_never_reported():
+    """Check a reply to a robot whose step report was lost (cut off) is no mismatch."""
+    book = _book(2)
+    book.offer(_msg(1, 0, instance="b"), 1)
+    book.close_step()  # robot 0 (asked robot 1 at step 0) never reports step 0
+    book.offer(_msg(0, 1, instance="a"), 0)
+    book.offer(_msg(1, 1, instance="b", served=[0]), 1)
+    check = book.cross_check()
+    assert check["served_to_absent"] == [[0, 0, 1, 1]] and check["served_not_received"] == []
+    assert check["consistent"]
+
+
 def test_cross_check_unverified_without_report():
     """Check a transfer from a replier that never reported is unverified, not a mismatch."""
     book = _book(2)

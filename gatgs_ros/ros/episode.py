@@ -206,7 +206,8 @@ class EpisodeBook:
         """Match requesters' received transfers against repliers' served reports.
 
         A transfer whose replier never reported that step (it was lost) is
-        ``unverified``; otherwise every difference is listed.  ``served`` may
+        ``unverified``, a reply served to a requester that never reported that
+        step is ``served_to_absent``; otherwise every difference is listed.  ``served`` may
         exceed ``received`` only by replies that arrived after the requester's
         timeout: consistent means nothing was received unserved and no
         requester has more late replies than timed-out requests.
@@ -214,8 +215,13 @@ class EpisodeBook:
         received = Counter({k: n for k, n in self.received.items()
                             if (k[2], k[0]) in self.reported_served})
         unverified = self.received - received
+        # A requester absent at a step (its action never arrived, e.g. its link was
+        # cut) cannot have reported what it received then.
+        absent = {(i, t) for i, r in enumerate(self.robots) for t in r.absent}
+        served = Counter({k: n for k, n in self.served.items() if (k[1], k[0]) not in absent})
+        unreported = self.served - served
         not_served = received - self.served
-        not_received = self.served - self.received
+        not_received = served - self.received
         late = Counter()
         for (_, requester, _), n in not_received.items():
             late[requester] += n
@@ -231,6 +237,7 @@ class EpisodeBook:
             "received_not_served": listed(not_served),
             "served_not_received": listed(not_received),
             "unverified": listed(unverified),
+            "served_to_absent": listed(unreported),
             "consistent": not not_served and explained,
         }
 
