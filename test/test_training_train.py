@@ -78,9 +78,11 @@ def test_candidate_request_sets_hear_every_quadrant_agent(data_dir):
         assert {j for j in row_sel if j >= 0} <= {j for j in row_all if j >= 0}
 
 
-def test_bad_request_sets_is_a_clear_error(data_dir, tmp_path):
+def test_bad_request_sets_and_skip_loss_are_clear_errors(data_dir, tmp_path):
     with pytest.raises(ValueError, match="request_sets must be one of"):
         train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "request_sets": "all"})
+    with pytest.raises(ValueError, match="skip_loss_weight needs a GAT variant"):
+        train("magat_b", data_dir, tmp_path / "r", "quick", {**QUICK, "skip_loss_weight": 1.0})
     assert not (tmp_path / "r").exists()
 
 

@@ -255,6 +255,9 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     if cfg["request_sets"] not in REQUEST_SETS:
         raise TrainingError(f"request_sets must be one of {', '.join(REQUEST_SETS)}, "
                             f"got {cfg['request_sets']!r}")
+    if float(cfg["skip_loss_weight"]) and load_variant(variant).aggregator != "gat":
+        raise TrainingError(f"skip_loss_weight needs a GAT variant (the MLP of {variant} "
+                            "does not take the CNN feature alone)")
     torch.set_num_threads(int(cfg["threads"]))
     out = Path(out_dir)
     files = {k: out / v for k, v in cfg["files"].items()}
