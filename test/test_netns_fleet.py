@@ -149,7 +149,9 @@ def test_a_cut_host_is_lost_counted_and_rejoins(workdir, tmp_path):
         assert record["rejoined"] and record["rejoined"][0]["step"] == last + 1
         assert not record["lost_at_end"]
     assert result["requests"]["timed_out"] > 0, out
-    assert result["requests"]["timed_out"] == result["requests"]["failed"]
+    # Most failures are timeouts; a peer rejoining may also refuse a request for a step
+    # it has not reached, which fails without timing out.
+    assert result["requests"]["timed_out"] <= result["requests"]["failed"]
     assert result["cross_check"]["consistent"], result["cross_check"]
     # Stale actions the cut robots sent for steps that had passed are rejected, counted.
     assert set(result["rejected"]["by_reason"]) >= {"stale_step"}
