@@ -52,6 +52,10 @@ train:
   #               applies at inference only), so the GAT learns to use
   #               neighbours even while the temporary actions rarely ask for one.
   request_sets: selection
+  # A policy checkpoint whose weights start the run (null: random init, as in
+  # the paper).  Its architecture must be the variant's: a GAT-G checkpoint can
+  # start GAT-GS, which differs only in whom agents hear.
+  init_from: null
   epochs: 500
   # Online expert (4.6): every C epochs, n random training cases are rolled out
   # with the current policy under collision shielding.  Failed cases are
@@ -112,6 +116,12 @@ train:
       lr: 1.0e-3
       epochs: 100
       lr_milestones: [40, 70]
+    # Fine-tuning from --init-from: the fast preset's last learning rate
+    # (2.5e-4), halved once.
+    warm_start:
+      lr: 2.5e-4
+      epochs: 40
+      lr_milestones: [20]
     # Section 5.1.
     paper:
       epochs: 600

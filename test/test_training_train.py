@@ -108,6 +108,49 @@ def test_resume_continues_exactly(data_dir, quick_run, tmp_path):
     assert (out / "log.png").stat().st_size > 0
 
 
+def _learned(net):
+    """The trained parameters (BatchNorm running statistics move without a gradient)."""
+    return {k: t for k, t in net.state_dict().items()
+            if "running" not in k and "num_batches" not in k}
+
+
+def test_init_from_starts_at_the_checkpoint_weights(data_dir, quick_run, tmp_path):
+    """Check a warm start begins at the given weights, a cold one elsewhere."""
+    start, _ = load_checkpoint(quick_run[0] / "best.pt", "gat_gs")
+    nearly_frozen = {**QUICK, "epochs": 1, "lr": 1e-12}
+    runs = {}
+    for name, init in (("warm", quick_run[0] / "best.pt"), ("cold", None)):
+        train("gat_gs", data_dir, tmp_path / name, "quick",
+              {**nearly_frozen, "init_from": init and str(init)}, log=lambda m: None)
+        runs[name] = _learned(load_checkpoint(tmp_path / name / "last.pt", "gat_gs")[0])
+    for key, value in _learned(start).items():
+        assert torch.allclose(runs["warm"][key], value, atol=1e-9), key
+    assert any(not torch.allclose(runs["cold"][k], v, atol=1e-3)
+               for k, v in _learned(start).items())
+
+
+def test_init_from_a_mismatched_or_changed_checkpoint_is_a_clear_error(data_dir, quick_run,
+                                                                       tmp_path):
+    from gatgs_ros.policy.checkpoint import save_checkpoint  # noqa: PLC0415
+    from gatgs_ros.policy.variants import load_variant  # noqa: PLC0415
+    gnn = save_checkpoint(tmp_path / "gnn.pt",
+                          build_net(load_variant("gnn").architecture(), 0), "gnn")
+    with pytest.raises(ValueError, match="--init-from: .*does not fit variant gat_gs"):
+        train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "init_from": str(gnn)})
+    with pytest.raises(ValueError, match="--init-from: checkpoint not found"):
+        train("gat_gs", data_dir, tmp_path / "r", "quick",
+              {**QUICK, "init_from": str(tmp_path / "nope.pt")})
+    assert not (tmp_path / "r").exists()
+    init = tmp_path / "init.pt"
+    init.write_bytes((quick_run[0] / "best.pt").read_bytes())
+    opts = {**QUICK, "epochs": 1, "init_from": str(init)}
+    train("gat_gs", data_dir, tmp_path / "r", "quick", opts, log=lambda m: None)
+    init.write_bytes((quick_run[0] / "last.pt").read_bytes())
+    with pytest.raises(ValueError, match="another training .*init_from_sha256"):
+        train("gat_gs", data_dir, tmp_path / "r", "quick", {**opts, "epochs": 2},
+              resume=True, log=lambda m: None)
+
+
 def test_checkpoint_holds_configs_dataset_and_validation(quick_run):
     out, result = quick_run
     net, data = load_checkpoint(out / "best.pt", "gat_gs")

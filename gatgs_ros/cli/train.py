@@ -41,6 +41,9 @@ def register(subparsers):
     parser.add_argument("--request-sets", choices=["selection", "candidates"], default=None,
                         help="whom GAT-GS/GAT-S agents hear in training: S_i as at "
                         "inference, or every quadrant candidate (default: the preset's)")
+    parser.add_argument("--init-from", default=None, metavar="CHECKPOINT",
+                        help="start from this checkpoint's weights (same architecture; "
+                        "e.g. models/gat_g.pt for gat_gs) instead of a random init")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.set_defaults(func=run)
 
@@ -58,7 +61,7 @@ def run(args) -> int:
         raise UsageError(f"--skip-loss-weight must be >= 0, got {args.skip_loss_weight}")
     overrides = {"epochs": args.epochs, "threads": args.threads, "lr": args.lr,
                  "skip_loss_weight": args.skip_loss_weight, "request_sets": args.request_sets,
-                 "time_budget_min": args.time_budget_min,
+                 "time_budget_min": args.time_budget_min, "init_from": args.init_from,
                  "progress": False if args.no_progress else None}
     try:
         result = train(args.variant, args.data, args.out, args.preset, overrides,

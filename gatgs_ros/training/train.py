@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import hashlib
 import json
 import os
 import random
@@ -40,7 +41,7 @@ import torch.nn.functional as F
 from gatgs_ros.config import load_preset
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.policy.api import Policy
-from gatgs_ros.policy.checkpoint import save_checkpoint
+from gatgs_ros.policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from gatgs_ros.policy.model import build_net
 from gatgs_ros.policy.variants import load_variant
 
@@ -162,6 +163,20 @@ def load_additions(path: Path) -> List[Trajectory]:
 
 # -- the run ----------------------------------------------------------------------
 
+def _warm_start(path, variant: str):
+    """Read the checkpoint a run starts from; returns ``(net, sha256 of the file)``.
+
+    Its architecture must be ``variant``'s (a GAT-G checkpoint can start a
+    GAT-GS run: same net, other communication).  The hash goes into
+    ``run.json`` so a resume cannot silently switch the starting point.
+    """
+    try:
+        net, _ = load_checkpoint(path, variant)
+    except CheckpointError as err:
+        raise TrainingError(f"--init-from: {err}") from None
+    return net, hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
 def _inference_policy(net, variant) -> Policy:
     """Wrap a frozen copy of ``net`` as a simulator policy (the training net is untouched)."""
     return Policy(copy.deepcopy(net).eval(), variant)
@@ -265,6 +280,10 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     identity = {"variant": variant, "dataset": data_ident,
                 "config": {k: v for k, v in cfg.items()
                            if k not in ("epochs", "threads", "time_budget_min", "progress")}}
+    init_net = None
+    if cfg.get("init_from"):
+        init_net, init_sha = _warm_start(cfg["init_from"], variant)
+        identity["init_from_sha256"] = init_sha
     run_file = out / "run.json"
     if run_file.is_file():
         old = json.loads(run_file.read_text())
@@ -283,6 +302,8 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     summary = ds.summarize(data_dir)
     arch = data.variant.architecture()
     net = build_net(arch, int(cfg["seed"]))
+    if init_net is not None:
+        net.load_state_dict(init_net.state_dict())
     opt = torch.optim.Adam(net.parameters(), lr=float(cfg["lr"]),
                            betas=tuple(float(b) for b in cfg["betas"]))
     sched = torch.optim.lr_scheduler.MultiStepLR(
