@@ -279,11 +279,12 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     data_ident = ds.identity_of(data_dir)
     identity = {"variant": variant, "dataset": data_ident,
                 "config": {k: v for k, v in cfg.items()
-                           if k not in ("epochs", "threads", "time_budget_min", "progress")}}
+                           if k not in ("epochs", "threads", "time_budget_min", "progress",
+                                        "init_from")}}
     init_net = None
     if cfg.get("init_from"):
         init_net, init_sha = _warm_start(cfg["init_from"], variant)
-        identity["init_from_sha256"] = init_sha
+        identity["init_from_sha256"] = init_sha  # the file, wherever it lies
     run_file = out / "run.json"
     if run_file.is_file():
         old = json.loads(run_file.read_text())
