@@ -10,9 +10,10 @@ import torch
 from gatgs_ros.cli.main import main as gatgs
 from gatgs_ros.core.grid import STAY
 from gatgs_ros.policy.api import Planner, Policy
-from gatgs_ros.policy.checkpoint import CheckpointError, load_checkpoint
+from gatgs_ros.policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from gatgs_ros.policy.model import build_net
 from gatgs_ros.policy.simulator import simulate
+from gatgs_ros.policy.variants import load_variant
 from gatgs_ros.training import dataset as ds
 from gatgs_ros.training import online_expert as oe
 from gatgs_ros.training.samples import make_batch, training_variant
@@ -131,8 +132,6 @@ def test_init_from_starts_at_the_checkpoint_weights(data_dir, quick_run, tmp_pat
 
 def test_init_from_a_mismatched_or_changed_checkpoint_is_a_clear_error(data_dir, quick_run,
                                                                        tmp_path):
-    from gatgs_ros.policy.checkpoint import save_checkpoint  # noqa: PLC0415
-    from gatgs_ros.policy.variants import load_variant  # noqa: PLC0415
     gnn = save_checkpoint(tmp_path / "gnn.pt",
                           build_net(load_variant("gnn").architecture(), 0), "gnn")
     with pytest.raises(ValueError, match="--init-from: .*does not fit variant gat_gs"):
