@@ -12,10 +12,26 @@ fallback_factor: 3
 expert_time_limit_s: null
 
 shielding:
-  # Two or more agents that want the same free cell nobody holds:
+  # Which shield makes the robots' moves safe (gatgs_ros.core.arbiter):
+  #   pibt: CS-PIBT: each robot's learned action distribution becomes a full
+  #         preference order and PIBT resolves conflicts by priority inheritance,
+  #         so robots give way instead of deadlocking (the default: robots reach
+  #         their goals);
+  #   idle: the paper's shield (section 4.6): unsafe moves become "stay"; the
+  #         setting of the paper's reproduction (gatgs bench's idle rows).
+  shield: pibt
+  # idle only: two or more agents that want the same free cell nobody holds:
   #   lowest_id: the lowest agent id moves, the others stay;
   #   all_stay:  all of them stay (Li et al. 2020).
   vertex_tie: lowest_id
+  # pibt only: how logits become the order (gatgs_ros.core.preferences):
+  #   sorted:  by logit (the first is the arg-max of the moves that stay on free cells);
+  #   sampled: drawn without replacement from the softmax at `temperature`,
+  #            reproducibly from (seed, robot id, step).
+  # Robots in expert mode or at their goal order actions by distance to the goal.
+  preferences: sampled
+  temperature: 1.0
+  seed: 0
 
 # Check every finished episode with gatgs_ros.core.validate (cheap; a failed
 # check is a bug and raises).

@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 import torch
 
+from gatgs_ros.config import load_config
+from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
 from gatgs_ros.core.cases import generate_cases
 from gatgs_ros.core.grid import GridMap
-from gatgs_ros.core.shielding import apply_actions, shield
+from gatgs_ros.core.shielding import apply_actions
 from gatgs_ros.policy.api import AgentBrain, Planner, Policy
 from gatgs_ros.policy.observation import visible_neighbours
 from gatgs_ros.policy.simulator import simulate
@@ -24,7 +26,12 @@ def _twin_policies(variant, seed=1):
     return a, Policy(copy.deepcopy(a.net), v)
 
 
-def _robots_step(brains, positions, fov, vertex_tie):
+def _settings(shield, preferences="sampled"):
+    return ShieldSettings.from_config(load_config("sim")["shielding"],
+                                      {"shield": shield, "preferences": preferences})
+
+
+def _robots_step(brains, positions, fov, arbiter, t):
     """Step every robot as a ROS agent would: alone, with local information only."""
     seen = visible_neighbours(positions, fov)  # what grid_sim tells each robot
     requests = [b.think(p, s) for b, p, s in zip(brains, positions, seen)]
@@ -38,28 +45,31 @@ def _robots_step(brains, positions, fov, vertex_tie):
         proposed = [b.decide() for b in brains]
     else:
         proposed = [b.decide({j: served[j] for j in req}) for b, req in zip(brains, requests)]
-    actions = shield(brains[0].gmap, positions, proposed, vertex_tie)
+    prefs = [b.preferences(t, arbiter.settings.rule) for b in brains]
+    actions = arbiter.resolve(positions, proposed, prefs)  # grid_sim's part
     return actions, proposed, requests, [b.transfers for b in brains]
 
 
-@pytest.mark.parametrize("variant,preset,seed", [
-    ("gat_gs", "20x20_10", 0), ("gat_gs", "20x20_10", 3), ("gat_gs", "28x28_20", 1),
-    ("gat_g", "20x20_10", 0), ("gat_s", "20x20_10", 2), ("gnn", "20x20_10", 0),
-    ("magat_b", "20x20_10", 0),
+@pytest.mark.parametrize("variant,preset,seed,shield", [
+    ("gat_gs", "20x20_10", 0, "idle"), ("gat_gs", "20x20_10", 3, "pibt"),
+    ("gat_gs", "28x28_20", 1, "pibt"), ("gat_g", "20x20_10", 0, "pibt"),
+    ("gat_s", "20x20_10", 2, "idle"), ("gnn", "20x20_10", 0, "pibt"),
+    ("magat_b", "20x20_10", 0, "idle"),
 ])
-def test_brains_reproduce_planner(variant, preset, seed):
+def test_brains_reproduce_planner(variant, preset, seed, shield):
     """Check actions, requests, transfers and features match step by step, bitwise."""
     case = generate_cases(preset, 1, seed)[0]
     planner_policy, robot_policy = _twin_policies(variant)
-    planner = Planner(planner_policy, case.gmap, case.goals)
+    planner = Planner(planner_policy, case.gmap, case.goals, shielding=_settings(shield))
     # each robot owns its brain, its A* cache and nothing else of the others
     brains = [AgentBrain(robot_policy, case.gmap, g, i) for i, g in enumerate(case.goals)]
+    arbiter = Arbiter(_settings(shield), case.gmap, case.goals)
     positions = list(case.starts)
     total = 0
-    for _ in range(40):
+    for t in range(40):
         step = planner.step(positions)
         actions, proposed, requests, transfers = _robots_step(
-            brains, positions, robot_policy.variant.fov, planner.vertex_tie)
+            brains, positions, robot_policy.variant.fov, arbiter, t)
         assert proposed == step.proposed
         assert actions == step.actions
         assert requests == step.requests

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import torch
 
+from gatgs_ros.config import deep_update, load_config
 from gatgs_ros.core.cases import Case, generate_cases
 from gatgs_ros.core.grid import GridMap
 from gatgs_ros.core.validate import first_violation
@@ -16,12 +17,17 @@ from gatgs_ros.policy.variants import load_variant
 torch.set_num_threads(1)
 
 
+def _sim(shield):
+    return deep_update(load_config("sim"), {"shielding": {"shield": shield}})
+
+
 def test_episode_is_valid_and_deterministic():
-    """Check two runs give identical results and valid, goal-keeping trajectories."""
+    """Check two runs give identical results and valid, goal-keeping trajectories (idle)."""
     case = generate_cases("20x20_10", 1, 4)[0]
     policy = Policy.untrained("gat_gs", seed=3, gain=8.0)
-    first = simulate(case, policy, time_limit=60)
-    again = simulate(case, Policy.untrained("gat_gs", seed=3, gain=8.0), time_limit=60)
+    first = simulate(case, policy, time_limit=60, sim_config=_sim("idle"))
+    again = simulate(case, Policy.untrained("gat_gs", seed=3, gain=8.0), time_limit=60,
+                     sim_config=_sim("idle"))
     a, b = first.to_dict(requests=True), again.to_dict(requests=True)
     a.pop("wall_time"), b.pop("wall_time")
     assert a == b

@@ -45,7 +45,7 @@ requests nothing and follows its static A* path.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
@@ -54,7 +54,8 @@ import torch
 from gatgs_ros.config import load_config
 from gatgs_ros.core.astar import DistanceCache, path_along_field
 from gatgs_ros.core.grid import STAY, Cell, GridMap
-from gatgs_ros.core.shielding import shield
+from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
+from gatgs_ros.core.preferences import PreferenceRule, distance_preferences, logit_preferences
 
 from .exact import DT, ExactEngine, argmax_actions
 from .model import PolicyNet, build_net
@@ -139,12 +140,17 @@ class Policy:
     def aggregate_and_decide_batch(self, own_features: Sequence,
                                    neighbour_features: Sequence[Sequence]) -> List[int]:
         """:meth:`aggregate_and_decide` for many agents at once (same bits per agent)."""
+        return argmax_actions(self.aggregate_logits_batch(own_features, neighbour_features))
+
+    def aggregate_logits_batch(self, own_features: Sequence,
+                               neighbour_features: Sequence[Sequence]) -> np.ndarray:
+        """The action logits ``[Q, 5]`` behind :meth:`aggregate_and_decide_batch`."""
         own = np.stack([_as_feature(f) for f in own_features])
         neigh = _stack_neighbours(neighbour_features, own.shape[1])
         mask = np.zeros(neigh.shape[:2], dtype=bool)
         for q, r in enumerate(neighbour_features):
             mask[q, :len(r)] = True
-        return argmax_actions(self.engine.logits(self.engine.aggregate(own, neigh, mask)))
+        return self.engine.logits(self.engine.aggregate(own, neigh, mask))
 
 
 def _stack_neighbours(rows: Sequence[Sequence], width: int) -> np.ndarray:
@@ -201,6 +207,8 @@ class AgentBrain:
         self.candidates: List[Neighbour] = []
         self.requests: Tuple[int, ...] = ()
         self.feature: Optional[np.ndarray] = None
+        self.action = STAY
+        self.logits: Optional[np.ndarray] = None  # the learned decision's, else None
         self._received: Dict[int, List[np.ndarray]] = {}
         self._taps: List[np.ndarray] = []
 
@@ -321,6 +329,18 @@ class AgentBrain:
         """Features received this step: ``rounds * |S_i|``."""
         return self.rounds * len(self.requests)
 
+    def preferences(self, step: int, rule: PreferenceRule) -> Tuple[int, ...]:
+        """This step's full action order for the PIBT shield (after :meth:`decide`).
+
+        From the logits of a learned decision by ``rule``; by distance to the goal
+        in expert mode (its A* action first among equals) and at the goal.
+        """
+        if self.logits is not None:
+            return logit_preferences(self.logits, self.gmap, self.position, rule,
+                                     self.agent_id, step)
+        return distance_preferences(self.distances.field(self.goal), self.gmap,
+                                    self.position, self.action)
+
 
 def _embed_and_select(policy: Policy, brains: Sequence[AgentBrain]) -> None:
     """Phase 2 for any set of brains in one batch: own + counterfactual embeddings, ``S_i``."""
@@ -365,35 +385,35 @@ def _shift(brains: Sequence[AgentBrain], round_: int, policy: Policy) -> None:
 
 
 def _decide(policy: Policy, brains: Sequence[AgentBrain]) -> List[int]:
-    """Phase 3 for any set of brains: the learned ones in one batch, the rest by rule."""
-    actions = [STAY] * len(brains)
-    learned = [q for q, b in enumerate(brains) if b.deciding]
-    for q, b in enumerate(brains):
-        if b.mode == EXPERT and not b.at_goal:
-            actions[q] = b.switch.expert_action(b.path)
-    if not learned:
-        return actions
-    group = [brains[q] for q in learned]
-    engine = policy.engine
-    if policy.variant.aggregator == "graph_filter":
-        taps = [np.stack([b._taps[k] for b in group]) for k in range(policy.variant.rounds + 1)]
-        logits = engine.logits(engine.graph_filter(taps))
-    else:
-        chosen = policy.aggregate_and_decide_batch(
-            [b.feature for b in group], [b._received.get(0, []) for b in group])
-        for q, a in zip(learned, chosen):
-            actions[q] = a
-        return actions
-    for q, a in zip(learned, argmax_actions(logits)):
-        actions[q] = a
-    return actions
+    """Phase 3 for any set of brains: the learned ones in one batch, the rest by rule.
+
+    Each brain keeps its ``action`` and, when learned, its ``logits``.
+    """
+    for b in brains:
+        b.logits = None
+        b.action = b.switch.expert_action(b.path) if b.mode == EXPERT and not b.at_goal \
+            else STAY
+    group = [b for b in brains if b.deciding]
+    if group:
+        engine = policy.engine
+        if policy.variant.aggregator == "graph_filter":
+            taps = [np.stack([b._taps[k] for b in group])
+                    for k in range(policy.variant.rounds + 1)]
+            logits = engine.logits(engine.graph_filter(taps))
+        else:
+            logits = policy.aggregate_logits_batch(
+                [b.feature for b in group], [b._received.get(0, []) for b in group])
+        for b, row, a in zip(group, logits, argmax_actions(logits)):
+            b.logits, b.action = row, a
+    return [b.action for b in brains]
 
 
 @dataclass
 class StepResult:
     """One step of all agents.
 
-    ``proposed``: what each agent chose; ``actions``: after collision shielding
+    ``proposed``: what each agent chose; ``preferences[i]``: its full action
+    order (what the PIBT shield uses); ``actions``: after collision shielding
     (equal to ``proposed`` when shielding is off); ``transfers[i]``: features
     agent ``i`` received; ``requests[i]``: from whom (``S_i``); ``modes[i]``:
     ``"learned"`` or ``"expert"``.
@@ -404,22 +424,31 @@ class StepResult:
     transfers: List[int]
     requests: List[Tuple[int, ...]]
     modes: List[str]
+    preferences: List[Tuple[int, ...]] = field(default_factory=list)
 
 
 class Planner:
-    """All agents of one case, stepped together through the per-agent API."""
+    """All agents of one case, stepped together through the per-agent API.
+
+    ``shielding`` (default: ``config/sim.yaml``'s section) picks the arbiter;
+    :meth:`step` is one episode step, so call it in step order from the starts.
+    """
 
     def __init__(self, policy: Policy, gmap: GridMap, goals: Sequence[Cell],
-                 distances: Optional[DistanceCache] = None, vertex_tie: Optional[str] = None):
+                 distances: Optional[DistanceCache] = None,
+                 shielding: Optional[ShieldSettings] = None):
         self.policy = policy
         self.gmap = gmap
         self.goals = [(int(g[0]), int(g[1])) for g in goals]
         self.distances = distances if distances is not None else DistanceCache(gmap)
         self.windows = ObstacleWindows(gmap, policy.variant.fov)
-        self.vertex_tie = vertex_tie or load_config("sim")["shielding"]["vertex_tie"]
+        if shielding is None:
+            shielding = ShieldSettings.from_config(load_config("sim")["shielding"])
+        self.arbiter = Arbiter(shielding, gmap, self.goals, self.distances)
         self.brains = [AgentBrain(policy, gmap, g, i, self.distances, self.windows)
                        for i, g in enumerate(self.goals)]
         self.features: Optional[np.ndarray] = None
+        self.steps = 0
 
     def step(self, positions: Sequence[Cell], shielding: bool = True) -> StepResult:
         """Decide one step for every agent from their current ``positions``."""
@@ -444,8 +473,13 @@ class Planner:
                 _shift(talking, r, self.policy)
         proposed = _decide(self.policy, self.brains)
         self.features = np.stack([b.feature for b in self.brains])
-        actions = shield(self.gmap, positions, proposed, self.vertex_tie) if shielding \
+        rule = self.arbiter.settings.rule
+        prefs = [b.preferences(self.steps, rule) for b in self.brains] \
+            if self.arbiter.kind == "pibt" else []
+        actions = self.arbiter.resolve(positions, proposed, prefs or None) if shielding \
             else list(proposed)
+        self.steps += 1
         return StepResult(actions=actions, proposed=proposed,
                           transfers=[b.transfers for b in self.brains],
-                          requests=[b.requests for b in self.brains], modes=modes)
+                          requests=[b.requests for b in self.brains], modes=modes,
+                          preferences=prefs)

@@ -1,8 +1,13 @@
 """The in-process simulator: a thin loop over :class:`gatgs_ros.policy.api.Planner`.
 
-Each step: the planner decides every agent's action from the current cells
-(observation, selection, feature exchange, GAT, switch), collision shielding
-(:mod:`gatgs_ros.core.shielding`) makes them safe, the agents move.  The
+Each step: the planner decides every agent's action and preference order from
+the current cells (observation, selection, feature exchange, GAT, switch), the
+shield of ``config/sim.yaml`` (:mod:`gatgs_ros.core.arbiter`: the paper's
+``idle`` shield or CS-PIBT's ``pibt``) makes them safe, the agents move.
+
+``policy=None`` runs the non-learned baseline ``pibt``: PIBT with every robot
+preferring the moves that bring it closer to its goal (no network, no
+communication), the yardstick of what learning adds.  The
 episode ends when every agent is at its goal (agents stay at their goals once
 there, paper section 3) or when the time limit runs out: by default
 ``time_limit_factor`` (3) x the ECBS expert's makespan (section 5.3).
@@ -26,13 +31,18 @@ from typing import Any, Dict, List, Optional
 
 from gatgs_ros.config import load_config
 from gatgs_ros.core import metrics
+from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
 from gatgs_ros.core.astar import DistanceCache
-from gatgs_ros.core.grid import Cell
+from gatgs_ros.core.grid import STAY, Cell
+from gatgs_ros.core.preferences import distance_preferences
 from gatgs_ros.core.reference import ExpertReference, episode_time_limit, expert_reference
 from gatgs_ros.core.shielding import apply_actions
 from gatgs_ros.core.validate import validate_paths
 
-from .api import Planner, Policy
+from .api import Planner, Policy, StepResult
+
+BASELINE = "pibt"     # the variant name of the non-learned baseline
+BASELINE_MODE = "rule"
 
 
 @dataclass
@@ -55,6 +65,7 @@ class EpisodeResult:
     expert_flowtime: Optional[int]
     flowtime_variation: Optional[float]
     wall_time: float
+    shield: str = "idle"
     requests: List[List[List[int]]] = field(default_factory=list, repr=False)
 
     def to_dict(self, requests: bool = False) -> Dict[str, Any]:
@@ -70,17 +81,39 @@ class EpisodeResult:
         return json.dumps(self.to_dict(requests), separators=(",", ":"))
 
 
-def simulate(case, policy: Policy, time_limit: Optional[int] = None,
+class BaselinePlanner:
+    """The ``pibt`` baseline: distance-to-goal preferences, PIBT, nothing learned."""
+
+    def __init__(self, gmap, goals, distances: DistanceCache):
+        self.gmap = gmap
+        self.goals = [(int(g[0]), int(g[1])) for g in goals]
+        self.fields = [distances.field(g) for g in self.goals]
+        settings = ShieldSettings.from_config(load_config("sim")["shielding"],
+                                              {"shield": "pibt"})
+        self.arbiter = Arbiter(settings, gmap, self.goals, distances)
+
+    def step(self, positions) -> StepResult:
+        """One step of every robot."""
+        prefs = [distance_preferences(f, self.gmap, p) for f, p in zip(self.fields, positions)]
+        n = len(positions)
+        return StepResult(actions=self.arbiter.resolve(positions, [STAY] * n, prefs),
+                          proposed=[p[0] for p in prefs], transfers=[0] * n,
+                          requests=[()] * n, modes=[BASELINE_MODE] * n, preferences=prefs)
+
+
+def simulate(case, policy: Optional[Policy], time_limit: Optional[int] = None,
              expert: Optional[ExpertReference] = None,
              distances: Optional[DistanceCache] = None,
              sim_config: Optional[Dict[str, Any]] = None) -> EpisodeResult:
     """Roll ``policy`` out on ``case`` (a :class:`gatgs_ros.core.cases.Case`).
 
+    ``policy=None`` is the ``pibt`` baseline (always under the PIBT shield).
     ``time_limit`` (steps) overrides the default; otherwise ``expert`` (or a
     fresh ECBS solve) sets it.  ``distances`` may be shared between runs on the
     same map (the planner and the expert both use it).
     """
     cfg = sim_config or load_config("sim")
+    settings = ShieldSettings.from_config(cfg["shielding"])
     distances = distances if distances is not None else DistanceCache(case.gmap)
     if time_limit is None:
         if expert is None:
@@ -89,8 +122,12 @@ def simulate(case, policy: Policy, time_limit: Optional[int] = None,
     else:
         source = "given"
     began = time.perf_counter()
-    planner = Planner(policy, case.gmap, case.goals, distances,
-                      cfg["shielding"]["vertex_tie"])
+    if policy is None:
+        planner = BaselinePlanner(case.gmap, case.goals, distances)
+        variant, shield_name = BASELINE, "pibt"
+    else:
+        planner = Planner(policy, case.gmap, case.goals, distances, settings)
+        variant, shield_name = policy.variant.name, settings.shield
     goals = list(case.goals)
     positions = list(case.starts)
     paths = [[p] for p in positions]
@@ -116,11 +153,11 @@ def simulate(case, policy: Policy, time_limit: Optional[int] = None,
     if ok and expert is not None and expert.flowtime is not None:
         fv = metrics.flowtime_variation(flow, expert.flowtime)
     return EpisodeResult(
-        case=case.name, variant=policy.variant.name, success=ok, paths=paths,
+        case=case.name, variant=variant, success=ok, paths=paths,
         modes=modes, transfers=transfers,
         comm_frequency=int(sum(sum(t) for t in transfers)),
         makespan=metrics.makespan(paths, goals), flowtime=flow, steps=steps,
         time_limit=int(time_limit), time_limit_source=source,
         expert_makespan=None if expert is None else expert.makespan,
         expert_flowtime=None if expert is None else expert.flowtime,
-        flowtime_variation=fv, wall_time=wall, requests=requests)
+        flowtime_variation=fv, wall_time=wall, shield=shield_name, requests=requests)

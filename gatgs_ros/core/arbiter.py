@@ -1,0 +1,112 @@
+"""The arbiter of an episode: which shield turns the robots' wishes into safe moves.
+
+Two shields, chosen by the ``shielding`` section of ``config/sim.yaml``:
+
+* ``idle``: the paper's shield (section 4.6, :func:`gatgs_ros.core.shielding.shield`):
+  every robot proposes one action, unsafe moves become "stay".
+* ``pibt``: CS-PIBT: every robot hands in a full preference order
+  (:mod:`gatgs_ros.core.preferences`) and PIBT (:mod:`gatgs_ros.core.pibt`)
+  resolves conflicts by priority inheritance, so robots give way instead of
+  freezing.
+
+The in-process :class:`~gatgs_ros.policy.api.Planner` and the ``grid_sim`` node
+both step an :class:`Arbiter`, so both move the robots alike.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import List, Mapping, Optional, Sequence
+
+from .astar import DistanceCache
+from .grid import Cell, GridMap
+from .pibt import Priorities, pibt_step
+from .preferences import PreferenceRule
+from .shielding import VERTEX_TIES, shield
+
+SHIELDS = ("idle", "pibt")
+SETTING_KEYS = ("shield", "vertex_tie", "preferences", "temperature", "seed")
+
+
+@dataclass(frozen=True)
+class ShieldSettings:
+    """A validated ``shielding`` section."""
+
+    shield: str
+    vertex_tie: str
+    rule: PreferenceRule
+
+    @classmethod
+    def from_config(cls, cfg: Mapping, overrides: Optional[Mapping] = None) -> "ShieldSettings":
+        """Check ``cfg`` (and the non-``None`` ``overrides``): unknown keys and bad values raise."""
+        merged = dict(cfg)
+        merged.update({k: v for k, v in (overrides or {}).items() if v is not None})
+        unknown = sorted(set(merged) - set(SETTING_KEYS))
+        if unknown:
+            raise ValueError(f"unknown shielding key(s) {', '.join(unknown)}; "
+                             f"known: {', '.join(SETTING_KEYS)}")
+        missing = [k for k in SETTING_KEYS if k not in merged]
+        if missing:
+            raise ValueError(f"shielding key(s) missing: {', '.join(missing)}")
+        if merged["shield"] not in SHIELDS:
+            raise ValueError(f"shield must be one of {', '.join(SHIELDS)}, "
+                             f"not {merged['shield']!r}")
+        if merged["vertex_tie"] not in VERTEX_TIES:
+            raise ValueError(f"vertex_tie must be one of {', '.join(VERTEX_TIES)}, "
+                             f"not {merged['vertex_tie']!r}")
+        temperature = merged["temperature"]
+        if isinstance(temperature, int) and not isinstance(temperature, bool):
+            temperature = float(temperature)
+        return cls(merged["shield"], merged["vertex_tie"],
+                   PreferenceRule(merged["preferences"], temperature, merged["seed"]))
+
+    def as_dict(self) -> dict:
+        """The section again, for results and cache keys."""
+        return {"shield": self.shield, "vertex_tie": self.vertex_tie,
+                "preferences": self.rule.kind, "temperature": self.rule.temperature,
+                "seed": self.rule.seed}
+
+
+def parse_temperature(text: str) -> float:
+    """A command-line temperature: a finite number > 0 (``ValueError`` otherwise)."""
+    value = float(text)
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"temperature must be a finite number > 0, not {text}")
+    return value
+
+
+class Arbiter:
+    """One episode's shield: call :meth:`resolve` once per step, in step order."""
+
+    def __init__(self, settings: ShieldSettings, gmap: GridMap, goals: Sequence[Cell],
+                 distances: Optional[DistanceCache] = None):
+        self.settings = settings
+        self.gmap = gmap
+        self.goals = [(int(g[0]), int(g[1])) for g in goals]
+        self.distances = distances if distances is not None else DistanceCache(gmap)
+        self.priorities: Optional[Priorities] = None
+
+    @property
+    def kind(self) -> str:
+        """``idle`` or ``pibt``."""
+        return self.settings.shield
+
+    def resolve(self, positions: Sequence[Cell], actions: Sequence[int],
+                preferences: Optional[Sequence[Optional[Sequence[int]]]] = None) -> List[int]:
+        """Return the safe actions of one step.
+
+        ``idle`` uses ``actions``; ``pibt`` uses ``preferences[i]`` (``None`` for
+        a robot that sent none: it may only take ``actions[i]``).  The first
+        call fixes the PIBT tie-break from the robots' start distances.
+        """
+        if self.kind == "idle":
+            return shield(self.gmap, positions, actions, self.settings.vertex_tie)
+        pos = [(int(p[0]), int(p[1])) for p in positions]
+        if self.priorities is None:
+            self.priorities = Priorities(
+                [self.distances.distance(p, g) for p, g in zip(pos, self.goals)])
+        self.priorities.update([p == g for p, g in zip(pos, self.goals)])
+        prefs = preferences if preferences is not None else [None] * len(pos)
+        orders = [list(p) if p is not None else [int(a)] for p, a in zip(prefs, actions)]
+        return pibt_step(self.gmap, pos, orders, self.priorities.order())
