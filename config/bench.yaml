@@ -16,6 +16,11 @@ time_limit_factor: 3
 # The learned methods of section 5.3, in the order tables and legends list them
 # (variants of config/policy.yaml).  The expert row is always added.
 methods: [gat_gs, gat_s, gat_g, gat_gs_nos, gnn, magat_b]
+# The shields every learned method runs under (config/sim.yaml, gatgs_ros.core.arbiter):
+# idle (the paper's: its rows keep the method's name and reproduce the paper) and
+# pibt (CS-PIBT: rows named <method>+pibt).  With pibt the non-learned baseline row
+# `pibt` (PIBT, distance-to-goal preferences) is added.
+shields: [idle, pibt]
 # Parallel workers; 0 = every CPU core.
 workers: 0
 # Seed of the random weights of --untrained (smoke runs only).
@@ -38,6 +43,10 @@ labels:
   gat_gs_nos: GAT-GS-noS
   gnn: GNN
   magat_b: MAGAT-B
+  pibt: PIBT (no learning)
+# A row <method>+<shield> is labelled "<method's label> + <shield's label>".
+shield_labels:
+  pibt: CS-PIBT
 
 # Files of a results folder.
 files:

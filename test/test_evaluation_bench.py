@@ -21,15 +21,20 @@ TIMES = ("wall_time", "cpu_time")
 
 def _spec(out, **kw):
     settings = dict(presets=[PRESET], cases=CASES, seed=0, workers=1, untrained=True,
-                    progress=False, time_limit_factor=FACTOR)
+                    progress=False, time_limit_factor=FACTOR, shields=["idle"])
     settings.update(kw)
     return BenchSpec.from_config(out, **settings)
+
+
+def _rows(spec):
+    """The rows a bench of both shields has: methods (idle), methods+pibt, the baseline."""
+    return spec.methods + [f"{m}+pibt" for m in spec.methods] + ["pibt"]
 
 
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
-    spec = _spec(out)
+    spec = _spec(out, shields=["idle", "pibt"])
     return spec, run_bench(spec)
 
 
@@ -50,21 +55,27 @@ def test_every_output_is_written(bench):
         assert spec.file(name).stat().st_size > 0, name
     for panel in files["fig7_panels"].values():
         assert (spec.out / panel).stat().st_size > 0
-    assert result.ran == CASES * len(spec.methods) and result.skipped == 0
+    assert result.ran == CASES * len(_rows(spec)) and result.skipped == 0
 
 
 def test_records_cover_every_method_and_case(bench):
     spec, _ = bench
     records = list(read_jsonl(spec.file("cases")))
     keys = {(r["method"], r["index"]) for r in records}
-    assert keys == {(m, i) for m in [spec.expert] + spec.methods for i in range(CASES)}
+    assert keys == {(m, i) for m in [spec.expert] + _rows(spec) for i in range(CASES)}
     for r in records:
         if r["method"] != spec.expert:
             assert r["time_limit"] == FACTOR * r["expert_makespan"]
+        if r["method"] in spec.methods:
             assert r["model"] == "untrained:0"
+        elif r["method"].endswith("+pibt"):
+            assert r["model"] == "untrained:0|pibt:sampled:T=1:seed=0"
     with spec.file("summary").open() as fh:
         rows = list(csv.DictReader(fh))
-    assert [r["method"] for r in rows] == [spec.expert] + spec.methods
+    assert [r["method"] for r in rows] == [spec.expert] + _rows(spec)
+    labels = {r["method"]: r["label"] for r in rows}
+    assert labels["gat_gs"] == "GAT-GS" and labels["gat_gs+pibt"] == "GAT-GS + CS-PIBT"
+    assert labels["pibt"].startswith("PIBT")
     assert all(r["cases"] == str(CASES) for r in rows)
     assert json.loads(spec.file("manifest").read_text())["untrained"] is True
 
@@ -82,7 +93,22 @@ def test_defaults_come_from_the_config(tmp_path):
     spec = BenchSpec.from_config(tmp_path)
     assert (spec.cases, spec.seed, spec.time_limit_factor) == (100, 0, 3.0)
     assert spec.methods == ["gat_gs", "gat_s", "gat_g", "gat_gs_nos", "gnn", "magat_b"]
+    assert spec.shields == ["idle", "pibt"]
     assert len(spec.presets) == 13
+
+
+def test_shield_rows_differ_and_the_baseline_reaches_goals(bench):
+    """The same weights under idle and pibt give different episodes; the PIBT baseline
+    (no learning) reaches goals that the untrained idle rows never reach."""
+    spec, _ = bench
+    records = {(r["method"], r["index"]): r for r in read_jsonl(spec.file("cases"))}
+    assert any(records[("gat_gs", i)]["flowtime"] != records[("gat_gs+pibt", i)]["flowtime"]
+               for i in range(CASES))
+    assert all(records[("pibt", i)]["arrived"] > records[("gat_gs", i)]["arrived"]
+               for i in range(CASES))
+    assert all(records[("pibt", i)]["comm_frequency"] == 0 for i in range(CASES))
+    with pytest.raises(BenchError, match="unknown shield"):
+        _spec(spec.out, shields=["coin"])
 
 
 def test_a_torn_last_line_is_redone(tmp_path):

@@ -24,6 +24,10 @@ def register(subparsers):
     parser.add_argument("--methods", nargs="+", metavar="METHOD",
                         help=f"learned methods (default: {' '.join(cfg['methods'])}); "
                         "the expert row is always added")
+    parser.add_argument("--shields", nargs="+", metavar="SHIELD",
+                        help="shields every method runs under: idle (the paper's) and/or "
+                        f"pibt (CS-PIBT, adds the PIBT baseline row; default: "
+                        f"{' '.join(cfg['shields'])})")
     parser.add_argument("--cases", type=int, help=f"cases per preset (default {cfg['cases']})")
     parser.add_argument("--seed", type=int, help=f"case seed (default {cfg['seed']})")
     parser.add_argument("--time-limit-factor", type=float,
@@ -48,7 +52,8 @@ def run(args) -> int:
         raise UsageError("--untrained and --models exclude each other")
     try:
         spec = BenchSpec.from_config(
-            args.out, presets=args.presets, methods=args.methods, cases=args.cases,
+            args.out, presets=args.presets, methods=args.methods, shields=args.shields,
+            cases=args.cases,
             seed=args.seed, workers=args.workers, time_limit_factor=args.time_limit_factor,
             untrained=args.untrained or None, models_dir=args.models,
             progress=False if args.no_progress else None)

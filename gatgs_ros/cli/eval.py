@@ -12,6 +12,11 @@ out of every variant's aggregates alike.  ``--out`` writes one JSON line per
 case and variant: case, variant, success, makespan, flowtime, comm count,
 paths, modes, transfers, and the expert reference.
 
+Shield: ``--shield idle|pibt`` (default ``config/sim.yaml``'s ``pibt``, CS-PIBT;
+``idle`` is the paper's), ``--preferences sorted|sampled`` and ``--temperature T``
+for how the learned logits become PIBT's preference orders.  The variant ``pibt``
+is the non-learned baseline (PIBT with distance-to-goal preferences, no model).
+
 Models: ``--model PATH`` (a checkpoint used for every variant, or a folder
 holding ``<weights>.pt`` per variant), ``--model VARIANT=PATH`` (repeatable),
 the shipped ``models/`` folder by default, or ``--untrained --seed S`` for
@@ -20,6 +25,7 @@ smoke tests.
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -28,6 +34,10 @@ from typing import Dict, List, Tuple
 
 from gatgs_ros.cli.main import EXIT_OK, UsageError
 from gatgs_ros.config import load_config, share_dir
+from gatgs_ros.core.arbiter import SHIELDS, ShieldSettings, parse_temperature
+from gatgs_ros.core.preferences import PREFERENCE_KINDS
+
+BASELINE = "pibt"  # gatgs_ros.policy.simulator.BASELINE, without importing torch here
 
 
 def register(subparsers):
@@ -49,10 +59,23 @@ def register(subparsers):
     parser.add_argument("--gain", type=float, default=1.0,
                         help="scale of the untrained weights (default %(default)s; ~8 makes "
                              "a random policy react to its neighbours)")
+    parser.add_argument("--shield", choices=SHIELDS, default=None,
+                        help="idle (the paper's) or pibt (CS-PIBT); default config/sim.yaml's")
+    parser.add_argument("--preferences", choices=PREFERENCE_KINDS, default=None,
+                        help="pibt: sorted or sampled preference orders (default sim.yaml's)")
+    parser.add_argument("--temperature", type=_temperature, default=None,
+                        help="pibt: softmax temperature of sampled orders (default sim.yaml's)")
     parser.add_argument("--out", default=None, help="write per-case JSON lines here")
     parser.add_argument("--limit", type=int, default=None, help="evaluate the first N cases")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
+
+
+def _temperature(text: str) -> float:
+    try:
+        return parse_temperature(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def find_cases(folder: Path) -> List[Tuple[Path, Path]]:
@@ -76,7 +99,7 @@ def _variants(text: str) -> List[str]:
     from gatgs_ros.policy.variants import variant_names  # noqa: PLC0415 (torch-free, but lazy)
 
     names = [v.strip() for v in text.split(",") if v.strip()]
-    known = variant_names()
+    known = variant_names() + [BASELINE]
     bad = [v for v in names if v not in known]
     if bad or not names:
         raise UsageError(f"unknown variant(s) {', '.join(bad) or '(none)'}; "
@@ -100,6 +123,8 @@ def _model_paths(args, variants: List[str]) -> Dict[str, Path]:
         raise UsageError("give one --model PATH, or VARIANT=PATH per variant")
     out = {}
     for v in variants:
+        if v == BASELINE:
+            continue
         weights = load_variant(v).weights
         if v in specific:
             path = specific[v]
@@ -124,10 +149,13 @@ def _policies(args, variants):
     if args.untrained:
         if args.model:
             raise UsageError("--untrained and --model exclude each other")
-        return {v: Policy.untrained(v, args.seed, args.gain) for v in variants}
+        return {v: None if v == BASELINE else Policy.untrained(v, args.seed, args.gain)
+                for v in variants}
     paths = _model_paths(args, variants)
-    out = {}
+    out = {BASELINE: None} if BASELINE in variants else {}
     for v in variants:
+        if v == BASELINE:
+            continue
         try:
             out[v] = Policy.load(paths[v], v)
         except CheckpointError as err:
@@ -172,7 +200,12 @@ def run(args) -> int:
     from gatgs_ros.core.reference import expert_reference  # noqa: PLC0415
     from gatgs_ros.policy.simulator import simulate  # noqa: PLC0415
 
-    threads = load_config("sim").get("torch_threads")
+    sim_cfg = load_config("sim")
+    overrides = {"shield": args.shield, "preferences": args.preferences,
+                 "temperature": args.temperature}
+    settings = ShieldSettings.from_config(sim_cfg["shielding"], overrides)
+    sim_cfg["shielding"] = settings.as_dict()
+    threads = sim_cfg.get("torch_threads")
     if threads:
         torch.set_num_threads(int(threads))
     policies = _policies(args, variants)
@@ -198,7 +231,8 @@ def run(args) -> int:
             unsolved += expert.makespan is None
             for v in variants:
                 bar.set_postfix_str(f"{case.name} {v}")
-                res = simulate(case, policies[v], expert=expert, distances=distances)
+                res = simulate(case, policies[v], expert=expert, distances=distances,
+                               sim_config=sim_cfg)
                 rec = res.to_dict()
                 rec["expert_reason"] = expert.reason
                 records[v].append(rec)
@@ -211,6 +245,12 @@ def run(args) -> int:
             out.close()
     print(f"{len(pairs)} cases from {folder}"
           + (f"; {unsolved} left out (the expert found no solution)" if unsolved else ""))
+    rule = settings.rule
+    print(f"shield {settings.shield}"
+          + (f" ({rule.kind} preferences, temperature {rule.temperature:g})"
+             if settings.shield == "pibt" else "")
+          + (f"; the {BASELINE} baseline always runs under pibt"
+             if BASELINE in variants and settings.shield != "pibt" else ""))
     print(f"{'variant':<12} {'cases':>5} {'success':>8} {'f_v':>8} {'makespan':>9} "
           f"{'comm/ep':>9} {'wall s':>7}")
     for v in variants:

@@ -2,6 +2,12 @@
 
 Why this shape:
 
+* **Rows: a method under a shield.**  Each learned method runs under every
+  shield of ``shields`` (``config/bench.yaml``): ``idle``, the paper's, keeps the
+  variant's name (``gat_gs``: the paper-reproduction rows), ``pibt`` (CS-PIBT,
+  :mod:`gatgs_ros.core.arbiter`) is the row ``gat_gs+pibt``; with ``pibt`` the
+  non-learned baseline row ``pibt`` is added, so every table shows what the
+  learned policy adds over it.
 * **Same cases, same expert, for everyone.**  Case ``i`` of a preset is
   ``generate_cases(preset, N, seed)[i]`` (a prefix of any larger run).  ECBS
   (:func:`gatgs_ros.core.ecbs.solve_ecbs`) solves each case once; the result,
@@ -40,6 +46,7 @@ from gatgs_ros.core.grid import GridMap
 
 from . import figures, report
 from .aggregation import Summary, aggregate, exclusions
+from .rows import BASELINE, row_label, row_name
 from .store import JsonlWriter, encode_paths, expert_steps, latest_by, read_jsonl
 
 BLOCKED_CHAR, FREE_CHAR = "@", "."
@@ -70,6 +77,21 @@ def resolve_presets(names: Iterable[str]) -> List[str]:
     return out
 
 
+def resolve_shields(names: Iterable[str]) -> List[str]:
+    """Check the shield names (``idle``, ``pibt``); keep order, drop repeats."""
+    from gatgs_ros.core.arbiter import SHIELDS  # noqa: PLC0415
+
+    out: List[str] = []
+    for name in names:
+        if name not in SHIELDS:
+            raise BenchError(f"unknown shield {name!r} (known: {', '.join(SHIELDS)})")
+        if name not in out:
+            out.append(name)
+    if not out:
+        raise BenchError("no shield to run")
+    return out
+
+
 def resolve_methods(names: Iterable[str], expert: str) -> List[str]:
     """Check the method names against ``config/policy.yaml``; the expert row is implied."""
     from gatgs_ros.policy.variants import variant_names  # noqa: PLC0415 (imports torch)
@@ -91,12 +113,19 @@ def resolve_methods(names: Iterable[str], expert: str) -> List[str]:
 
 @dataclass(frozen=True)
 class ModelSpec:
-    """Where a method's weights come from: a checkpoint file, or seeded random weights."""
+    """One row: its variant's weights (a checkpoint or seeded random ones) and its shield.
+
+    ``model_id`` names the weights and, for ``pibt`` rows, the preference rule, so
+    a cached episode is reused only for the same weights and the same rule.
+    ``variant`` is ``None`` for the non-learned baseline.
+    """
 
     method: str
     path: Optional[str]
     model_id: str
     untrained_seed: Optional[int] = None
+    variant: Optional[str] = None
+    shield: str = "idle"
 
 
 def default_models_dir() -> Path:
@@ -112,26 +141,50 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+def pibt_rule_id() -> str:
+    """The preference rule of ``config/sim.yaml`` as a cache id (``pibt:sampled:T=1:seed=0``)."""
+    from gatgs_ros.core.arbiter import ShieldSettings  # noqa: PLC0415
+
+    rule = ShieldSettings.from_config(load_config("sim")["shielding"]).rule
+    return f"pibt:{rule.kind}:T={rule.temperature:g}:seed={rule.seed}"
+
+
 def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
-                untrained: bool = False, untrained_seed: int = 0) -> Dict[str, ModelSpec]:
-    """Find the weights of each method; :class:`BenchError` names every missing checkpoint."""
+                untrained: bool = False, untrained_seed: int = 0,
+                shields: Sequence[str] = ("idle",)) -> Dict[str, ModelSpec]:
+    """One :class:`ModelSpec` per row (method x shield, plus the baseline under ``pibt``).
+
+    :class:`BenchError` names every missing checkpoint.
+    """
     from gatgs_ros.policy.variants import load_variant  # noqa: PLC0415
 
-    if untrained:
-        return {m: ModelSpec(m, None, f"untrained:{untrained_seed}", untrained_seed)
-                for m in methods}
+    weights: Dict[str, Tuple[Optional[str], str]] = {}
+    missing = []
     models_dir = Path(models_dir) if models_dir is not None else default_models_dir()
-    specs, missing = {}, []
     for method in methods:
+        if untrained:
+            weights[method] = (None, f"untrained:{untrained_seed}")
+            continue
         path = models_dir / f"{load_variant(method).weights}.pt"
         if not path.is_file():
             missing.append(f"{path} (method {method})")
             continue
-        specs[method] = ModelSpec(method, str(path), f"sha256:{_sha256(path)[:16]}")
+        weights[method] = (str(path), f"sha256:{_sha256(path)[:16]}")
     if missing:
         raise BenchError("missing model file(s): " + "; ".join(missing)
                          + " - train them, point --models at them, or pass --untrained "
                          "for a smoke run")
+    rule = pibt_rule_id() if "pibt" in shields else ""
+    specs = {}
+    for shield in shields:
+        for method in methods:
+            path, model_id = weights[method]
+            row = row_name(method, shield)
+            specs[row] = ModelSpec(row, path, model_id if shield == "idle"
+                                   else f"{model_id}|{rule}",
+                                   untrained_seed if untrained else None, method, shield)
+    if "pibt" in shields:
+        specs[BASELINE] = ModelSpec(BASELINE, None, "rule:pibt", None, None, "pibt")
     return specs
 
 
@@ -218,12 +271,14 @@ def init_worker() -> None:
 def _policy(spec: ModelSpec):
     from gatgs_ros.policy.api import Policy  # noqa: PLC0415
 
-    key = (spec.method, spec.model_id)
+    if spec.variant is None:
+        return None  # the baseline: simulate's non-learned PIBT
+    key = (spec.variant, spec.path, spec.untrained_seed)
     if key not in _POLICIES:
         if spec.path is None:
-            _POLICIES[key] = Policy.untrained(spec.method, seed=spec.untrained_seed)
+            _POLICIES[key] = Policy.untrained(spec.variant, seed=spec.untrained_seed)
         else:
-            _POLICIES[key] = Policy.load(spec.path, spec.method)
+            _POLICIES[key] = Policy.load(spec.path, spec.variant)
     return _POLICIES[key]
 
 
@@ -235,7 +290,8 @@ def run_episode(task: Tuple[ModelSpec, dict, float]) -> Tuple[dict, dict]:
 
     spec, expert, factor = task
     case = case_from_record(expert)
-    sim_cfg = deep_update(load_config("sim"), {"time_limit_factor": factor})
+    sim_cfg = deep_update(load_config("sim"), {"time_limit_factor": factor,
+                                               "shielding": {"shield": spec.shield}})
     ref = ExpertReference(expert["makespan"], expert["flowtime"], "solved")
     cpu = time.process_time()
     res = simulate(case, _policy(spec), expert=ref, distances=DistanceCache(case.gmap),
@@ -279,6 +335,7 @@ class BenchSpec:
     models_dir: Optional[Path] = None
     expert_time_limit_s: Optional[float] = None
     progress: bool = True
+    shields: List[str] = field(default_factory=lambda: ["idle"])
     config: dict = field(default_factory=bench_config, repr=False)
 
     @classmethod
@@ -296,7 +353,8 @@ class BenchSpec:
                    time_limit_factor=float(given.pop("time_limit_factor",
                                                      cfg["time_limit_factor"])),
                    expert_time_limit_s=cfg["expert_time_limit_s"],
-                   progress=bool(cfg["progress"]), config=cfg)
+                   progress=bool(cfg["progress"]),
+                   shields=resolve_shields(given.pop("shields", cfg["shields"])), config=cfg)
         for key, value in given.items():
             if not hasattr(spec, key):
                 raise TypeError(f"unknown bench setting {key!r}")
@@ -411,7 +469,7 @@ def run_bench(spec: BenchSpec) -> BenchResult:
     """Run (or resume) the bench of ``spec`` and write every output; see the module doc."""
     began = time.perf_counter()
     models = model_specs(spec.methods, spec.models_dir, spec.untrained,
-                         int(spec.config["untrained_seed"]))
+                         int(spec.config["untrained_seed"]), spec.shields)
     spec.out.mkdir(parents=True, exist_ok=True)
     settings = expert_settings(spec.expert_time_limit_s)
     expert_id = f"ecbs:w={settings['w']}"
@@ -433,14 +491,13 @@ def run_bench(spec: BenchSpec) -> BenchResult:
                     if done_key(row) not in finished:
                         cases_out.write(row)
                         finished[done_key(row)] = row
-                for method in spec.methods:
-                    model = models[method]
+                for method, model in models.items():
                     keys = {e["index"]: (preset, spec.seed, e["index"], method,
                                          model.model_id, spec.time_limit_factor)
                             for e in solved}
                     todo = [e for e in solved if keys[e["index"]] not in finished]
                     skipped += len(solved) - len(todo)
-                    label = spec.config["labels"].get(method, method)
+                    label = row_label(method, spec.config)
                     tasks = [(model, e, spec.time_limit_factor) for e in todo]
                     with _bar(spec, len(solved), len(solved) - len(todo),
                               f"{preset} {label}") as bar:
@@ -482,7 +539,7 @@ def selected_records(spec: BenchSpec, models: Dict[str, ModelSpec], expert_id: s
 
 def _finish(spec, models, expert_id, ran, skipped, wall) -> BenchResult:
     records, experts = selected_records(spec, models, expert_id)
-    methods = [spec.expert] + list(spec.methods)
+    methods = [spec.expert] + list(models)
     summaries = aggregate(records, float(spec.config["confidence"]), spec.presets, methods)
     excluded = exclusions(experts)
     manifest = _manifest(spec, models, expert_id, experts, ran, wall)
@@ -504,10 +561,12 @@ def _manifest(spec, models, expert_id, experts, ran, wall) -> dict:
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S"), "wall_s": round(wall, 3),
         "episodes_run": ran, "workers": spec.workers or os.cpu_count(),
         "cpu_count": os.cpu_count()}]
-    return {"presets": spec.presets, "methods": spec.methods, "expert": spec.expert,
+    return {"presets": spec.presets, "methods": spec.methods, "shields": spec.shields,
+            "rows": list(models), "expert": spec.expert,
             "expert_model": expert_id, "cases": spec.cases, "seed": spec.seed,
             "time_limit_factor": spec.time_limit_factor, "untrained": spec.untrained,
-            "models": {m: {"file": s.path, "id": s.model_id} for m, s in models.items()},
+            "models": {m: {"file": s.path, "id": s.model_id, "shield": s.shield}
+                       for m, s in models.items()},
             "expert_cases": len(experts),
             "expert_solved": sum(bool(e["solved"]) for e in experts),
             "runs": runs}

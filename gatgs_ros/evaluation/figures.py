@@ -22,6 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402 (the backend must be chosen first)
 from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS  # noqa: E402
 
 from .aggregation import Summary  # noqa: E402
+from .rows import row_label  # noqa: E402
 
 PANELS = (("success_cat1", "success", CATEGORY_1, "(a)"),
           ("success_cat2", "success", CATEGORY_2, "(b)"),
@@ -70,7 +71,7 @@ def draw_panel(ax, kind: str, category: Sequence[str], summaries: Sequence[Summa
     by = {(s.preset, s.method): s for s in summaries}
     for k, method in enumerate(methods):
         rows = [by.get((p, method)) for p in presets]
-        label = config["labels"].get(method, method)
+        label = row_label(method, config)
         # Methods side by side around each preset, so their intervals stay apart.
         shifted = [x + (k - (len(methods) - 1) / 2.0) * fig_cfg["dodge"] for x in xs]
         if kind == "success":

@@ -17,6 +17,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS
 
 from .aggregation import COLUMNS, Summary, communication_ratio
+from .rows import row_label
 
 MISSING = "-"
 CSV_COLUMNS = ("preset", "category", "agents", "method", "label") + COLUMNS[2:]
@@ -46,7 +47,7 @@ def format_summary(summary: Summary, config: dict) -> Dict[str, str]:
     row = {"preset": summary.preset, "category": category(summary.preset),
            "agents": str(PRESETS[summary.preset].num_agents) if summary.preset in PRESETS
            else "", "method": summary.method,
-           "label": config["labels"].get(summary.method, summary.method)}
+           "label": row_label(summary.method, config)}
     for name, value in summary.as_dict().items():
         if name in ("preset", "method"):
             continue
@@ -111,8 +112,8 @@ def table2_rows(summaries: Sequence[Summary], config: dict) -> List[List[str]]:
 def table2_markdown(summaries: Sequence[Summary], config: dict) -> List[str]:
     """Table 2 of the paper with ours beside it, as markdown lines."""
     paper = config["paper"]
-    a = config["labels"].get(paper["method"], paper["method"])
-    b = config["labels"].get(paper["baseline"], paper["baseline"])
+    a = row_label(paper["method"], config)
+    b = row_label(paper["baseline"], config)
     rows = table2_rows(summaries, config)
     if not rows:
         return [f"Table 2 needs {a} and {b} on a category 2 preset (50x50)."]
@@ -131,7 +132,7 @@ def claims(summaries: Sequence[Summary], config: dict) -> List[List[str]]:
     paper = config["paper"]
     dec = config["decimals"]
     method = paper["method"]
-    label = config["labels"].get(method, method)
+    label = row_label(method, config)
     by = {(s.preset, s.method): s for s in summaries}
     out = []
 
@@ -166,7 +167,7 @@ def claims(summaries: Sequence[Summary], config: dict) -> List[List[str]]:
     if theirs is not None:
         theirs_text += f" (Table 2: {fmt(1.0 - theirs, dec['ratio'])})"
     out.append([f"c_f reduction of {label} against "
-                f"{config['labels'].get(paper['baseline'], paper['baseline'])} "
+                f"{row_label(paper['baseline'], config)} "
                 "(1 - mean ratio, Table 2 presets)", theirs_text,
                 fmt(1.0 - ours, dec["ratio"]) if ours is not None else "", ""])
     return out

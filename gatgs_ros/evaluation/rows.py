@@ -1,0 +1,31 @@
+"""The rows of the bench's tables: a learned method under a shield, or the PIBT baseline.
+
+``gat_gs`` is GAT-GS under the paper's ``idle`` shield (the reproduction rows),
+``gat_gs+pibt`` the same weights under CS-PIBT, ``pibt`` the non-learned
+baseline.  Labels come from ``config/bench.yaml`` (``labels``, ``shield_labels``).
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+BASELINE = "pibt"  # gatgs_ros.policy.simulator.BASELINE (that module imports torch)
+ROW_SEP = "+"
+
+
+def row_name(variant: Optional[str], shield: str) -> str:
+    """The method name of a row: the variant (idle), ``variant+pibt``, or the baseline."""
+    if variant is None:
+        return BASELINE
+    return variant if shield == "idle" else f"{variant}{ROW_SEP}{shield}"
+
+
+def row_label(method: str, config: dict) -> str:
+    """The label of a row: ``GAT-GS``, ``GAT-GS + CS-PIBT``, ``PIBT`` (``config/bench.yaml``)."""
+    labels = config["labels"]
+    if method in labels:
+        return labels[method]
+    variant, _, shield = method.partition(ROW_SEP)
+    if shield:
+        return f"{labels.get(variant, variant)} + {config['shield_labels'].get(shield, shield)}"
+    return method

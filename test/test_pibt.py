@@ -1,0 +1,223 @@
+"""The PIBT shield: the deadlocks that freeze the idle shield, validity, priorities, preferences."""
+
+import math
+import random
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from gatgs_ros.config import load_config
+from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
+from gatgs_ros.core.astar import DistanceCache
+from gatgs_ros.core.grid import DOWN, LEFT, RIGHT, STAY, UP, GridMap
+from gatgs_ros.core.pibt import Priorities, pibt_step
+from gatgs_ros.core.preferences import (
+    PreferenceRule, check_preferences, distance_preferences, logit_preferences, uniforms,
+)
+from gatgs_ros.core.shielding import apply_actions, shield
+from gatgs_ros.core.validate import first_violation
+
+
+def _settings(shield_name="pibt", **over):
+    return ShieldSettings.from_config(load_config("sim")["shielding"],
+                                      dict(shield=shield_name, **over))
+
+
+def _greedy_preferences(gmap, positions, goals, dist):
+    return [distance_preferences(dist.field(g), gmap, p) for p, g in zip(positions, goals)]
+
+
+def _run(gmap, starts, goals, shield_name, steps=40):
+    """Roll greedy distance preferences out under one shield; return the trajectories."""
+    dist = DistanceCache(gmap)
+    arbiter = Arbiter(_settings(shield_name), gmap, goals, dist)
+    positions, paths = list(starts), [[s] for s in starts]
+    for _ in range(steps):
+        if positions == list(goals):
+            break
+        prefs = _greedy_preferences(gmap, positions, goals, dist)
+        actions = arbiter.resolve(positions, [p[0] for p in prefs], prefs)
+        positions = apply_actions(positions, actions)
+        for path, cell in zip(paths, positions):
+            path.append(cell)
+    assert first_violation(gmap, paths, starts) is None
+    return paths, positions
+
+
+def _corridor_with_bay():
+    """A 1-wide corridor (row 1) with a one-cell bay below column 2."""
+    grid = np.ones((3, 7), dtype=np.uint8)
+    grid[1, :] = 0
+    grid[2, 2] = 0
+    return GridMap(grid)
+
+
+def test_head_on_corridor():
+    """Two robots meeting head-on in a corridor: idle freezes, PIBT lets one into the bay."""
+    gmap = _corridor_with_bay()
+    starts, goals = [(1, 1), (1, 4)], [(1, 5), (1, 0)]
+    _, idle_end = _run(gmap, starts, goals, "idle")
+    assert idle_end != goals
+    _, pibt_end = _run(gmap, starts, goals, "pibt")
+    assert pibt_end == goals
+
+
+def test_ring_of_four():
+    """Four robots on a 2x2 block each wanting the diagonal cell: they rotate under PIBT."""
+    gmap = GridMap(np.zeros((2, 2), dtype=np.uint8))
+    starts = [(0, 0), (0, 1), (1, 1), (1, 0)]
+    goals = [(1, 1), (1, 0), (0, 0), (0, 1)]
+    _, idle_end = _run(gmap, starts, goals, "idle")
+    assert idle_end == starts  # nobody can enter an occupied cell that stays occupied
+    _, pibt_end = _run(gmap, starts, goals, "pibt")
+    assert pibt_end == goals
+
+
+def test_parked_robot_gives_way():
+    """A robot parked on its goal in a corridor blocks idle forever; PIBT pushes it aside."""
+    grid = np.ones((3, 5), dtype=np.uint8)
+    grid[1, :] = 0  # corridor (1, 0) .. (1, 4)
+    grid[0, 2] = 0  # a bay above the parked robot
+    gmap = GridMap(grid)
+    starts, goals = [(1, 0), (1, 2)], [(1, 4), (1, 2)]  # robot 1 sits on its goal
+    _, idle_end = _run(gmap, starts, goals, "idle")
+    assert idle_end == [(1, 1), (1, 2)]  # robot 0 waits behind the parked robot forever
+    paths, pibt_end = _run(gmap, starts, goals, "pibt")
+    assert pibt_end == goals
+    assert any(c != (1, 2) for c in paths[1])  # robot 1 left its goal and came back
+
+
+def test_random_dense_cases_always_validate():
+    """Random preferences on dense random maps: every PIBT step is conflict-free."""
+    rng = random.Random(7)
+    for trial in range(60):
+        h, w = rng.randint(3, 9), rng.randint(3, 9)
+        grid = (np.random.default_rng(trial).random((h, w)) < 0.2).astype(np.uint8)
+        gmap = GridMap(grid)
+        free = [(r, c) for r in range(h) for c in range(w) if grid[r, c] == 0]
+        n = rng.randint(1, len(free))
+        positions = rng.sample(free, n)
+        for _ in range(10):
+            prefs = [rng.sample(range(5), rng.randint(1, 5)) for _ in positions]
+            order = rng.sample(range(n), n)
+            actions = pibt_step(gmap, positions, prefs, order)
+            after = apply_actions(positions, actions)
+            assert first_violation(gmap, [[a, b] for a, b in zip(positions, after)]) is None
+            for i, a in enumerate(actions):  # a robot moves only to an action it listed
+                assert a == STAY or a in prefs[i]
+            positions = after
+
+
+def test_highest_priority_gets_its_first_choice():
+    """Two robots want the same free cell: the one first in the order gets it."""
+    gmap = GridMap(np.zeros((3, 3), dtype=np.uint8))
+    positions = [(1, 0), (1, 2)]
+    prefs = [[RIGHT, STAY], [LEFT, STAY]]
+    assert pibt_step(gmap, positions, prefs, [1, 0]) == [STAY, LEFT]
+    assert pibt_step(gmap, positions, prefs, [0, 1]) == [RIGHT, STAY]
+
+
+def test_priority_inheritance_pushes_and_backtracks():
+    """A robot asked to leave may not swap with the asker; if it cannot move, the asker backtracks."""
+    corridor = GridMap(np.zeros((1, 3), dtype=np.uint8))
+    # robot 0 at (0,0) wants right; robot 1 at (0,1) is pushed on to (0,2)
+    assert pibt_step(corridor, [(0, 0), (0, 1)], [[RIGHT], [STAY, LEFT, RIGHT]], [0, 1]) \
+        == [RIGHT, RIGHT]
+    # robot 1 has nowhere to go but the asker's cell: robot 0 takes its second choice
+    end = GridMap(np.zeros((1, 2), dtype=np.uint8))
+    assert pibt_step(end, [(0, 0), (0, 1)], [[RIGHT, STAY], [LEFT, STAY]], [0, 1]) \
+        == [STAY, STAY]
+
+
+def test_priorities_grow_away_from_goal_and_reset():
+    """Priorities: start distance breaks ties, +1 per step away from the goal, reset at it."""
+    p = Priorities([3, 5, 5])
+    p.update([False, False, False])
+    assert p.order() == [1, 2, 0]
+    p.update([False, True, False])
+    assert p.order() == [0, 2, 1] or p.order() == [2, 0, 1]
+    assert p.order()[-1] == 1
+    assert p.waiting == [2, 0, 2]
+    assert p.order() == [2, 0, 1]  # equal waits: the farther start first
+
+
+def test_distance_preferences_prefer_the_goal_and_stay_there():
+    """Distance orders: the moves towards the goal first; at the goal, stay first."""
+    gmap = GridMap(np.zeros((3, 3), dtype=np.uint8))
+    field = DistanceCache(gmap).field((2, 2))
+    order = distance_preferences(field, gmap, (0, 0))
+    assert set(order[:2]) == {DOWN, RIGHT} and order[2] == STAY
+    assert order[3:] == (UP, LEFT)  # off the map: last
+    assert distance_preferences(field, gmap, (2, 2))[0] == STAY
+    assert distance_preferences(field, gmap, (0, 0), first=RIGHT)[0] == RIGHT
+
+
+def test_sorted_logit_preferences_mask_obstacles():
+    """Sorted: by logit, ties by index; a blocked move goes last even with the top logit."""
+    grid = np.zeros((3, 3), dtype=np.uint8)
+    grid[0, 1] = 1
+    gmap = GridMap(grid)
+    rule = PreferenceRule("sorted", 1.0, 0)
+    assert logit_preferences([9.0, 1.0, 2.0, 2.0, 0.5], gmap, (1, 1), rule, 0, 0) \
+        == (LEFT, RIGHT, DOWN, STAY, UP)
+
+
+def test_sampled_preferences_follow_the_softmax():
+    """Sampled: the first choice's frequency matches softmax(logits / T) (independently computed)."""
+    gmap = GridMap(np.zeros((3, 3), dtype=np.uint8))
+    logits = [1.0, 0.0, -1.0, 0.5, 0.2]
+    for t in (1.0, 0.5):
+        rule = PreferenceRule("sampled", t, 3)
+        firsts = Counter(logit_preferences(logits, gmap, (1, 1), rule, 4, step)[0]
+                         for step in range(20000))
+        z = sum(math.exp(x / t) for x in logits)
+        for a in range(5):
+            assert abs(firsts[a] / 20000 - math.exp(logits[a] / t) / z) < 0.015
+    # a blocked move is never drawn first
+    rule = PreferenceRule("sampled", 1.0, 3)
+    corner = [logit_preferences(logits, gmap, (0, 0), rule, 0, s) for s in range(500)]
+    assert all(o[0] not in (UP, LEFT) and o[3:] == (UP, LEFT) for o in corner)
+
+
+def test_draws_are_keyed_by_seed_robot_and_step():
+    """The counter-based draws are a pure function of (seed, robot, step), and differ between keys."""
+    assert uniforms(1, 2, 3) == uniforms(1, 2, 3)
+    keys = [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)]
+    assert len({tuple(uniforms(*k)) for k in keys}) == len(keys)
+    values = [u for s in range(200) for u in uniforms(0, 0, s)]
+    assert all(0.0 < u < 1.0 for u in values)
+    assert abs(sum(values) / len(values) - 0.5) < 0.03
+
+
+def test_check_preferences():
+    """Only permutations of the five actions pass."""
+    assert check_preferences([4, 0, 1, 2, 3]) is None
+    assert check_preferences([0, 0, 1, 2, 3]) is not None
+    assert check_preferences([0, 1, 2, 3]) is not None
+    assert check_preferences([0, 1, 2, 3, 200]) is not None
+
+
+@pytest.mark.parametrize("override", [
+    {"shield": "coin"}, {"preferences": "best"}, {"temperature": 0.0},
+    {"temperature": float("nan")}, {"temperature": "hot"}, {"seed": -1}, {"seed": 1.5},
+    {"vertex_tie": "coin"}, {"colour": "red"},
+])
+def test_bad_settings_are_one_clear_error(override):
+    """A bad shield, preference kind, temperature, seed or an unknown key raises ValueError."""
+    cfg = dict(load_config("sim")["shielding"])
+    cfg.update(override)
+    with pytest.raises(ValueError) as err:
+        ShieldSettings.from_config(cfg)
+    assert "\n" not in str(err.value)
+
+
+def test_idle_arbiter_is_the_paper_shield():
+    """The idle arbiter gives exactly the paper shield's actions."""
+    gmap = GridMap(np.zeros((4, 4), dtype=np.uint8))
+    rng = random.Random(1)
+    arbiter = Arbiter(_settings("idle"), gmap, [(0, 0)] * 6)
+    for _ in range(30):
+        positions = rng.sample([(r, c) for r in range(4) for c in range(4)], 6)
+        actions = [rng.randrange(5) for _ in positions]
+        assert arbiter.resolve(positions, actions) == shield(gmap, positions, actions)
