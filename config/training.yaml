@@ -73,6 +73,10 @@ train:
     stuck_steps: 3
     # ECBS limits of the continuation solves.
     expert_time_limit_s: 10.0
+    # The shield of these rollouts: idle (the paper's) or pibt (CS-PIBT with
+    # config/sim.yaml's preferences), so the states collected are the ones a
+    # fleet under that shield reaches.
+    shield: idle
   # Validation success (and flowtime variation) with the real simulator
   # (gatgs_ros.policy.simulator, exact engine) at every online-expert check,
   # on the first `cases` solved validation cases; the best checkpoint is the
@@ -82,6 +86,8 @@ train:
   validation:
     cases: 100
     strategy_switch: false
+    # idle or pibt, as for the online expert.
+    shield: idle
   # Stop (after a finished epoch, state saved) once this many minutes of wall
   # time have passed in this run; null: no limit.  Rerunning resumes.
   time_budget_min: null

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from gatgs_ros.cli.main import main as gatgs
+from gatgs_ros.config import deep_update, load_config
 from gatgs_ros.core.grid import STAY
 from gatgs_ros.policy.api import Planner, Policy
 from gatgs_ros.policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -177,8 +178,13 @@ def test_validation_matches_the_simulator_through_the_policy_api(data_dir, quick
     val = data["meta"]["validation"]
     cases = TrainingData(data_dir, "gat_gs").val_cases[:val["cases"]]
     policy = Policy.load(out / "best.pt", training_variant("gat_gs"))
-    wins = sum(simulate(c.case, policy, expert=c.reference()).success for c in cases)
-    assert wins / len(cases) == val["success"]
+    wins = {shield: sum(simulate(c.case, policy, expert=c.reference(),
+                                 sim_config=deep_update(load_config("sim"),
+                                                        {"shielding": {"shield": shield}})
+                                 ).success for c in cases) / len(cases)
+            for shield in ("idle", "pibt")}
+    assert wins["idle"] == val["success"]  # training validates under the paper's shield
+    assert oe.validate(policy, cases, shield="pibt")["success"] == wins["pibt"]
 
 
 def test_training_selection_is_the_planners(data_dir):

@@ -44,6 +44,9 @@ def register(subparsers):
     parser.add_argument("--init-from", default=None, metavar="CHECKPOINT",
                         help="start from this checkpoint's weights (same architecture; "
                         "e.g. models/gat_g.pt for gat_gs) instead of a random init")
+    parser.add_argument("--rollout-shield", choices=["idle", "pibt"], default=None,
+                        help="shield of the online-expert and validation rollouts: idle "
+                        "(the paper's, default) or pibt (CS-PIBT)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     parser.set_defaults(func=run)
 
@@ -63,6 +66,9 @@ def run(args) -> int:
                  "skip_loss_weight": args.skip_loss_weight, "request_sets": args.request_sets,
                  "time_budget_min": args.time_budget_min, "init_from": args.init_from,
                  "progress": False if args.no_progress else None}
+    if args.rollout_shield:
+        overrides.update(online_expert={"shield": args.rollout_shield},
+                         validation={"shield": args.rollout_shield})
     try:
         result = train(args.variant, args.data, args.out, args.preset, overrides,
                        resume=args.resume, log=lambda msg: print(msg, flush=True))

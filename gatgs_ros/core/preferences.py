@@ -14,7 +14,10 @@ distribution into a full order of the five actions and lets PIBT
 * **Distance to the goal** (:func:`distance_preferences`): robots in expert mode,
   robots at their goal, and the non-learned ``pibt`` baseline.  Actions are
   ordered by the true distance of the cell they reach, so a robot at its goal
-  prefers to stay but can still be pushed aside.
+  prefers to stay but can still be pushed aside.  Equally good actions are
+  ordered by the robot's draws: with a fixed order (say "up" before "right")
+  two robots in a dead-end corridor push each other back and forth forever,
+  which random tie-breaking (as in Okumura's PIBT) avoids.
 
 The draws are **decentralized and reproducible**: :func:`uniforms` is a
 counter-based generator (SplitMix64 over the key ``(seed, robot, step, k)``),
@@ -96,11 +99,13 @@ def logit_preferences(logits: Sequence[float], gmap: GridMap, cell: Cell,
 
 
 def distance_preferences(field: np.ndarray, gmap: GridMap, cell: Cell,
-                         first: Optional[int] = None) -> Tuple[int, ...]:
+                         first: Optional[int] = None,
+                         draws: Optional[Sequence[float]] = None) -> Tuple[int, ...]:
     """Order the five actions by the goal distance (``field``) of the cell each reaches.
 
     Ties go to ``first`` (e.g. the action along the robot's A* path), then to the
-    lower action index; masked moves come last.
+    smaller of ``draws`` (the robot's :func:`uniforms`; without them, the lower
+    action index); masked moves come last.
     """
     allowed = allowed_actions(gmap, cell)
     dist = {}
@@ -108,7 +113,8 @@ def distance_preferences(field: np.ndarray, gmap: GridMap, cell: Cell,
         if allowed[a]:
             d = int(field[cell[0] + DELTAS[a][0], cell[1] + DELTAS[a][1]])
             dist[a] = d if d >= 0 else math.inf
-    ranked = sorted(dist, key=lambda a: (dist[a], a != first, a))
+    tie = draws if draws is not None else range(NUM_ACTIONS)
+    ranked = sorted(dist, key=lambda a: (dist[a], a != first, tie[a], a))
     return tuple(ranked + [a for a in range(NUM_ACTIONS) if not allowed[a]])
 
 

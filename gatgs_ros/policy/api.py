@@ -55,7 +55,9 @@ from gatgs_ros.config import load_config
 from gatgs_ros.core.astar import DistanceCache, path_along_field
 from gatgs_ros.core.grid import STAY, Cell, GridMap
 from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
-from gatgs_ros.core.preferences import PreferenceRule, distance_preferences, logit_preferences
+from gatgs_ros.core.preferences import (
+    PreferenceRule, distance_preferences, logit_preferences, uniforms,
+)
 
 from .exact import DT, ExactEngine, argmax_actions
 from .model import PolicyNet, build_net
@@ -333,13 +335,15 @@ class AgentBrain:
         """This step's full action order for the PIBT shield (after :meth:`decide`).
 
         From the logits of a learned decision by ``rule``; by distance to the goal
-        in expert mode (its A* action first among equals) and at the goal.
+        in expert mode (its A* action first among equals) and at the goal, ties
+        broken by the robot's draws for ``(rule.seed, robot id, step)``.
         """
         if self.logits is not None:
             return logit_preferences(self.logits, self.gmap, self.position, rule,
                                      self.agent_id, step)
         return distance_preferences(self.distances.field(self.goal), self.gmap,
-                                    self.position, self.action)
+                                    self.position, self.action,
+                                    uniforms(rule.seed, self.agent_id, step))
 
 
 def _embed_and_select(policy: Policy, brains: Sequence[AgentBrain]) -> None:

@@ -34,7 +34,7 @@ from gatgs_ros.core import metrics
 from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.grid import STAY, Cell
-from gatgs_ros.core.preferences import distance_preferences
+from gatgs_ros.core.preferences import distance_preferences, uniforms
 from gatgs_ros.core.reference import ExpertReference, episode_time_limit, expert_reference
 from gatgs_ros.core.shielding import apply_actions
 from gatgs_ros.core.validate import validate_paths
@@ -91,10 +91,14 @@ class BaselinePlanner:
         settings = ShieldSettings.from_config(load_config("sim")["shielding"],
                                               {"shield": "pibt"})
         self.arbiter = Arbiter(settings, gmap, self.goals, distances)
+        self.seed = settings.rule.seed
+        self.steps = 0
 
     def step(self, positions) -> StepResult:
-        """One step of every robot."""
-        prefs = [distance_preferences(f, self.gmap, p) for f, p in zip(self.fields, positions)]
+        """One step of every robot (equal moves in the order of each robot's draws)."""
+        prefs = [distance_preferences(f, self.gmap, p, draws=uniforms(self.seed, i, self.steps))
+                 for i, (f, p) in enumerate(zip(self.fields, positions))]
+        self.steps += 1
         n = len(positions)
         return StepResult(actions=self.arbiter.resolve(positions, [STAY] * n, prefs),
                           proposed=[p[0] for p in prefs], transfers=[0] * n,

@@ -2,7 +2,8 @@
 
 Every ``C`` epochs, ``n`` random training cases are rolled out with the current
 policy by the real simulator (:func:`gatgs_ros.policy.simulator.simulate`:
-exact engine, collision shielding, time limit 3x the expert's makespan).
+exact engine, collision shielding, time limit 3x the expert's makespan), under
+the paper's ``idle`` shield unless the config names ``pibt`` (CS-PIBT).
 
 * A **failed** case is continued by ECBS (:func:`gatgs_ros.core.ecbs.solve_ecbs`)
   from the state where the policy got stuck: the first step from which no agent
@@ -23,6 +24,7 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
+from gatgs_ros.config import deep_update, load_config
 from gatgs_ros.core import metrics
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.cases import Case
@@ -107,18 +109,28 @@ def continue_with_expert(case: Case, positions: Sequence, time_limit: float,
             expert_actions(padded))
 
 
+def rollout_config(shield: str = "idle") -> Dict[str, Any]:
+    """``config/sim.yaml`` with the rollouts' shield (``idle`` or ``pibt``)."""
+    return deep_update(load_config("sim"), {"shielding": {"shield": shield}})
+
+
 def run_check(policy: Policy, cases: Sequence[ExpertCase], cfg: Dict[str, Any],
               distances: Optional[Dict[int, DistanceCache]] = None,
               progress: bool = False) -> Report:
-    """Roll ``policy`` out on ``cases`` and collect the trajectories to add (module doc)."""
+    """Roll ``policy`` out on ``cases`` and collect the trajectories to add (module doc).
+
+    ``cfg["shield"]`` (default ``idle``) is the shield of the rollouts.
+    """
     from tqdm import tqdm  # noqa: PLC0415
 
     report = Report()
+    sim_cfg = rollout_config(cfg.get("shield", "idle"))
     distances = distances if distances is not None else {}
     for ec in tqdm(cases, desc="online expert", unit="case", disable=not progress,
                    leave=False):
         dist = distances.setdefault(ec.map_key, DistanceCache(ec.case.gmap))
-        episode = simulate(ec.case, policy, expert=ec.reference(), distances=dist)
+        episode = simulate(ec.case, policy, expert=ec.reference(), distances=dist,
+                           sim_config=sim_cfg)
         report.checked += 1
         goals = np.asarray(ec.case.goals, dtype=np.int16)
         if not episode.success:
@@ -143,15 +155,17 @@ def run_check(policy: Policy, cases: Sequence[ExpertCase], cfg: Dict[str, Any],
 
 def validate(policy: Policy, cases: Sequence[ExpertCase],
              distances: Optional[Dict[int, DistanceCache]] = None,
-             progress: bool = False) -> Dict[str, Any]:
+             progress: bool = False, shield: str = "idle") -> Dict[str, Any]:
     """Success rate and mean ``f_v`` (over successes) of ``policy`` on ``cases``."""
     from tqdm import tqdm  # noqa: PLC0415
 
+    sim_cfg = rollout_config(shield)
     distances = distances if distances is not None else {}
     ok, fvs = 0, []
     for ec in tqdm(cases, desc="validation", unit="case", disable=not progress, leave=False):
         dist = distances.setdefault(ec.map_key, DistanceCache(ec.case.gmap))
-        episode = simulate(ec.case, policy, expert=ec.reference(), distances=dist)
+        episode = simulate(ec.case, policy, expert=ec.reference(), distances=dist,
+                           sim_config=sim_cfg)
         if episode.success:
             ok += 1
             if episode.flowtime_variation is not None:

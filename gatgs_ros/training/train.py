@@ -254,6 +254,21 @@ def plot_log(rows: List[Dict[str, Any]], path: Path, title: str) -> None:
     os.replace(tmp, path)
 
 
+def _identity_config(cfg: Dict[str, Any]) -> Dict[str, Any]:
+    """What of the config makes a run what it is (run.json).
+
+    Run length, threads, progress and the warm-start path do not (its hash goes
+    in instead); a rollout ``shield`` left at ``idle`` is left out, so runs from
+    before the key existed still resume.
+    """
+    out = {k: v for k, v in cfg.items()
+           if k not in ("epochs", "threads", "time_budget_min", "progress", "init_from")}
+    for section in ("online_expert", "validation"):
+        if isinstance(out.get(section), dict) and out[section].get("shield") == "idle":
+            out[section] = {k: v for k, v in out[section].items() if k != "shield"}
+    return out
+
+
 def train(variant: str, data_dir, out_dir, preset: str = "default",
           overrides: Optional[Dict[str, Any]] = None, resume: bool = False,
           log=print) -> Dict[str, Any]:
@@ -278,9 +293,7 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     files = {k: out / v for k, v in cfg["files"].items()}
     data_ident = ds.identity_of(data_dir)
     identity = {"variant": variant, "dataset": data_ident,
-                "config": {k: v for k, v in cfg.items()
-                           if k not in ("epochs", "threads", "time_budget_min", "progress",
-                                        "init_from")}}
+                "config": _identity_config(cfg)}
     init_net = None
     if cfg.get("init_from"):
         init_net, init_sha = _warm_start(cfg["init_from"], variant)
@@ -387,7 +400,7 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
                     data.add(traj)
                 added.extend(report.added)
             metrics = validate(_inference_policy(net, val_variant), val_cases,
-                               data.distances, progress)
+                               data.distances, progress, vcfg.get("shield", "idle"))
             metrics["epoch"] = epoch
             row.update(added_failed=report.failed - report.unsolved,
                        added_deviated=report.deviated, online_unsolved=report.unsolved,
