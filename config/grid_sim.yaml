@@ -1,7 +1,7 @@
 # The `grid_sim` node: steps the shared grid in lock-step with the agents.
 # Every key is a ROS parameter: override with `--ros-args -p key:=value`.  The time
 # limit rule and shielding come from config/sim.yaml, shared with the in-process
-# simulator.
+# simulator (`shield` below picks the shield for one run).
 
 # The case: map + scen files (agents: how many of the .scen, 0 = all), or a preset
 # of config/cases.yaml with seed and case_index.
@@ -16,6 +16,10 @@ case_index: 0
 fov: []
 # Episode length in steps; 0 = config/sim.yaml's rule (3 x the expert makespan).
 time_limit: 0
+# The shield that makes the robots' moves safe: idle (the paper's: unsafe moves
+# stay) or pibt (CS-PIBT over the robots' preference orders); "" = config/sim.yaml's
+# shielding.shield.  vertex_tie comes from config/sim.yaml.
+shield: ""
 
 # Wall-clock seconds to wait for a step's actions; a robot that misses it stays
 # that step, is logged, and is not waited for again until it speaks.

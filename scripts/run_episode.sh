@@ -3,6 +3,7 @@
 #
 #   run_episode.sh (--preset P [--seed S] [--case-index K] | --map M --scen S [--agents N])
 #                  [--variant gat_gs] [--model PATH|untrained] [--per-process K|auto]
+#                  [--shield idle|pibt] [--preferences sorted|sampled] [--temperature T]
 #                  [--deadline SEC] [--time-limit STEPS] [--step-period SEC]
 #                  [--run-dir DIR] [--result FILE] [--timeout SEC] [--json]
 #                  [--sim-param KEY:=VALUE]... [--agent-param KEY:=VALUE]...
@@ -14,6 +15,8 @@
 # --per-process: robots per agent process; auto (default) = about two processes per
 # CPU core, which measured fastest (one process per robot costs ~250 MB each and
 # loses to context switches beyond a few processes per core; see the README).
+# --shield: grid_sim's shield (default: config/sim.yaml's, pibt); --preferences and
+# --temperature: how the agents turn logits into orders (default: config/sim.yaml's).
 # Logs and the result JSON go to --run-dir (default: a temporary folder, kept).
 # Prints a summary (--json: the whole result) and exits with grid_sim's code:
 # 0 success, 1 failed episode, 2 bad input.  Every process it started is stopped on
@@ -24,13 +27,13 @@
 # blocks, one per agent namespace, whose logs go to DIR/<namespace>/.
 set -uo pipefail
 
-usage() { sed -n '2,24p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,27p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 die() { echo "run_episode.sh: $*" >&2; exit 2; }
 
 here=$(cd "$(dirname "$0")" && pwd)
 preset="" seed=0 case_index=0 map="" scen="" agents=0 variant=gat_gs model=""
 per_process=auto deadline="" time_limit="" step_period="" run_dir="" result=""
-timeout=0 json=0 sim_netns="" agent_netns=""
+timeout=0 json=0 sim_netns="" agent_netns="" shield="" preferences="" temperature=""
 sim_args=() agent_args=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -43,6 +46,9 @@ while [ $# -gt 0 ]; do
     --variant) variant=$2; shift 2 ;;
     --model) model=$2; shift 2 ;;
     --per-process) per_process=$2; shift 2 ;;
+    --shield) shield=$2; shift 2 ;;
+    --preferences) preferences=$2; shift 2 ;;
+    --temperature) temperature=$2; shift 2 ;;
     --deadline) deadline=$2; shift 2 ;;
     --time-limit) time_limit=$2; shift 2 ;;
     --step-period) step_period=$2; shift 2 ;;
@@ -115,7 +121,10 @@ sim_params=("${case_args[@]}" -p "result_file:=$result")
 [ -n "$deadline" ] && sim_params+=(-p "step_deadline_s:=$deadline")
 [ -n "$time_limit" ] && sim_params+=(-p "time_limit:=$time_limit")
 [ -n "$step_period" ] && sim_params+=(-p "step_period_s:=$step_period")
+[ -n "$shield" ] && sim_params+=(-p "shield:=$shield")
 agent_params=("${case_args[@]}" -p "variant:=$variant" -p "model:=$model")
+[ -n "$preferences" ] && agent_params+=(-p "preferences:=$preferences")
+[ -n "$temperature" ] && agent_params+=(-p "temperature:=$temperature")
 
 # The agent namespaces ("" = this one) and a command prefix per namespace.
 IFS=, read -r -a hosts <<< "$agent_netns"
@@ -142,7 +151,8 @@ trap cleanup EXIT
 trap 'echo "run_episode.sh: interrupted" >&2; exit 130' INT
 trap 'exit 143' TERM
 
-echo "run_episode.sh: $n robots, variant $variant, model $model, ROS_DOMAIN_ID=$ROS_DOMAIN_ID," \
+echo "run_episode.sh: $n robots, variant $variant, model $model," \
+     "shield ${shield:-of config/sim.yaml}, ROS_DOMAIN_ID=$ROS_DOMAIN_ID," \
      "logs in $run_dir" >&2
 # shellcheck disable=SC2046  # in_ns prints a word list on purpose
 $(in_ns "$sim_netns") grid_sim --ros-args "${sim_params[@]}" "${sim_args[@]}" \
@@ -200,7 +210,8 @@ if [ -f "$result" ]; then
 import json, sys
 r = json.load(open(sys.argv[1]))
 w = r["wall"]
-print(f"{r['case']}: {'SUCCESS' if r['success'] else 'FAILED'} ({r['message']})")
+print(f"{r['case']}: {'SUCCESS' if r['success'] else 'FAILED'} ({r['message']}),"
+      f" shield {r['shield']['shield']}")
 print(f"  robots {r['num_agents']}, steps {r['steps']} of {r['time_limit']}"
       f" ({r['time_limit_source']}), makespan {r['makespan']}, flowtime {r['flowtime']}"
       f" (expert {r['expert_flowtime']}), flowtime variation {r['flowtime_variation']}")

@@ -61,12 +61,19 @@ def model_for_tests(folder: Path, variant: str = "gat_gs") -> Path:
     return save_checkpoint(folder / f"{variant}_test.pt", net, v, {"made_by": "tests"})
 
 
-def in_process(case, model: Path, variant: str, time_limit: int):
-    """Run the in-process simulator on the same case, model and limit."""
+def in_process(case, model: Path, variant: str, time_limit: int, **shielding):
+    """Run the in-process simulator on the same case, model and limit.
+
+    ``shielding`` overrides keys of ``config/sim.yaml``'s ``shielding`` section
+    (e.g. ``shield="idle"``), as grid_sim's and the agents' parameters do.
+    """
+    from gatgs_ros.config import load_config
     from gatgs_ros.policy.api import Policy
     from gatgs_ros.policy.simulator import simulate
 
-    return simulate(case, Policy.load(model, variant), time_limit=time_limit)
+    cfg = load_config("sim")
+    cfg["shielding"] = {**cfg["shielding"], **shielding}
+    return simulate(case, Policy.load(model, variant), time_limit=time_limit, sim_config=cfg)
 
 
 def transfers_per_agent(episode) -> List[int]:
@@ -88,6 +95,7 @@ def expert_steps(episode) -> List[int]:
 
 def assert_same_as_in_process(result, expected, code):
     """Assert a grid_sim result equals the in-process episode, with clean counts."""
+    assert result["shield"]["shield"] == expected.shield
     assert same_paths(result["trajectories"]) == same_paths(expected.paths)
     assert result["transfers_per_agent"] == transfers_per_agent(expected)
     assert result["comm_frequency"] == expected.comm_frequency

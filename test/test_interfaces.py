@@ -49,11 +49,12 @@ def test_robot_sense_round_trip(rclpy_context):
 
 
 def test_robot_action_round_trip(rclpy_context):
-    msg = RobotAction(step=2, robot_id=1, action=3, mode=RobotAction.MODE_EXPERT,
-                      received_from=[4, 5], requests_sent=3, requests_failed=1,
-                      requests_timed_out=1, served_to=[0, 7], decide_s=0.25,
+    msg = RobotAction(step=2, robot_id=1, action=3, preferences=[3, 1, 4, 0, 2],
+                      mode=RobotAction.MODE_EXPERT, received_from=[4, 5], requests_sent=3,
+                      requests_failed=1, requests_timed_out=1, served_to=[0, 7], decide_s=0.25,
                       instance_id="abc")
-    assert _round_trip(rclpy_context, RobotAction, "/test/action", msg) == msg
+    got = _round_trip(rclpy_context, RobotAction, "/test/action", msg)
+    assert got == msg and list(got.preferences) == [3, 1, 4, 0, 2]
 
 
 def test_episode_status_round_trip(rclpy_context):

@@ -1,4 +1,5 @@
-"""grid_sim's bookkeeping without ROS: ownership, rejections, deadlines, cross-check."""
+"""grid_sim's bookkeeping without ROS: ownership, rejections, deadlines, cross-check,
+and the preference orders it hands to the shield."""
 
 import pytest
 
@@ -9,15 +10,23 @@ pytest.importorskip("rclpy")
 from gatgs_ros.ros.episode import EpisodeBook  # noqa: E402
 
 
-def _book(n=2, limit=10):
+def _book(n=2, limit=10, seen=None):
+    """A book on a free map; ``seen`` (a list) collects what each advance got."""
     starts = [(0, i * 2) for i in range(n)]
     goals = [(1, i * 2) for i in range(n)]
-    return EpisodeBook(starts, goals, limit, lambda pos, acts: apply_actions(pos, acts))
+
+    def advance(pos, acts, prefs):
+        if seen is not None:
+            seen.append((list(acts), list(prefs)))
+        return apply_actions(pos, acts)
+
+    return EpisodeBook(starts, goals, limit, advance)
 
 
 def _msg(robot, step, action=STAY, instance="a", received=(), served=(), sent=None,
-         failed=0, timed_out=0):
-    return {"step": step, "robot_id": robot, "action": action, "mode": 0,
+         failed=0, timed_out=0, preferences=()):
+    return {"step": step, "robot_id": robot, "action": action,
+            "preferences": list(preferences), "mode": 0,
             "received_from": list(received), "requests_sent": len(received) + failed
             if sent is None else sent, "requests_failed": failed,
             "requests_timed_out": timed_out, "served_to": list(served), "decide_s": 0.0,
@@ -60,7 +69,54 @@ def test_duplicate_stale_repeated():
     assert book.offer(_msg(0, 0, instance="a"), 0) == (False, "stale_step")
     assert book.offer(_msg(0, 0, instance="b"), 0) == (False, "stale_step")
     assert dict(book.rejections) == {"unknown_robot": 0, "stale_step": 2, "future_step": 0,
-                                     "duplicate_id": 1, "repeated_step": 1}
+                                     "duplicate_id": 1, "repeated_step": 1, "bad_action": 0}
+
+
+def test_preferences_reach_the_advance():
+    """Check each robot's order reaches the shield; none sent, or no report, is None."""
+    seen = []
+    book = _book(3, seen=seen)
+    assert book.offer(_msg(0, 0, DOWN, "a", preferences=[1, 4, 0, 2, 3]), 0)[0]
+    assert book.offer(_msg(1, 0, DOWN, "b"), 1)[0]  # empty: only its own action
+    book.close_step()  # robot 2 never reported: it stays, with no order
+    assert seen == [([DOWN, DOWN, STAY], [(1, 4, 0, 2, 3), None, None])]
+    assert book.offer(_msg(0, 1, STAY, "a", preferences=[4, 0, 1, 2, 3]), 0)[0]
+    book.close_step()  # orders are per step: robot 0's step-0 order is gone for robot 1
+    assert seen[1] == ([STAY, STAY, STAY], [(4, 0, 1, 2, 3), None, None])
+
+
+@pytest.mark.parametrize("action, preferences", [
+    (7, ()),                   # no action
+    (DOWN, [1, 1, 0, 2, 3]),   # a repeat
+    (DOWN, [1, 4, 0, 2]),      # too short
+    (DOWN, [1, 4, 0, 2, 3, 0]),
+    (DOWN, [1, 4, 0, 2, 9]),   # no action
+])
+def test_a_bad_action_or_order_is_rejected_and_the_robot_stays(action, preferences):
+    """Check a malformed report is rejected as bad_action and counts as no report."""
+    seen = []
+    book = _book(2, seen=seen)
+    assert book.offer(_msg(0, 0, action, "a", preferences=preferences), 0) \
+        == (False, "bad_action")
+    assert book.rejections["bad_action"] == 1
+    assert book.rejection_samples[0]["reason"] == "bad_action"
+    assert book.waiting_for() == {0, 1}  # robot 0 has not reported yet
+    assert book.offer(_msg(1, 0, DOWN, "b", preferences=[1, 4, 0, 2, 3]), 1)[0]
+    closed = book.close_step()  # the deadline: robot 0 misses the step and stays
+    assert closed["missed"] == [0] and closed["actions"] == [STAY, DOWN]
+    assert seen == [([STAY, DOWN], [None, (1, 4, 0, 2, 3)])]
+    assert book.positions == [(0, 0), (1, 2)] and book.robots[0].absent == [0]
+    assert book.robots[0].modes == [] and book.robots[0].lost
+
+
+def test_a_corrected_report_after_a_bad_one_is_taken():
+    """Check a bad report does not use up the robot's step: a good one is still accepted."""
+    book = _book(1)
+    assert book.offer(_msg(0, 0, DOWN, "a", preferences=[1, 1, 1, 1, 1]), 0) \
+        == (False, "bad_action")
+    assert book.offer(_msg(0, 0, DOWN, "a", preferences=[1, 4, 0, 2, 3]), 0)[0]
+    book.close_step()
+    assert book.positions == [(1, 0)] and book.success()
 
 
 def test_miss_lost_and_rejoin():

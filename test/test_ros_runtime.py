@@ -1,7 +1,9 @@
 """The distributed runtime end to end: real grid_sim and agent processes over real DDS.
 
 Isolated domain and loopback discovery come from conftest; every process is started
-in its own session and killed in ``finally``/``with``.  Deadlines and request
+in its own session and killed in ``finally``/``with``.  Runs use ``config/sim.yaml``'s
+shield unless a test names one: CS-PIBT (``pibt``, sampled preferences) for GAT-GS
+and GAT-G explicitly, the paper's ``idle`` shield in one run of its own.  Deadlines and request
 timeouts are generous and only guard against hangs: nothing asserts on timing.
 """
 
@@ -54,9 +56,10 @@ def cases(workdir):
     return out
 
 
-def _run_fleet(folder, case_args, n, variant, model, per_process=None):
-    with Fleet(folder, case_args, CALM_SIM,
-               {"variant": variant, "model": model, **CALM_AGENT}) as fleet:
+def _run_fleet(folder, case_args, n, variant, model, per_process=None, sim=None,
+               agent=None):
+    with Fleet(folder, case_args, {**CALM_SIM, **(sim or {})},
+               {"variant": variant, "model": model, **CALM_AGENT, **(agent or {})}) as fleet:
         fleet.start_sim()
         ids = list(range(n))
         step = per_process or n
@@ -70,12 +73,18 @@ def _run_fleet(folder, case_args, n, variant, model, per_process=None):
 @pytest.mark.timeout(400)
 @pytest.mark.parametrize("variant", ["gat_gs", "gat_g"])
 def test_ros_run_equals_in_process(variant, cases, model, tmp_path):
-    """Check trajectories and per-agent transfers equal the in-process simulator's."""
+    """Check trajectories and per-agent transfers equal the in-process simulator's.
+
+    Under CS-PIBT with sampled preferences, named on both sides: each robot draws
+    its own order from (seed, robot id, step), grid_sim runs PIBT over them.
+    """
     total_comm = 0
     for name, (case_args, case) in cases.items():
-        expected = in_process(case, model, variant, TIME_LIMIT)
+        expected = in_process(case, model, variant, TIME_LIMIT, shield="pibt",
+                              preferences="sampled")
         code, result, fleet = _run_fleet(tmp_path / name, case_args, case.num_agents,
-                                         variant, model)
+                                         variant, model, sim={"shield": "pibt"},
+                                         agent={"preferences": "sampled"})
         try:
             assert_same_as_in_process(result, expected, code)
         except AssertionError:
@@ -83,6 +92,25 @@ def test_ros_run_equals_in_process(variant, cases, model, tmp_path):
             raise
         total_comm += expected.comm_frequency
     assert total_comm > 0, "the cases must exercise the feature exchange"
+
+
+@pytest.mark.timeout(200)
+def test_idle_shield_equals_in_process(cases, model, tmp_path):
+    """Check grid_sim's shield:=idle (the paper's shield) matches the in-process idle run."""
+    case_args, case = cases["preset"]
+    limit = 20
+    expected = in_process(case, model, "gat_gs", limit, shield="idle")
+    # The shield matters on this case: PIBT moves the robots elsewhere.
+    assert expected.paths != in_process(case, model, "gat_gs", limit, shield="pibt").paths
+    code, result, fleet = _run_fleet(tmp_path, case_args, case.num_agents, "gat_gs", model,
+                                     sim={"shield": "idle", "time_limit": limit})
+    try:
+        assert result["shield"]["shield"] == "idle"
+        assert_same_as_in_process(result, expected, code)
+    except AssertionError:
+        print(fleet.logs())
+        raise
+    assert expected.comm_frequency > 0
 
 
 @pytest.mark.timeout(200)
@@ -103,11 +131,15 @@ def test_other_variants_equal_in_process(variant, cases, workdir, tmp_path):
 
 @pytest.mark.timeout(400)
 def test_run_episode_script_ten_agents_one_process_each(cases, model, tmp_path):
-    """Check run_episode.sh runs 10 agent processes end to end, same as in-process."""
+    """Check run_episode.sh runs 10 agent processes end to end, same as in-process.
+
+    With its shield and preference options: the agents draw at temperature 0.5.
+    """
     case_args, case = cases["preset"]
     run_dir = tmp_path / "run"
     cmd = ["bash", str(REPO / "scripts" / "run_episode.sh"), "--preset", "20x20_10",
            "--seed", "0", "--case-index", "2", "--model", str(model), "--per-process", "1",
+           "--shield", "pibt", "--preferences", "sampled", "--temperature", "0.5",
            "--time-limit", str(TIME_LIMIT), "--deadline", "60", "--run-dir", str(run_dir),
            "--agent-param", "feature_timeout_s:=30.0", "--timeout", str(int(HANG_GUARD_S))]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -123,9 +155,14 @@ def test_run_episode_script_ten_agents_one_process_each(cases, model, tmp_path):
         assert len(pids) == 11, out
         assert not [p for p in pids if alive(p)], "run_episode.sh left processes behind"
         result = json.loads((run_dir / "result.json").read_text())
-        expected = in_process(case, model, "gat_gs", TIME_LIMIT)
+        expected = in_process(case, model, "gat_gs", TIME_LIMIT, shield="pibt",
+                              preferences="sampled", temperature=0.5)
         assert_same_as_in_process(result, expected, proc.returncode)
+        # The temperature reached the agents: sim.yaml's 1.0 gives other trajectories.
+        assert expected.paths != in_process(case, model, "gat_gs", TIME_LIMIT, shield="pibt",
+                                            preferences="sampled", temperature=1.0).paths
         assert "communication frequency" in out and str(run_dir / "result.json") in out
+        assert "shield pibt" in out
     finally:
         kill_leftovers(pids)
 
@@ -327,7 +364,8 @@ def _run_alone(exe, params, timeout=120):
 
 @pytest.mark.timeout(300)
 def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
-    """Check a missing model, FOV mismatch, unknown robot id and bad case exit 2."""
+    """Check a missing model, FOV mismatch, unknown robot id, bad case, shield or
+    preference rule exit 2."""
     base = {"preset": "20x20_10", "robot_id": 0}
     runs = [
         ("agent", {**base, "model": tmp_path / "missing.pt"}, "model file not found"),
@@ -338,6 +376,13 @@ def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
         ("grid_sim", {"preset": "nope"}, "bad case"),
         ("grid_sim", {"map": tmp_path / "none.map", "scen": tmp_path / "none.scen"},
          "bad case"),
+        ("grid_sim", {"preset": "20x20_10", "shield": "coin"}, "shield must be one of"),
+        ("agent", {**base, "model": model, "temperature": -1},
+         "temperature must be a finite number > 0"),
+        ("agent", {**base, "model": model, "preferences": "best"},
+         "preferences must be one of"),
+        ("agent", {**base, "model": model, "preference_seed": -5},
+         "seed must be an integer >= 0"),
     ]
     for exe, params, needle in runs:
         code, out = _run_alone(exe, params)

@@ -5,9 +5,13 @@ its sensor reports on ``/robot_<id>/sense``.  It drives
 :class:`gatgs_ros.policy.api.AgentBrain` exactly as the in-process
 :class:`~gatgs_ros.policy.api.Planner` does: ``think`` (observation, embedding,
 selection of ``S_i``), the features of ``S_i`` over the ``get_features``
-services, ``decide``.  Embeddings travel in the service reply, so only requested
-embeddings cross the wire: every reply is one transfer ``j -> i`` of the paper's
-count, and wire traffic equals the counted traffic.
+services, ``decide``, then ``preferences(step, rule)``: the action goes out with
+the robot's full order of the five actions (what grid_sim's ``pibt`` shield
+uses; the rule is ``config/sim.yaml``'s ``shielding`` section, overridden by the
+parameters ``preferences``, ``temperature`` and ``preference_seed``).  Embeddings
+travel in the service reply, so only requested embeddings cross the wire: every
+reply is one transfer ``j -> i`` of the paper's count, and wire traffic equals the
+counted traffic.
 
 Nothing here blocks the executor: the sense callback is a coroutine that awaits
 the replies, and the service callback awaits this robot's own embedding of the
@@ -33,7 +37,9 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from gatgs_ros.config import load_config, share_dir
+from gatgs_ros.core.arbiter import ShieldSettings
 from gatgs_ros.core.grid import STAY
+from gatgs_ros.core.preferences import PreferenceRule
 
 from . import protocol
 from .case_source import CaseInputError, describe, goal_of, load_case
@@ -44,6 +50,23 @@ EXPERT = "expert"  # gatgs_ros.policy.switching.EXPERT, without importing torch 
 
 LIST_TYPES = {"robot_ids": int, "fov": int, "goal": int}
 TERMINAL = (EpisodeStatus.STATE_SUCCESS, EpisodeStatus.STATE_FAILED)
+
+
+def preference_rule(settings: dict) -> PreferenceRule:
+    """Return the rule turning logits into orders: sim.yaml's, with this node's overrides.
+
+    ``preferences: ""``, ``temperature: 0`` and ``preference_seed: -1`` keep
+    ``config/sim.yaml``'s value; a bad value raises :class:`NodeExit`.
+    """
+    overrides = {"preferences": settings["preferences"] or None,
+                 "temperature": settings["temperature"] if settings["temperature"] != 0
+                 else None,
+                 "seed": settings["preference_seed"] if settings["preference_seed"] != -1
+                 else None}
+    try:
+        return ShieldSettings.from_config(load_config("sim")["shielding"], overrides).rule
+    except ValueError as err:
+        raise NodeExit(EXIT_BAD_INPUT, f"bad preference rule: {err}")
 
 
 def resolve_model(settings: dict):
@@ -165,7 +188,8 @@ class RobotAgent(Node):
     """One robot: senses, thinks, exchanges features, decides (see the module doc)."""
 
     def __init__(self, robot_id: int, settings: dict, policy, goal: Optional[tuple],
-                 shared: Optional[ProcessShared] = None):
+                 shared: Optional[ProcessShared] = None,
+                 rule: Optional[PreferenceRule] = None):
         super().__init__("agent", namespace=protocol.robot_namespace(robot_id),
                          start_parameter_services=bool(settings["parameter_services"]),
                          parameter_overrides=list(protocol.LEAN_NODE_OVERRIDES))
@@ -175,6 +199,7 @@ class RobotAgent(Node):
         self.settings = settings
         self.policy = policy
         self.goal = goal
+        self.rule = rule if rule is not None else preference_rule(settings)
         self.instance_id = uuid.uuid4().hex[:12]
         self.exit_code = EXIT_OK
         self.stop_requested = False
@@ -210,7 +235,8 @@ class RobotAgent(Node):
         self._timeouts, self._polls = self.shared.timeouts, self.shared.polls
         self.get_logger().info(
             f"agent robot_id={self.robot_id} started (variant {policy.variant.name}, "
-            f"goal {goal}, instance {self.instance_id})")
+            f"goal {goal}, preferences {self.rule.kind} T={self.rule.temperature} "
+            f"seed {self.rule.seed}, instance {self.instance_id})")
 
     # -- lifecycle -----------------------------------------------------------
 
@@ -250,7 +276,7 @@ class RobotAgent(Node):
         began = time.perf_counter()
         step = int(msg.step)
         if msg.final:
-            await self._publish(step, STAY, RobotAction.MODE_LEARNED, [], 0, 0, 0, began,
+            await self._publish(step, STAY, (), RobotAction.MODE_LEARNED, [], 0, 0, 0, began,
                                 float(msg.deadline_s))
             return
         if self.brain is None:
@@ -291,9 +317,10 @@ class RobotAgent(Node):
             if round_ + 1 < brain.rounds:
                 self._offer((step, round_ + 1), brain.message(round_ + 1))
         action = brain.decide()
+        order = brain.preferences(step, self.rule)
         mode = RobotAction.MODE_EXPERT if brain.mode == EXPERT else RobotAction.MODE_LEARNED
-        await self._publish(step, action, mode, received, sent, failed, timed_out, began,
-                            float(msg.deadline_s))
+        await self._publish(step, action, order, mode, received, sent, failed, timed_out,
+                            began, float(msg.deadline_s))
         if self.settings["preconnect_visible"]:
             # After the action is out: creating a client costs milliseconds.
             for j, _, _ in neighbours:
@@ -311,8 +338,8 @@ class RobotAgent(Node):
             del self._served[old]
         self._served_keys = {k for k in self._served_keys if k[0] >= step - 1}
 
-    async def _publish(self, step, action, mode, received, sent, failed, timed_out, began,
-                       deadline_s: float) -> None:
+    async def _publish(self, step, action, preferences, mode, received, sent, failed,
+                       timed_out, began, deadline_s: float) -> None:
         """Publish the action once grid_sim's subscription is matched on our side.
 
         grid_sim starts when *it* sees every robot's action publisher, which does not
@@ -323,7 +350,8 @@ class RobotAgent(Node):
         give_up = time.monotonic() + deadline_s
         while self._action_pub.get_subscription_count() == 0 and time.monotonic() < give_up:
             await self._poll_wait()
-        msg = RobotAction(step=step, robot_id=self.robot_id, action=int(action), mode=mode,
+        msg = RobotAction(step=step, robot_id=self.robot_id, action=int(action),
+                          preferences=[int(a) for a in preferences], mode=mode,
                           received_from=[int(j) for j in received], requests_sent=sent,
                           requests_failed=failed, requests_timed_out=timed_out,
                           served_to=self._served.pop(step - 1, []),
@@ -484,6 +512,7 @@ def build_agents() -> List[RobotAgent]:
         raise NodeExit(EXIT_BAD_INPUT, f"bad parameter: {err}")
     finally:
         probe.destroy_node()
+    rule = preference_rule(settings)
     ids = _robot_ids(settings)
     goals = _goals(settings, ids)
     policy, source = resolve_model(settings)
@@ -492,7 +521,7 @@ def build_agents() -> List[RobotAgent]:
               f"{settings['untrained_seed']}, gain {settings['untrained_gain']})",
               file=sys.stderr)
     shared = ProcessShared()
-    return [RobotAgent(i, settings, policy, goals[i], shared) for i in ids]
+    return [RobotAgent(i, settings, policy, goals[i], shared, rule) for i in ids]
 
 
 def main(args=None) -> int:

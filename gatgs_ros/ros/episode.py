@@ -10,7 +10,12 @@ The node feeds it what arrives (:meth:`EpisodeBook.offer`) and asks it what to d
 * **Rejections** (each counted by reason, the first few kept with details):
   ``unknown_robot`` (id not in the case), ``stale_step`` (a step already
   closed), ``future_step``, ``duplicate_id`` (second instance), ``repeated_step``
-  (the owner reporting the same step twice).
+  (the owner reporting the same step twice), ``bad_action`` (an action outside
+  0..4, or non-empty ``preferences`` that are no order of the five actions; the
+  robot then counts as not having reported).
+* **Preferences.**  Each accepted report's full action order goes to ``advance``
+  beside the actions (``None`` for a robot that sent none, did not report or was
+  forced to stay: the PIBT shield then lets it take only its action).
 * **Deadlines.**  A live robot that has not reported when the step's deadline
   passes stays that step, is logged as a miss and becomes lost; lost robots are
   not waited for.  Any message from a lost robot's instance (even a stale one)
@@ -27,12 +32,14 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Callable, Dict, List, Optional, Sequence, Set, Tuple
 
-from gatgs_ros.core.grid import STAY, Cell
+from gatgs_ros.core.grid import NUM_ACTIONS, STAY, Cell
+from gatgs_ros.core.preferences import check_preferences
 
 from .protocol import MESSAGE_KINDS
 
 REJECT_REASONS = ("unknown_robot", "stale_step", "future_step", "duplicate_id",
-                  "repeated_step")
+                  "repeated_step", "bad_action")
+Preferences = Optional[Tuple[int, ...]]
 
 
 @dataclass
@@ -58,13 +65,14 @@ class RobotRecord:
 class EpisodeBook:
     """Positions, reports and counts of one lock-step episode (see the module doc).
 
-    ``advance(positions, actions) -> new positions`` is the world's step (collision
-    shielding then the moves), given by the caller so the node and the in-process
-    simulator share it.
+    ``advance(positions, actions, preferences) -> new positions`` is the world's
+    step (the shield, :class:`gatgs_ros.core.arbiter.Arbiter`, then the moves),
+    given by the caller so the node and the in-process simulator share it;
+    ``preferences[i]`` is robot ``i``'s reported order or ``None``.
     """
 
     def __init__(self, starts: Sequence[Cell], goals: Sequence[Cell], time_limit: int,
-                 advance: Callable[[List[Cell], List[int]], List[Cell]],
+                 advance: Callable[[List[Cell], List[int], List[Preferences]], List[Cell]],
                  keep_rejections: int = 20):
         self.goals = [tuple(map(int, g)) for g in goals]
         self.positions = [tuple(map(int, s)) for s in starts]
@@ -76,6 +84,7 @@ class EpisodeBook:
         self.final_round = False
         self.robots = [RobotRecord() for _ in range(self.num_robots)]
         self.actions: Dict[int, int] = {}
+        self.preferences: Dict[int, Preferences] = {}
         self.messages = Counter({kind: 0 for kind in MESSAGE_KINDS})
         self.rejections = Counter({reason: 0 for reason in REJECT_REASONS})
         self.rejection_samples: List[dict] = []
@@ -151,7 +160,13 @@ class EpisodeBook:
             return self._reject("future_step", msg, topic_robot)
         if rid in self.actions:
             return self._reject("repeated_step", msg, topic_robot)
-        self.actions[rid] = int(msg["action"]) if not self.final_round else STAY
+        action = int(msg["action"])
+        order = tuple(int(a) for a in msg.get("preferences", ()))
+        if not 0 <= action < NUM_ACTIONS or (order and check_preferences(order) is not None):
+            return self._reject("bad_action", msg, topic_robot)
+        self.actions[rid] = action if not self.final_round else STAY
+        if order and not self.final_round:
+            self.preferences[rid] = order
         for requester in msg["served_to"]:
             self.served[(step - 1, int(requester), rid)] += 1
         self.reported_served.add((rid, step - 1))
@@ -180,19 +195,20 @@ class EpisodeBook:
             self.robots[i].misses.append(self.step)
             self.robots[i].lost = True
         if self.final_round:
-            self.actions = {}
+            self.actions, self.preferences = {}, {}
             return {"step": self.step, "missed": missed}
         for i, robot in enumerate(self.robots):
             if i not in self.actions:
                 robot.absent.append(self.step)
         wanted = [self.actions.get(i, STAY) for i in range(self.num_robots)]
-        new_positions = self._advance(list(self.positions), wanted)
+        orders = [self.preferences.get(i) for i in range(self.num_robots)]
+        new_positions = self._advance(list(self.positions), wanted, orders)
         for i, (old, new) in enumerate(zip(self.positions, new_positions)):
             if new == old and wanted[i] != STAY:
                 self.shielded_moves += 1
             self.trajectories[i].append(tuple(new))
         self.positions = [tuple(p) for p in new_positions]
-        self.actions = {}
+        self.actions, self.preferences = {}, {}
         self.step += 1
         return {"step": self.step - 1, "missed": missed, "actions": wanted}
 

@@ -2,12 +2,14 @@
 
 For step ``t`` it tells each robot only what its sensor sees (position, FOV
 obstacles, ids and offsets of the robots in its FOV), waits for every live
-robot's action or the step deadline, shields the actions with
-:func:`gatgs_ros.core.shielding.shield` (the in-process simulator's function) and
-moves the robots.  It publishes ``/clock`` (sim time = step), ``/markers`` and
-``/episode_status``, stops at success or at the time limit (3 x the expert's
-makespan by default, paper section 5.3), runs one report round so repliers can
-tell what they served for the last step, and writes the result JSON.  The
+robot's action (and preference order) or the step deadline, makes the moves safe
+with one :class:`gatgs_ros.core.arbiter.Arbiter` per episode (the in-process
+simulator's shield: ``idle`` on the actions, ``pibt`` on the preference orders;
+parameter ``shield``, "" = ``config/sim.yaml``'s) and moves the robots.  It
+publishes ``/clock`` (sim time = step), ``/markers`` and ``/episode_status``,
+stops at success or at the time limit (3 x the expert's makespan by default,
+paper section 5.3), runs one report round so repliers can tell what they served
+for the last step, and writes the result JSON (with the ``shield`` settings).  The
 bookkeeping (who may speak, rejections, counts, cross-check) is
 :class:`~gatgs_ros.ros.episode.EpisodeBook`; this node only moves messages.
 
@@ -35,9 +37,10 @@ from visualization_msgs.msg import MarkerArray
 
 from gatgs_ros.config import load_config
 from gatgs_ros.core import metrics
+from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.reference import episode_time_limit, expert_reference
-from gatgs_ros.core.shielding import apply_actions, shield
+from gatgs_ros.core.shielding import apply_actions
 
 from . import protocol
 from .case_source import CaseInputError, describe, load_case
@@ -70,6 +73,12 @@ class GridSimNode(Node):
         except Exception as err:  # noqa: BLE001 - any bad override is one clear line
             raise NodeExit(EXIT_BAD_INPUT, f"bad parameter: {err}")
         self.cfg = cfg
+        sim_cfg = load_config("sim")
+        try:
+            self.shielding = ShieldSettings.from_config(sim_cfg["shielding"],
+                                                        {"shield": cfg["shield"] or None})
+        except ValueError as err:
+            raise NodeExit(EXIT_BAD_INPUT, f"bad shield: {err}")
         self.exit_code = EXIT_OK
         self.stop_requested = False
         self.began = time.perf_counter()
@@ -88,9 +97,8 @@ class GridSimNode(Node):
         except (ValueError, IndexError) as err:
             raise NodeExit(EXIT_BAD_INPUT, f"bad fov {fov}: {err}")
         self.windows = ObstacleWindows(self.case.gmap, self.fov)
-        sim_cfg = load_config("sim")
-        self.vertex_tie = sim_cfg["shielding"]["vertex_tie"]
         distances = DistanceCache(self.case.gmap)
+        self.arbiter = Arbiter(self.shielding, self.case.gmap, self.case.goals, distances)
         self.expert = None
         if cfg["time_limit"] > 0:
             limit, self.limit_source = int(cfg["time_limit"]), "given"
@@ -145,12 +153,12 @@ class GridSimNode(Node):
         self.get_logger().info(
             f"grid_sim started: {self.case_name}, {self.case.gmap.height}x"
             f"{self.case.gmap.width}, {n} robots, time limit {limit} ({self.limit_source}), "
-            f"FOV {self.fov[0]}x{self.fov[1]}")
+            f"FOV {self.fov[0]}x{self.fov[1]}, shield {self.shielding.shield}")
 
     # -- world -----------------------------------------------------------------
 
-    def _advance(self, positions, actions):
-        safe = shield(self.case.gmap, positions, actions, self.vertex_tie)
+    def _advance(self, positions, actions, preferences):
+        safe = self.arbiter.resolve(positions, actions, preferences)
         return apply_actions(positions, safe)
 
     def _stamp(self) -> Time:
@@ -377,6 +385,7 @@ class GridSimNode(Node):
         return {
             "case": self.case_name, "map_size": [self.case.gmap.height, self.case.gmap.width],
             "num_agents": book.num_robots, "success": success, "message": message,
+            "shield": self.shielding.as_dict(),
             "steps": book.step, "time_limit": book.time_limit,
             "time_limit_source": self.limit_source,
             "expert_makespan": None if expert is None else expert.makespan,

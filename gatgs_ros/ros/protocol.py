@@ -135,7 +135,8 @@ def sense_neighbours(msg) -> List[Tuple[int, int, int]]:
 def action_summary(msg) -> Dict[str, object]:
     """Return a plain dict of a ``RobotAction``, for results and logs."""
     return {"step": int(msg.step), "robot_id": int(msg.robot_id), "action": int(msg.action),
-            "mode": int(msg.mode), "received_from": [int(i) for i in msg.received_from],
+            "preferences": [int(a) for a in msg.preferences], "mode": int(msg.mode),
+            "received_from": [int(i) for i in msg.received_from],
             "requests_sent": int(msg.requests_sent),
             "requests_failed": int(msg.requests_failed),
             "requests_timed_out": int(msg.requests_timed_out),

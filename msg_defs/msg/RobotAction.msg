@@ -2,8 +2,12 @@
 # Published by each agent on /robot_<id>/action (reliable).
 uint32 step
 uint32 robot_id
-# 0 up, 1 down, 2 left, 3 right, 4 stay (gatgs_ros.core.grid).
+# 0 up, 1 down, 2 left, 3 right, 4 stay (gatgs_ros.core.grid): the robot's own
+# choice, what grid_sim's idle shield uses.
 uint8 action
+# The robot's full order of the five actions, best first: what grid_sim's pibt
+# shield uses (empty: the robot may only take `action`).
+uint8[] preferences
 uint8 MODE_LEARNED=0
 uint8 MODE_EXPERT=1
 uint8 mode
