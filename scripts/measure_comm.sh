@@ -4,14 +4,15 @@
 #
 #   measure_comm.sh [--presets "50x50_20 50x50_30 ..."] [--cases N] [--seed S]
 #                   [--model-gs PATH] [--model-g PATH] [--per-process K|auto]
-#                   [--time-limit STEPS] [--out DIR]
+#                   [--time-limit STEPS] [--shield idle|pibt] [--out DIR]
 #
 # Case i of a preset is case_index i of `--preset P --seed S` (the cases of
 # `gatgs cases` and `gatgs bench`).  Each episode runs through run_episode.sh (its
 # own ROS domain, loopback only); the communication frequency of an episode is
 # the number of feature transfers j -> i over all steps and robots, and the table
 # shows its mean over the cases beside the paper's numbers.  Defaults: the six
-# presets of Table 2, 1 case each, the shipped models (else untrained ones).
+# presets of Table 2, 1 case each, the shipped models (else untrained ones), the
+# shield of config/sim.yaml (--shield idle: the paper's).
 # Results (one JSON per episode, table2.md) go to --out (default: a temp folder).
 set -uo pipefail
 
@@ -20,7 +21,7 @@ die() { echo "measure_comm.sh: $*" >&2; exit 2; }
 
 here=$(cd "$(dirname "$0")" && pwd)
 presets="50x50_20 50x50_30 50x50_40 50x50_50 50x50_60 50x50_100"
-cases=1 seed=0 model_gs="" model_g="" per_process=auto time_limit="" out=""
+cases=1 seed=0 model_gs="" model_g="" per_process=auto time_limit="" shield="" out=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --presets) presets=$2; shift 2 ;;
@@ -30,6 +31,7 @@ while [ $# -gt 0 ]; do
     --model-g) model_g=$2; shift 2 ;;
     --per-process) per_process=$2; shift 2 ;;
     --time-limit) time_limit=$2; shift 2 ;;
+    --shield) shield=$2; shift 2 ;;
     --out) out=$2; shift 2 ;;
     -h|--help) usage ;;
     *) die "unknown option $1 (--help lists them)" ;;
@@ -54,6 +56,7 @@ for preset in $presets; do
             --result "$out/${preset}_${i}_${variant}.json")
       [ -n "$model" ] && args+=(--model "$model")
       [ -n "$time_limit" ] && args+=(--time-limit "$time_limit")
+      [ -n "$shield" ] && args+=(--shield "$shield")
       echo "measure_comm.sh: $preset case $i $variant" >&2
       bash "$here/run_episode.sh" "${args[@]}" > /dev/null &
       child=$!

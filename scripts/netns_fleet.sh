@@ -21,7 +21,7 @@
 # --cut H:S:T takes host H's link down (on the switch side) once grid_sim has logged
 # step S, for T seconds, then brings it back; repeatable.  The cuts are logged in
 # DIR/cuts.log and printed.  Everything else goes to scripts/run_episode.sh (case,
-# model, deadlines, --sim-param/--agent-param, --json ...).  Exits with its code.
+# model, --shield, deadlines, --sim-param/--agent-param, --json ...).  Exits with its code.
 # On exit, Ctrl-C or SIGTERM every process in the namespaces is stopped and the
 # namespaces are deleted.
 set -uo pipefail
