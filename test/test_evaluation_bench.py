@@ -164,6 +164,15 @@ def test_render_draws_a_bench_episode(bench, tmp_path):
         assert im.n_frames == record["steps"] + 1
 
 
+def test_render_picks_the_shield_row(bench, tmp_path):
+    """render --method gat_g --shield pibt draws the gat_g+pibt row, not the idle one."""
+    spec, _ = bench
+    record = next(r for r in read_jsonl(spec.file("cases")) if r["method"] == "gat_g+pibt")
+    assert main(["render", str(spec.out), "--case", record["case"], "--method", "gat_g",
+                 "--shield", "pibt", "--out", str(tmp_path), "--no-gif"]) == EXIT_OK
+    assert (tmp_path / f"{record['case']}_gat_g_pibt.png").is_file()
+
+
 def test_cases_the_expert_cannot_solve_are_left_out_of_every_method(tmp_path, monkeypatch):
     import gatgs_ros.evaluation.bench as bench_module
 

@@ -28,6 +28,9 @@ def register(subparsers):
     parser.add_argument("--preset", help="preset the case was drawn from (default: from its name)")
     parser.add_argument("--seed", type=int, help="seed the case was drawn with "
                         "(default: config/bench.yaml's)")
+    parser.add_argument("--shield", choices=["idle", "pibt"], default=None,
+                        help="the episode of --method under this shield (bench rows "
+                        "METHOD / METHOD+pibt; eval lines by their shield)")
     parser.add_argument("--no-gif", action="store_true", help="only the PNG")
     parser.set_defaults(func=run)
 
@@ -43,7 +46,7 @@ def run(args) -> int:
 
     hints = CaseHints(args.map, args.scen, args.cases_dir, args.preset, args.seed)
     try:
-        episode = load_episode(args.episode, args.case, args.method, hints)
+        episode = load_episode(args.episode, args.case, args.method, hints, args.shield)
     except (EpisodeError, ValueError, OSError, KeyError) as err:
         raise UsageError(str(err)) from None
     out = Path(args.out)

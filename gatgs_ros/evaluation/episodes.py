@@ -34,6 +34,7 @@ from gatgs_ros.core.cases import PRESETS, Case, generate_cases
 from gatgs_ros.core.grid import Cell, GridMap
 from gatgs_ros.core.metrics import pad_paths
 
+from .rows import BASELINE, ROW_SEP, row_name
 from .store import decode_paths, latest_by, read_jsonl
 
 EXPERT_MODE = "expert"
@@ -91,20 +92,38 @@ def _lines(path: Path) -> List[dict]:
 
 
 def load_episode(source, case: Optional[str] = None, method: Optional[str] = None,
-                 hints: Optional[CaseHints] = None) -> Episode:
-    """Load the episode ``case`` x ``method`` of ``source`` (see the module doc)."""
+                 hints: Optional[CaseHints] = None, shield: Optional[str] = None) -> Episode:
+    """Load the episode ``case`` x ``method`` of ``source`` (see the module doc).
+
+    ``shield`` (``idle`` / ``pibt``) picks the method's episode under that shield:
+    the bench row ``method`` or ``method+pibt``, the eval line of that shield.
+    """
     hints = hints or CaseHints()
     source = Path(source)
     if source.is_dir():
-        return _from_bench(source, case, method)
+        return _from_bench(source, case, _bench_row(method, shield))
     if not source.is_file():
         raise EpisodeError(f"no such file or folder: {source}")
     records = _lines(source)
     if not records:
         raise EpisodeError(f"{source} holds no JSON object")
     if "preset" in records[0] and "index" in records[0]:
-        return _from_bench(source.parent, case, method)
+        return _from_bench(source.parent, case, _bench_row(method, shield))
+    if shield is not None:
+        records = [r for r in records if r.get("shield", "idle") == shield]
+        if not records:
+            raise EpisodeError(f"{source} holds no episode under the {shield} shield")
     return _from_records(source, records, case, method, hints)
+
+
+def _bench_row(method: Optional[str], shield: Optional[str]) -> Optional[str]:
+    """The bench row of ``method`` under ``shield`` (the expert and the baseline have one)."""
+    from .bench import bench_config  # noqa: PLC0415
+
+    if shield is None or method is None or method in (bench_config()["expert_method"],
+                                                      BASELINE):
+        return method
+    return row_name(method.partition(ROW_SEP)[0], shield)
 
 
 # -- bench folders -----------------------------------------------------------------
