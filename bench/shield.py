@@ -1,0 +1,116 @@
+"""Benchmark of the shields (speed is measured here, not in tests).
+
+Per preset (default 65x65_100, 100 robots):
+
+* **The shield's own cost per step**: the states and preference orders of real
+  GAT-GS + CS-PIBT episodes are recorded, then every step is shielded again
+  in a tight loop, by a fresh :class:`gatgs_ros.core.arbiter.Arbiter` of each
+  kind (``pibt``: priorities and PIBT; ``idle``: the paper's shield on the
+  same steps' proposed actions).  Median and 95th percentile in ms.
+* **Whole episodes in-process** (:func:`gatgs_ros.policy.simulator.simulate`,
+  expert solve not timed) under each shield: wall seconds per episode, steps,
+  success, so the CS-PIBT episode can be set beside today's.
+
+    PYTHONPATH=. python bench/shield.py --presets 65x65_100 --cases 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from gatgs_ros.config import deep_update, load_config  # noqa: E402
+from gatgs_ros.core.arbiter import Arbiter, ShieldSettings  # noqa: E402
+from gatgs_ros.core.astar import DistanceCache  # noqa: E402
+from gatgs_ros.core.cases import generate_cases  # noqa: E402
+from gatgs_ros.core.reference import episode_time_limit, expert_reference  # noqa: E402
+from gatgs_ros.core.shielding import apply_actions  # noqa: E402
+from gatgs_ros.policy.api import Planner, Policy  # noqa: E402
+from gatgs_ros.policy.simulator import simulate  # noqa: E402
+
+
+def _settings(shield: str) -> ShieldSettings:
+    return ShieldSettings.from_config(load_config("sim")["shielding"], {"shield": shield})
+
+
+def record_steps(case, policy, limit, distances):
+    """Roll GAT-GS + CS-PIBT out; return each step's (positions, proposed, preferences)."""
+    planner = Planner(policy, case.gmap, case.goals, distances, _settings("pibt"))
+    positions, steps = list(case.starts), []
+    for _ in range(limit):
+        if positions == list(case.goals):
+            break
+        step = planner.step(positions)
+        steps.append((positions, step.proposed, step.preferences))
+        positions = apply_actions(positions, step.actions)
+    return steps
+
+
+def time_shield(case, steps, shield, distances, repeat):
+    """Milliseconds of :meth:`Arbiter.resolve` per step, over ``repeat`` replays."""
+    times = []
+    for _ in range(repeat):
+        arbiter = Arbiter(_settings(shield), case.gmap, case.goals, distances)
+        for positions, proposed, prefs in steps:
+            began = time.perf_counter()
+            arbiter.resolve(positions, proposed, prefs)
+            times.append((time.perf_counter() - began) * 1e3)
+    return times
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--presets", nargs="+", default=["65x65_100"])
+    parser.add_argument("--cases", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeat", type=int, default=3, help="replays of each episode's steps")
+    parser.add_argument("--model", default="models/gat_gs.pt")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    policy = Policy.load(args.model)
+    sim = load_config("sim")
+    print(f"bench/shield.py, {time.strftime('%Y-%m-%d')}, {platform.machine()}, "
+          f"{os.cpu_count()} cores, Python {platform.python_version()}, model {args.model}, "
+          f"preferences {sim['shielding']['preferences']} "
+          f"(T={sim['shielding']['temperature']})\n")
+    print("| preset | robots | steps timed | PIBT ms/step median | p95 | idle ms/step median "
+          "| p95 | episode s idle | episode s pibt | success idle | success pibt |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for preset in args.presets:
+        pibt_ms, idle_ms, wall = [], [], {"idle": [], "pibt": []}
+        success = {"idle": 0, "pibt": 0}
+        cases = generate_cases(preset, args.cases, args.seed)
+        for case in cases:
+            distances = DistanceCache(case.gmap)
+            expert = expert_reference(case, distances)
+            limit, _ = episode_time_limit(case, expert, distances, sim)
+            steps = record_steps(case, policy, limit, distances)
+            pibt_ms += time_shield(case, steps, "pibt", distances, args.repeat)
+            idle_ms += time_shield(case, steps, "idle", distances, args.repeat)
+            for shield in ("idle", "pibt"):
+                cfg = deep_update(sim, {"shielding": {"shield": shield}})
+                res = simulate(case, policy, expert=expert, distances=distances,
+                               sim_config=cfg)
+                wall[shield].append(res.wall_time)
+                success[shield] += res.success
+        p = np.percentile
+        print(f"| {preset} | {cases[0].num_agents} | {len(pibt_ms)} | "
+              f"{statistics.median(pibt_ms):.3f} | {p(pibt_ms, 95):.3f} | "
+              f"{statistics.median(idle_ms):.3f} | {p(idle_ms, 95):.3f} | "
+              f"{statistics.mean(wall['idle']):.2f} | {statistics.mean(wall['pibt']):.2f} | "
+              f"{success['idle']}/{len(cases)} | {success['pibt']}/{len(cases)} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
