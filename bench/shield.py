@@ -69,6 +69,7 @@ def time_shield(case, steps, shield, distances, repeat):
 
 
 def main() -> int:
+    """Record, replay and time; print the Markdown table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", nargs="+", default=["65x65_100"])
     parser.add_argument("--cases", type=int, default=3)

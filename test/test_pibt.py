@@ -1,4 +1,4 @@
-"""The PIBT shield: the deadlocks that freeze the idle shield, validity, priorities, preferences."""
+"""The PIBT shield: deadlocks that freeze the idle shield, validity, priorities, preferences."""
 
 import math
 import random
@@ -119,7 +119,7 @@ def test_highest_priority_gets_its_first_choice():
 
 
 def test_priority_inheritance_pushes_and_backtracks():
-    """A robot asked to leave may not swap with the asker; if it cannot move, the asker backtracks."""
+    """A robot asked to leave may not swap with the asker; stuck, it makes the asker backtrack."""
     corridor = GridMap(np.zeros((1, 3), dtype=np.uint8))
     # robot 0 at (0,0) wants right; robot 1 at (0,1) is pushed on to (0,2)
     assert pibt_step(corridor, [(0, 0), (0, 1)], [[RIGHT], [STAY, LEFT, RIGHT]], [0, 1]) \
@@ -164,7 +164,7 @@ def test_sorted_logit_preferences_mask_obstacles():
 
 
 def test_sampled_preferences_follow_the_softmax():
-    """Sampled: the first choice's frequency matches softmax(logits / T) (independently computed)."""
+    """Sampled: first-choice frequencies match softmax(logits / T), computed independently."""
     gmap = GridMap(np.zeros((3, 3), dtype=np.uint8))
     logits = [1.0, 0.0, -1.0, 0.5, 0.2]
     for t in (1.0, 0.5):
@@ -181,7 +181,7 @@ def test_sampled_preferences_follow_the_softmax():
 
 
 def test_draws_are_keyed_by_seed_robot_and_step():
-    """The counter-based draws are a pure function of (seed, robot, step), and differ between keys."""
+    """The counter-based draws are a pure function of (seed, robot, step), different per key."""
     assert uniforms(1, 2, 3) == uniforms(1, 2, 3)
     keys = [(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)]
     assert len({tuple(uniforms(*k)) for k in keys}) == len(keys)

@@ -39,7 +39,7 @@ class ShieldSettings:
 
     @classmethod
     def from_config(cls, cfg: Mapping, overrides: Optional[Mapping] = None) -> "ShieldSettings":
-        """Check ``cfg`` (and the non-``None`` ``overrides``): unknown keys and bad values raise."""
+        """Check ``cfg`` and the non-``None`` ``overrides``: unknown keys, bad values raise."""
         merged = dict(cfg)
         merged.update({k: v for k, v in (overrides or {}).items() if v is not None})
         unknown = sorted(set(merged) - set(SETTING_KEYS))
@@ -62,14 +62,14 @@ class ShieldSettings:
                    PreferenceRule(merged["preferences"], temperature, merged["seed"]))
 
     def as_dict(self) -> dict:
-        """The section again, for results and cache keys."""
+        """Return the section again, for results and cache keys."""
         return {"shield": self.shield, "vertex_tie": self.vertex_tie,
                 "preferences": self.rule.kind, "temperature": self.rule.temperature,
                 "seed": self.rule.seed}
 
 
 def parse_temperature(text: str) -> float:
-    """A command-line temperature: a finite number > 0 (``ValueError`` otherwise)."""
+    """Parse a command-line temperature: a finite number > 0 (``ValueError`` otherwise)."""
     value = float(text)
     if not math.isfinite(value) or value <= 0:
         raise ValueError(f"temperature must be a finite number > 0, not {text}")

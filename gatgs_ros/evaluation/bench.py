@@ -142,7 +142,7 @@ def _sha256(path: Path) -> str:
 
 
 def pibt_rule_id() -> str:
-    """The preference rule of ``config/sim.yaml`` as a cache id (``pibt:sampled:T=1:seed=0``)."""
+    """Return ``config/sim.yaml``'s preference rule as a cache id (``pibt:sampled:T=1:seed=0``)."""
     from gatgs_ros.core.arbiter import ShieldSettings  # noqa: PLC0415
 
     rule = ShieldSettings.from_config(load_config("sim")["shielding"]).rule

@@ -117,7 +117,7 @@ def load_episode(source, case: Optional[str] = None, method: Optional[str] = Non
 
 
 def _bench_row(method: Optional[str], shield: Optional[str]) -> Optional[str]:
-    """The bench row of ``method`` under ``shield`` (the expert and the baseline have one)."""
+    """Return the bench row of ``method`` under ``shield`` (the expert, the baseline: one)."""
     from .bench import bench_config  # noqa: PLC0415
 
     if shield is None or method is None or method in (bench_config()["expert_method"],

@@ -14,14 +14,14 @@ ROW_SEP = "+"
 
 
 def row_name(variant: Optional[str], shield: str) -> str:
-    """The method name of a row: the variant (idle), ``variant+pibt``, or the baseline."""
+    """Return the method name of a row: the variant (idle), ``variant+pibt``, or the baseline."""
     if variant is None:
         return BASELINE
     return variant if shield == "idle" else f"{variant}{ROW_SEP}{shield}"
 
 
 def row_label(method: str, config: dict) -> str:
-    """The label of a row: ``GAT-GS``, ``GAT-GS + CS-PIBT``, ``PIBT`` (``config/bench.yaml``)."""
+    """Return the label of a row: ``GAT-GS``, ``GAT-GS + CS-PIBT``, ``PIBT`` (bench.yaml)."""
     labels = config["labels"]
     if method in labels:
         return labels[method]

@@ -146,7 +146,7 @@ class Policy:
 
     def aggregate_logits_batch(self, own_features: Sequence,
                                neighbour_features: Sequence[Sequence]) -> np.ndarray:
-        """The action logits ``[Q, 5]`` behind :meth:`aggregate_and_decide_batch`."""
+        """Return the action logits ``[Q, 5]`` behind :meth:`aggregate_and_decide_batch`."""
         own = np.stack([_as_feature(f) for f in own_features])
         neigh = _stack_neighbours(neighbour_features, own.shape[1])
         mask = np.zeros(neigh.shape[:2], dtype=bool)
@@ -332,7 +332,7 @@ class AgentBrain:
         return self.rounds * len(self.requests)
 
     def preferences(self, step: int, rule: PreferenceRule) -> Tuple[int, ...]:
-        """This step's full action order for the PIBT shield (after :meth:`decide`).
+        """Return this step's full action order for the PIBT shield (after :meth:`decide`).
 
         From the logits of a learned decision by ``rule``; by distance to the goal
         in expert mode (its A* action first among equals) and at the goal, ties

@@ -255,7 +255,7 @@ def plot_log(rows: List[Dict[str, Any]], path: Path, title: str) -> None:
 
 
 def _identity_config(cfg: Dict[str, Any]) -> Dict[str, Any]:
-    """What of the config makes a run what it is (run.json).
+    """Return what of the config makes a run what it is (run.json).
 
     Run length, threads, progress and the warm-start path do not (its hash goes
     in instead); a rollout ``shield`` left at ``idle`` is left out, so runs from
