@@ -18,11 +18,13 @@ untrained_gain: 1.0
 fov: []
 
 # How the policy's logits become the full action order sent with each action (what
-# grid_sim's pibt shield uses): sorted | sampled, the softmax temperature (> 0) and
-# the seed of the draws.  "" / 0 / -1 = config/sim.yaml's shielding section.
+# grid_sim's pibt shield uses): sorted | sampled, the softmax temperature (> 0), the
+# seed of the draws and the weight of the goal-distance prior (>= 0).
+# "" / 0 / -1 / -1 = config/sim.yaml's shielding section.
 preferences: ""
 temperature: 0.0
 preference_seed: -1
+distance_weight: -1.0
 
 # The robot's task.  goal: [row, col] (single robot only); [] = read this robot's
 # goal from the case (map + scen files, or preset + seed + case_index), as a robot

@@ -32,6 +32,9 @@ shielding:
   preferences: sampled
   temperature: 1.0
   seed: 0
+  # Each logit is lowered by distance_weight x the change in goal distance of its
+  # move before ordering (0 = the policy's logits alone).
+  distance_weight: 0.0
 
 # Check every finished episode with gatgs_ros.core.validate (cheap; a failed
 # check is a bug and raises).

@@ -163,6 +163,19 @@ def test_sorted_logit_preferences_mask_obstacles():
         == (LEFT, RIGHT, DOWN, STAY, UP)
 
 
+def test_distance_weight_lowers_moves_away_from_the_goal():
+    """distance_weight w: each logit drops by w x its move's change in goal distance."""
+    gmap = GridMap(np.zeros((3, 3), dtype=np.uint8))
+    field = DistanceCache(gmap).field((1, 2))  # the goal is right of the centre
+    logits = [0.0, 0.0, 1.0, 0.4, 0.5]         # the net prefers left, then stay
+    plain = PreferenceRule("sorted", 1.0, 0)
+    assert logit_preferences(logits, gmap, (1, 1), plain, 0, 0)[:3] == (LEFT, STAY, RIGHT)
+    # w = 1: right 0.4 + 1 = 1.4, left 1 - 1 = 0, up/down 0 - 1, stay 0.5
+    weighted = PreferenceRule("sorted", 1.0, 0, 1.0)
+    assert logit_preferences(logits, gmap, (1, 1), weighted, 0, 0, field) \
+        == (RIGHT, STAY, LEFT, UP, DOWN)
+
+
 def test_sampled_preferences_follow_the_softmax():
     """Sampled: first-choice frequencies match softmax(logits / T), computed independently."""
     gmap = GridMap(np.zeros((3, 3), dtype=np.uint8))
@@ -201,7 +214,8 @@ def test_check_preferences():
 @pytest.mark.parametrize("override", [
     {"shield": "coin"}, {"preferences": "best"}, {"temperature": 0.0},
     {"temperature": float("nan")}, {"temperature": "hot"}, {"seed": -1}, {"seed": 1.5},
-    {"vertex_tie": "coin"}, {"colour": "red"},
+    {"vertex_tie": "coin"}, {"colour": "red"}, {"distance_weight": -1.0},
+    {"distance_weight": float("inf")},
 ])
 def test_bad_settings_are_one_clear_error(override):
     """A bad shield, preference kind, temperature, seed or an unknown key raises ValueError."""

@@ -383,6 +383,8 @@ def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
          "preferences must be one of"),
         ("agent", {**base, "model": model, "preference_seed": -5},
          "seed must be an integer >= 0"),
+        ("agent", {**base, "model": model, "distance_weight": -2.0},
+         "distance_weight must be a finite number >= 0"),
     ]
     for exe, params, needle in runs:
         code, out = _run_alone(exe, params)

@@ -34,7 +34,9 @@ from typing import Dict, List, Tuple
 
 from gatgs_ros.cli.main import EXIT_OK, UsageError
 from gatgs_ros.config import load_config, share_dir
-from gatgs_ros.core.arbiter import SHIELDS, ShieldSettings, parse_temperature
+from gatgs_ros.core.arbiter import (
+    SHIELDS, ShieldSettings, parse_distance_weight, parse_temperature,
+)
 from gatgs_ros.core.preferences import PREFERENCE_KINDS
 
 BASELINE = "pibt"  # gatgs_ros.policy.simulator.BASELINE, without importing torch here
@@ -65,6 +67,9 @@ def register(subparsers):
                         help="pibt: sorted or sampled preference orders (default sim.yaml's)")
     parser.add_argument("--temperature", type=_temperature, default=None,
                         help="pibt: softmax temperature of sampled orders (default sim.yaml's)")
+    parser.add_argument("--distance-weight", type=_distance_weight, default=None,
+                        help="pibt: weight of the goal-distance prior on the logits "
+                        "(default sim.yaml's)")
     parser.add_argument("--out", default=None, help="write per-case JSON lines here")
     parser.add_argument("--limit", type=int, default=None, help="evaluate the first N cases")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -74,6 +79,13 @@ def register(subparsers):
 def _temperature(text: str) -> float:
     try:
         return parse_temperature(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def _distance_weight(text: str) -> float:
+    try:
+        return parse_distance_weight(text)
     except ValueError as err:
         raise argparse.ArgumentTypeError(str(err)) from None
 
@@ -202,7 +214,7 @@ def run(args) -> int:
 
     sim_cfg = load_config("sim")
     overrides = {"shield": args.shield, "preferences": args.preferences,
-                 "temperature": args.temperature}
+                 "temperature": args.temperature, "distance_weight": args.distance_weight}
     settings = ShieldSettings.from_config(sim_cfg["shielding"], overrides)
     sim_cfg["shielding"] = settings.as_dict()
     threads = sim_cfg.get("torch_threads")
@@ -247,7 +259,8 @@ def run(args) -> int:
           + (f"; {unsolved} left out (the expert found no solution)" if unsolved else ""))
     rule = settings.rule
     print(f"shield {settings.shield}"
-          + (f" ({rule.kind} preferences, temperature {rule.temperature:g})"
+          + (f" ({rule.kind} preferences, temperature {rule.temperature:g}, "
+             f"distance weight {rule.distance_weight:g})"
              if settings.shield == "pibt" else "")
           + (f"; the {BASELINE} baseline always runs under pibt"
              if BASELINE in variants and settings.shield != "pibt" else ""))

@@ -10,7 +10,11 @@ distribution into a full order of the five actions and lets PIBT
   arg-max of the unmasked actions) or ``sampled`` without replacement from the
   softmax at ``temperature``.  Sampling uses the Gumbel-top-k trick (sorting
   ``logit / T + Gumbel`` draws from the softmax without replacement), so no
-  softmax is formed.
+  softmax is formed.  With ``distance_weight`` w > 0 the logit of each action
+  is first lowered by ``w`` times the change in distance to the goal it causes
+  (a cost-to-go prior, as SSIL and MAGAT+ feed the policy one): the net was
+  trained to name the expert's best action, not to rank the rest, and when
+  PIBT needs a robot's second or third choice the distance ranks them better.
 * **Distance to the goal** (:func:`distance_preferences`): robots in expert mode,
   robots at their goal, and the non-learned ``pibt`` baseline.  Actions are
   ordered by the true distance of the cell they reach, so a robot at its goal
@@ -48,6 +52,7 @@ class PreferenceRule:
     kind: str = "sampled"
     temperature: float = 1.0
     seed: int = 0
+    distance_weight: float = 0.0
 
     def __post_init__(self):
         if self.kind not in PREFERENCE_KINDS:
@@ -59,11 +64,16 @@ class PreferenceRule:
             raise ValueError(f"temperature must be a finite number > 0, not {t!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"the preference seed must be an integer >= 0, not {self.seed!r}")
+        w = self.distance_weight
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) \
+                or w < 0:
+            raise ValueError(f"distance_weight must be a finite number >= 0, not {w!r}")
 
     @classmethod
     def from_config(cls, cfg: Mapping) -> "PreferenceRule":
-        """Build from a ``shielding`` section (``preferences``, ``temperature``, ``seed``)."""
-        return cls(cfg["preferences"], cfg["temperature"], cfg["seed"])
+        """Build from a ``shielding`` section (``preferences``, ``temperature``, ...)."""
+        return cls(cfg["preferences"], cfg["temperature"], cfg["seed"],
+                   cfg["distance_weight"])
 
 
 def _splitmix64(z: int) -> int:
@@ -86,10 +96,19 @@ def allowed_actions(gmap: GridMap, cell: Cell) -> List[bool]:
 
 
 def logit_preferences(logits: Sequence[float], gmap: GridMap, cell: Cell,
-                      rule: PreferenceRule, robot: int, step: int) -> Tuple[int, ...]:
-    """Return the full order of the five actions from one robot's logits (see the module doc)."""
+                      rule: PreferenceRule, robot: int, step: int,
+                      field: Optional[np.ndarray] = None) -> Tuple[int, ...]:
+    """Return the full order of the five actions from one robot's logits (see the module doc).
+
+    ``field`` (the robot's goal-distance field) is needed when ``rule.distance_weight > 0``.
+    """
     allowed = allowed_actions(gmap, cell)
     scores = [float(x) for x in logits]
+    if rule.distance_weight:
+        here = int(field[cell[0], cell[1]])
+        for a, (dr, dc) in enumerate(DELTAS):
+            if allowed[a]:
+                scores[a] -= rule.distance_weight * (int(field[cell[0] + dr, cell[1] + dc]) - here)
     if rule.kind == "sampled":
         t = float(rule.temperature)
         scores = [s / t - math.log(-math.log(u))

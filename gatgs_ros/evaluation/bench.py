@@ -146,7 +146,8 @@ def pibt_rule_id() -> str:
     from gatgs_ros.core.arbiter import ShieldSettings  # noqa: PLC0415
 
     rule = ShieldSettings.from_config(load_config("sim")["shielding"]).rule
-    return f"pibt:{rule.kind}:T={rule.temperature:g}:seed={rule.seed}"
+    weight = f":w={rule.distance_weight:g}" if rule.distance_weight else ""
+    return f"pibt:{rule.kind}:T={rule.temperature:g}:seed={rule.seed}{weight}"
 
 
 def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,

@@ -340,7 +340,7 @@ class AgentBrain:
         """
         if self.logits is not None:
             return logit_preferences(self.logits, self.gmap, self.position, rule,
-                                     self.agent_id, step)
+                                     self.agent_id, step, self.distances.field(self.goal))
         return distance_preferences(self.distances.field(self.goal), self.gmap,
                                     self.position, self.action,
                                     uniforms(rule.seed, self.agent_id, step))

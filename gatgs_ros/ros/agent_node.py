@@ -55,14 +55,17 @@ TERMINAL = (EpisodeStatus.STATE_SUCCESS, EpisodeStatus.STATE_FAILED)
 def preference_rule(settings: dict) -> PreferenceRule:
     """Return the rule turning logits into orders: sim.yaml's, with this node's overrides.
 
-    ``preferences: ""``, ``temperature: 0`` and ``preference_seed: -1`` keep
-    ``config/sim.yaml``'s value; a bad value raises :class:`NodeExit`.
+    ``preferences: ""``, ``temperature: 0``, ``preference_seed: -1`` and
+    ``distance_weight: -1`` keep ``config/sim.yaml``'s value; a bad value raises
+    :class:`NodeExit`.
     """
     overrides = {"preferences": settings["preferences"] or None,
                  "temperature": settings["temperature"] if settings["temperature"] != 0
                  else None,
                  "seed": settings["preference_seed"] if settings["preference_seed"] != -1
-                 else None}
+                 else None,
+                 "distance_weight": settings["distance_weight"]
+                 if settings["distance_weight"] != -1 else None}
     try:
         return ShieldSettings.from_config(load_config("sim")["shielding"], overrides).rule
     except ValueError as err:
@@ -236,7 +239,7 @@ class RobotAgent(Node):
         self.get_logger().info(
             f"agent robot_id={self.robot_id} started (variant {policy.variant.name}, "
             f"goal {goal}, preferences {self.rule.kind} T={self.rule.temperature} "
-            f"seed {self.rule.seed}, instance {self.instance_id})")
+            f"seed {self.rule.seed} w={self.rule.distance_weight}, instance {self.instance_id})")
 
     # -- lifecycle -----------------------------------------------------------
 
