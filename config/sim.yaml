@@ -33,8 +33,12 @@ shielding:
   temperature: 1.0
   seed: 0
   # Each logit is lowered by distance_weight x the change in goal distance of its
-  # move before ordering (0 = the policy's logits alone).
-  distance_weight: 0.0
+  # move before ordering (0 = the policy's logits alone).  The trained nets are
+  # confident about their first choice (median gap to the second logit ~12) and
+  # poor at ranking the rest, which PIBT falls back on: on held-out cases (seed 7,
+  # 30 each of 20x20_10, 28x28_20, 40x40_40) f_v fell from 0.061/0.074/0.082 at 0
+  # to 0.03-0.04/0.060/0.072 at 3-5 and stayed flat up to 30.
+  distance_weight: 5.0
 
 # Check every finished episode with gatgs_ros.core.validate (cheap; a failed
 # check is a bug and raises).

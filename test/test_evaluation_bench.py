@@ -6,6 +6,7 @@ import json
 import pytest
 
 from gatgs_ros.cli.main import EXIT_BAD_INPUT, EXIT_OK, main
+from gatgs_ros.config import load_config
 from gatgs_ros.evaluation.bench import (
     BenchError, BenchSpec, model_specs, resolve_presets, run_bench,
 )
@@ -69,7 +70,10 @@ def test_records_cover_every_method_and_case(bench):
         if r["method"] in spec.methods:
             assert r["model"] == "untrained:0"
         elif r["method"].endswith("+pibt"):
-            assert r["model"] == "untrained:0|pibt:sampled:T=1:seed=0"
+            sh = load_config("sim")["shielding"]
+            assert r["model"] == (f"untrained:0|pibt:{sh['preferences']}:"
+                                  f"T={sh['temperature']:g}:seed={sh['seed']}:"
+                                  f"w={sh['distance_weight']:g}")
     with spec.file("summary").open() as fh:
         rows = list(csv.DictReader(fh))
     assert [r["method"] for r in rows] == [spec.expert] + _rows(spec)
