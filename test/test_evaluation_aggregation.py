@@ -5,7 +5,8 @@ import math
 import pytest
 
 from gatgs_ros.evaluation.aggregation import (
-    aggregate, communication_ratio, exclusions, summarize, wilson_interval, z_value,
+    aggregate, communication_ratio, exclusions, paired_flowtime, summarize, wilson_interval,
+    z_value,
 )
 
 CONF = 0.95
@@ -109,3 +110,17 @@ def test_communication_ratio():
     rows = aggregate([rec("p", "gat_gs", cf=30), rec("p", "gat_g", cf=100),
                       rec("q", "gat_gs", cf=5)], CONF)
     assert communication_ratio(rows, "gat_gs", "gat_g") == {"p": (30.0, 100.0, 0.3)}
+
+
+def test_paired_flowtime_compares_on_the_cases_both_solved():
+    """Mean flowtimes over the shared successes only; a preset without the baseline is skipped."""
+    def run(method, index, success, flowtime, preset="p"):
+        return {"preset": preset, "method": method, "index": index, "success": success,
+                "flowtime": flowtime}
+
+    records = [run("pibt", 0, True, 100), run("pibt", 1, True, 80), run("pibt", 2, False, 999),
+               run("a+pibt", 0, True, 90), run("a+pibt", 1, False, 500),
+               run("a+pibt", 2, True, 50), run("a+pibt", 0, True, 10, preset="q")]
+    (only,) = paired_flowtime(records, "pibt", ["a+pibt"], ["p", "q"])
+    assert (only.preset, only.both, only.flowtime, only.baseline_flowtime) == ("p", 1, 90, 100)
+    assert only.ratio == 0.9

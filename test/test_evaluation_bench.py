@@ -111,6 +111,9 @@ def test_shield_rows_differ_and_the_baseline_reaches_goals(bench):
     assert all(records[("pibt", i)]["arrived"] > records[("gat_gs", i)]["arrived"]
                for i in range(CASES))
     assert all(records[("pibt", i)]["comm_frequency"] == 0 for i in range(CASES))
+    report_text = spec.file("report").read_text()
+    assert "## Against PIBT without learning" in report_text
+    assert "GAT-GS + CS-PIBT: lower flowtime than PIBT on" in report_text
     with pytest.raises(BenchError, match="unknown shield"):
         _spec(spec.out, shields=["coin"])
 

@@ -135,6 +135,47 @@ def exclusions(expert_records: Iterable[dict]) -> Dict[str, List[Tuple[str, str]
     return out
 
 
+@dataclass(frozen=True)
+class PairedFlowtime:
+    """A method against a baseline on the cases both solved, on one preset."""
+
+    preset: str
+    method: str
+    both: int
+    flowtime: float
+    baseline_flowtime: float
+
+    @property
+    def ratio(self) -> float:
+        """Mean flowtime of the method over the baseline's (< 1: the method is faster)."""
+        return self.flowtime / self.baseline_flowtime if self.baseline_flowtime else math.nan
+
+
+def paired_flowtime(records: Iterable[dict], baseline: str, methods: Sequence[str],
+                    presets: Sequence[str]) -> List[PairedFlowtime]:
+    """Per preset and method: mean flowtimes over the cases both it and ``baseline`` solved.
+
+    Comparing on the shared successes keeps a method that fails the hard cases
+    from looking fast.
+    """
+    won: Dict[Tuple[str, str], Dict[int, int]] = {}
+    for r in records:
+        if r["success"]:
+            won.setdefault((r["preset"], r["method"]), {})[r["index"]] = r["flowtime"]
+    out = []
+    for preset in presets:
+        base = won.get((preset, baseline), {})
+        for method in methods:
+            mine = won.get((preset, method))
+            if mine is None or not base:
+                continue
+            both = sorted(set(mine) & set(base))
+            out.append(PairedFlowtime(preset, method, len(both),
+                                      _mean([mine[i] for i in both]),
+                                      _mean([base[i] for i in both])))
+    return out
+
+
 def communication_ratio(summaries: Iterable[Summary], method: str, baseline: str
                         ) -> Dict[str, Tuple[float, float, float]]:
     """Per preset with both methods: ``(c_f method, c_f baseline, method / baseline)``."""

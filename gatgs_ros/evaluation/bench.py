@@ -45,7 +45,7 @@ from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS, Case, generate
 from gatgs_ros.core.grid import GridMap
 
 from . import figures, report
-from .aggregation import Summary, aggregate, exclusions
+from .aggregation import Summary, aggregate, exclusions, paired_flowtime
 from .rows import BASELINE, row_label, row_name
 from .store import JsonlWriter, encode_paths, expert_steps, latest_by, read_jsonl
 
@@ -543,8 +543,14 @@ def _finish(spec, models, expert_id, ran, skipped, wall) -> BenchResult:
     methods = [spec.expert] + list(models)
     summaries = aggregate(records, float(spec.config["confidence"]), spec.presets, methods)
     excluded = exclusions(experts)
+    paired = []
+    if BASELINE in models:
+        paired = paired_flowtime(records, BASELINE,
+                                 [m for m, s in models.items()
+                                  if s.shield == "pibt" and s.variant is not None],
+                                 spec.presets)
     manifest = _manifest(spec, models, expert_id, experts, ran, wall)
-    files = report.write_outputs(spec.out, summaries, excluded, manifest, spec.config)
+    files = report.write_outputs(spec.out, summaries, excluded, manifest, spec.config, paired)
     files += figures.write_figures(spec.out, summaries, spec.config)
     spec.file("manifest").write_text(json.dumps(manifest, indent=2) + "\n")
     return BenchResult(summaries, ran, skipped, excluded, wall,

@@ -16,7 +16,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS
 
-from .aggregation import COLUMNS, Summary, communication_ratio
+from .aggregation import COLUMNS, PairedFlowtime, Summary, communication_ratio
 from .rows import row_label
 
 MISSING = "-"
@@ -188,9 +188,28 @@ CONVENTIONS = """\
 """
 
 
+def baseline_markdown(paired: Sequence[PairedFlowtime], config: dict) -> List[str]:
+    """Return the learned rows under CS-PIBT against the non-learned PIBT row: table, tally."""
+    dec = config["decimals"]
+    rows = [[p.preset, row_label(p.method, config), str(p.both),
+             fmt(p.flowtime, dec["makespan"]), fmt(p.baseline_flowtime, dec["makespan"]),
+             fmt(p.ratio, dec["ratio"])] for p in paired]
+    lines = ["Mean flowtime on the cases both the method and PIBT solved; ratio < 1: the "
+             "learned policy is faster.", ""]
+    lines += _table(("Preset", "Method", "Both solved", "Flowtime", "PIBT flowtime", "Ratio"),
+                    rows)
+    lines.append("")
+    for method in dict.fromkeys(p.method for p in paired):
+        mine = [p for p in paired if p.method == method and p.both]
+        wins = sum(p.ratio < 1.0 for p in mine)
+        lines.append(f"* {row_label(method, config)}: lower flowtime than PIBT on {wins} of "
+                     f"{len(mine)} presets")
+    return lines
+
+
 def report_markdown(rows: Sequence[Dict[str, str]], summaries: Sequence[Summary],
                     excluded: Dict[str, List[Tuple[str, str]]], manifest: dict,
-                    config: dict) -> str:
+                    config: dict, paired: Sequence[PairedFlowtime] = ()) -> str:
     """Return the whole ``report.md``."""
     files = config["files"]
     lines = ["# GAT-GS benchmark: our numbers beside the paper's (section 5)", ""]
@@ -213,6 +232,9 @@ def report_markdown(rows: Sequence[Dict[str, str]], summaries: Sequence[Summary]
     lines += ["", "## Against the paper", ""]
     lines += _table(("Statement (section 5.4)", "Paper", "Ours", "Holds"),
                     claims(summaries, config))
+    if paired:
+        lines += ["", "## Against PIBT without learning (CS-PIBT rows)", ""]
+        lines += baseline_markdown(paired, config)
     lines += ["", "## Table 2: communication frequency", ""]
     lines += table2_markdown(summaries, config)
     lines += ["", "## Figures", "", f"![Fig. 7]({files['fig7']})", ""]
@@ -245,7 +267,7 @@ def _run_lines(manifest: dict) -> List[str]:
 
 def write_outputs(out: Path, summaries: Sequence[Summary],
                   excluded: Dict[str, List[Tuple[str, str]]], manifest: dict,
-                  config: dict) -> List[Path]:
+                  config: dict, paired: Sequence[PairedFlowtime] = ()) -> List[Path]:
     """Write ``summary.csv``, ``table2.md`` and ``report.md`` into ``out``; return the paths."""
     files = config["files"]
     out = Path(out)
@@ -255,5 +277,5 @@ def write_outputs(out: Path, summaries: Sequence[Summary],
     table2.write_text("# Table 2: communication frequency per case\n\n"
                       + "\n".join(table2_markdown(summaries, config)) + "\n")
     report = out / files["report"]
-    report.write_text(report_markdown(rows, summaries, excluded, manifest, config))
+    report.write_text(report_markdown(rows, summaries, excluded, manifest, config, paired))
     return [csv_path, table2, report]
