@@ -11,6 +11,7 @@ Two levels, one implementation:
       serve(brain.feature)                          # float32-exact, for requesters
       replies = {j: ask(j) for j in requests}       # the features of S_i
       action = brain.decide(replies)                # GAT step + MLP, or the A* switch
+      order = brain.preferences(step, rule)         # all five actions, for PIBT
 
   (The GNN baseline exchanges ``brain.rounds`` times: ``brain.receive(r, msgs)``
   with the neighbours' ``brain.message(r)``, then ``brain.decide()``.)
@@ -24,6 +25,7 @@ Two levels, one implementation:
           if positions == list(goals):
               break
           step = planner.step(positions)            # shielded actions + communication
+                                                    # (shield: config/sim.yaml's)
           positions = apply_actions(positions, step.actions)  # core.shielding
 
   It calls the very same per-agent methods and batches only the network
