@@ -48,7 +48,7 @@ def rooms(rng: random.Random, size: int = 33, room: int = 8) -> np.ndarray:
 
 
 def maze(rng: random.Random, size: int = 25, loops: float = 0.15) -> np.ndarray:
-    """Carve a depth-first spanning-tree maze (1-wide corridors), open a ``loops`` share of walls."""
+    """Carve a depth-first spanning tree of 1-wide corridors; open a ``loops`` share of walls."""
     g = np.ones((size, size), dtype=np.uint8)
     g[1, 1] = 0
     stack = [(1, 1)]
