@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import sys
+from pathlib import Path
 
 # Subcommand modules under gatgs_ros.cli, in the order --help lists them.
 SUBCOMMANDS = (
@@ -28,6 +30,47 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 class UsageError(Exception):
     """Bad input from the user: reported as ``gatgs: error: <message>``, exit 2."""
+
+
+def finite_float(text: str) -> float:
+    """Parse a finite float, for argparse's ``type=`` (``nan``, ``inf``: exit 2).
+
+    Range checks (positive, at least 1, ...) stay with the subcommand, as
+    :class:`UsageError`; this only keeps values no comparison can refuse out.
+    """
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """Parse an integer >= 0, e.g. a random seed, for argparse's ``type=`` (else exit 2)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def output_folder(flag: str, path) -> Path:
+    """Return ``path`` as a folder to write into, or raise :class:`UsageError`.
+
+    It must be a folder or not exist yet, below a folder (not below a regular
+    file); nothing is created here.
+    """
+    path = Path(path)
+    for existing in (path, *path.parents):
+        if existing.exists():
+            if not existing.is_dir():
+                raise UsageError(f"{flag}: {existing} exists and is not a folder")
+            break
+    return path
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -51,7 +94,8 @@ def main(argv=None) -> int:
     try:
         return int(args.func(args) or EXIT_OK)
     except UsageError as err:
-        print(f"gatgs: error: {err}", file=sys.stderr)
+        # One line even when the message quotes a library's multi-line text.
+        print(f"gatgs: error: {' '.join(str(err).split())}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("gatgs: interrupted", file=sys.stderr)
