@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from gatgs_ros.cli.main import EXIT_OK, UsageError
+from gatgs_ros.cli.main import EXIT_OK, UsageError, non_negative_int
 from gatgs_ros.config import load_config
 from gatgs_ros.core.cases import PRESETS, generate_cases
 from gatgs_ros.core.movingai import write_map, write_scen
@@ -25,7 +25,7 @@ def register(subparsers):
     parser.add_argument("--preset", help="preset name, e.g. 20x20_10 (--list shows all)")
     parser.add_argument("--count", type=int, default=defaults["count"],
                         help="number of cases (default %(default)s)")
-    parser.add_argument("--seed", type=int, default=defaults["seed"],
+    parser.add_argument("--seed", type=non_negative_int, default=defaults["seed"],
                         help="random seed (default %(default)s)")
     parser.add_argument("--out", help="folder to write the cases into")
     parser.add_argument("--list", action="store_true", help="list the presets and exit")

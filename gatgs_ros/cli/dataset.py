@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 
-from gatgs_ros.cli.main import EXIT_OK, UsageError
+from gatgs_ros.cli.main import EXIT_OK, UsageError, non_negative_int, output_folder
 from gatgs_ros.config import load_config
 
 PRESETS = ("quick", "default", "paper")
@@ -31,7 +31,7 @@ def register(subparsers):
                         help="override the cases per map")
     parser.add_argument("--case-preset", default=None,
                         help=f"map size and team (default {cfg['case_preset']})")
-    parser.add_argument("--seed", type=int, default=None,
+    parser.add_argument("--seed", type=non_negative_int, default=None,
                         help=f"random seed (default {cfg['seed']})")
     parser.add_argument("--workers", type=int, default=None,
                         help="worker processes (default: every CPU core)")
@@ -48,6 +48,7 @@ def run(args) -> int:
                         ("--workers", args.workers)):
         if value is not None and value <= 0:
             raise UsageError(f"{flag} must be positive, got {value}")
+    output_folder("--out", args.out)
     if args.case_preset is not None:
         try:
             get_preset(args.case_preset)

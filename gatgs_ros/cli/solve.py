@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from gatgs_ros.cli.main import EXIT_FAILED, EXIT_OK, UsageError
+from gatgs_ros.cli.main import EXIT_FAILED, EXIT_OK, UsageError, finite_float
 from gatgs_ros.core.cases import InvalidCaseError
 from gatgs_ros.core.cbs import solve_cbs
 from gatgs_ros.core.ecbs import expert_config, solve_ecbs
@@ -32,9 +32,9 @@ def register(subparsers):
                         help="use the scenario's first N agents (default: all)")
     parser.add_argument("--solver", choices=SOLVERS, default=SOLVERS[0],
                         help="ecbs (bounded suboptimal, the expert) or cbs (optimal)")
-    parser.add_argument("--w", type=float, default=defaults["ecbs"]["w"],
+    parser.add_argument("--w", type=finite_float, default=defaults["ecbs"]["w"],
                         help="ECBS suboptimality bound (default %(default)s)")
-    parser.add_argument("--time-limit", type=float, default=None,
+    parser.add_argument("--time-limit", type=finite_float, default=None,
                         help="seconds before giving up (default: config/expert.yaml)")
     parser.add_argument("--node-limit", type=int, default=None,
                         help="high-level nodes before giving up (default: config/expert.yaml)")
