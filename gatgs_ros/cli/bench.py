@@ -6,7 +6,7 @@ outputs.  A rerun into the same folder resumes: finished cases are skipped.
 
 from __future__ import annotations
 
-from gatgs_ros.cli.main import EXIT_OK, UsageError
+from gatgs_ros.cli.main import EXIT_OK, UsageError, output_folder
 
 
 def register(subparsers):
@@ -50,6 +50,7 @@ def run(args) -> int:
 
     if args.untrained and args.models:
         raise UsageError("--untrained and --models exclude each other")
+    output_folder("--out", args.out)
     try:
         spec = BenchSpec.from_config(
             args.out, presets=args.presets, methods=args.methods, shields=args.shields,

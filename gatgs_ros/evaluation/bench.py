@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import multiprocessing
 import os
 import time
@@ -155,8 +156,11 @@ def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
                 shields: Sequence[str] = ("idle",)) -> Dict[str, ModelSpec]:
     """One :class:`ModelSpec` per row (method x shield, plus the baseline under ``pibt``).
 
-    :class:`BenchError` names every missing checkpoint.
+    :class:`BenchError` names every missing checkpoint, or the first that does
+    not load as its method's variant (corrupt, another architecture): checked
+    here, in the main process, before any episode runs in a worker.
     """
+    from gatgs_ros.policy.checkpoint import CheckpointError, load_checkpoint  # noqa: PLC0415
     from gatgs_ros.policy.variants import load_variant  # noqa: PLC0415
 
     weights: Dict[str, Tuple[Optional[str], str]] = {}
@@ -175,6 +179,12 @@ def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
         raise BenchError("missing model file(s): " + "; ".join(missing)
                          + " - train them, point --models at them, or pass --untrained "
                          "for a smoke run")
+    for method, (path, _) in weights.items():
+        if path is not None:
+            try:
+                load_checkpoint(path, method)
+            except CheckpointError as err:
+                raise BenchError(f"unusable model file for method {method}: {err}") from None
     rule = pibt_rule_id() if "pibt" in shields else ""
     specs = {}
     for shield in shields:
@@ -362,8 +372,10 @@ class BenchSpec:
             setattr(spec, key, value)
         if spec.cases <= 0:
             raise BenchError(f"the case count must be positive, got {spec.cases}")
-        if spec.time_limit_factor <= 0:
-            raise BenchError(f"the time-limit factor must be positive, got "
+        if spec.seed < 0:
+            raise BenchError(f"the case seed must be >= 0, got {spec.seed}")
+        if not (math.isfinite(spec.time_limit_factor) and spec.time_limit_factor > 0):
+            raise BenchError(f"the time-limit factor must be a positive number, got "
                              f"{spec.time_limit_factor}")
         if spec.workers < 0:
             raise BenchError(f"workers must be >= 0 (0: every core), got {spec.workers}")
