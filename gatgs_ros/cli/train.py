@@ -9,7 +9,7 @@ interrupted or time-limited run exactly where it stopped.
 
 from __future__ import annotations
 
-from gatgs_ros.cli.main import EXIT_OK, UsageError
+from gatgs_ros.cli.main import EXIT_OK, UsageError, finite_float, output_folder
 from gatgs_ros.config import load_config
 
 
@@ -31,11 +31,11 @@ def register(subparsers):
                         help="total epochs (default: the preset's)")
     parser.add_argument("--threads", type=int, default=None,
                         help=f"torch threads (default {cfg['threads']})")
-    parser.add_argument("--time-budget-min", type=float, default=None,
+    parser.add_argument("--time-budget-min", type=finite_float, default=None,
                         help="stop after the epoch that passes this many minutes")
-    parser.add_argument("--lr", type=float, default=None,
+    parser.add_argument("--lr", type=finite_float, default=None,
                         help="initial learning rate (default: the preset's)")
-    parser.add_argument("--skip-loss-weight", type=float, default=None,
+    parser.add_argument("--skip-loss-weight", type=finite_float, default=None,
                         help="weight of the auxiliary loss on the aggregation-skipped "
                         "MLP (default: the preset's; 0 = the paper's loss)")
     parser.add_argument("--request-sets", choices=["selection", "candidates"], default=None,
@@ -62,6 +62,7 @@ def run(args) -> int:
             raise UsageError(f"{flag} must be positive, got {value}")
     if args.skip_loss_weight is not None and args.skip_loss_weight < 0:
         raise UsageError(f"--skip-loss-weight must be >= 0, got {args.skip_loss_weight}")
+    output_folder("--out", args.out)
     overrides = {"epochs": args.epochs, "threads": args.threads, "lr": args.lr,
                  "skip_loss_weight": args.skip_loss_weight, "request_sets": args.request_sets,
                  "time_budget_min": args.time_budget_min, "init_from": args.init_from,

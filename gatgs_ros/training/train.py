@@ -199,6 +199,31 @@ def _set_rng_state(state: Dict[str, Any]) -> None:
     random.setstate((3, tuple(state["python"]), None))
 
 
+def _restore(files: Dict[str, Path], net, opt, sched):
+    """Load ``state.pt`` (and its ``additions.npz``) into the run; ``(epoch, best, added)``.
+
+    Any unreadable or foreign file is one :class:`TrainingError` naming it.
+    """
+    path = files["state"]
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        net.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        _set_rng_state(state["rng"])
+        epoch, best, count = int(state["epoch"]), state["best"], int(state["additions"])
+    except Exception as err:  # noqa: BLE001 - whatever breaks, the file is corrupt
+        raise TrainingError(f"cannot resume from {path}: corrupt or not this run's "
+                            f"state ({type(err).__name__}: {err})") from None
+    path = files["additions"]
+    try:
+        added = load_additions(path)[:count]
+    except Exception as err:  # noqa: BLE001
+        raise TrainingError(f"cannot resume from {path}: corrupt ({type(err).__name__}: "
+                            f"{err})") from None
+    return epoch, best, added
+
+
 def _better(new: Dict[str, Any], old: Optional[Dict[str, Any]]) -> bool:
     if old is None:
         return True
@@ -300,7 +325,11 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
         identity["init_from_sha256"] = init_sha  # the file, wherever it lies
     run_file = out / "run.json"
     if run_file.is_file():
-        old = json.loads(run_file.read_text())
+        try:
+            old = json.loads(run_file.read_text())
+        except (OSError, ValueError) as err:
+            raise TrainingError(f"{run_file} is unreadable ({err}); this run cannot be "
+                                "continued") from None
         if not resume:
             raise TrainingError(f"{out} already holds a run; pass --resume to continue it "
                                 "or choose another --out")
@@ -308,6 +337,9 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
             diff = [k for k in identity if old.get(k) != identity[k]]
             raise TrainingError(f"{out} holds another training ({', '.join(diff)} "
                                 "differ); resume with the same command")
+    elif resume:
+        raise TrainingError(f"nothing to resume in {out} (no {run_file.name}); "
+                            "leave out --resume to start a run there")
     out.mkdir(parents=True, exist_ok=True)
     run_file.write_text(json.dumps(identity, indent=2, sort_keys=True) + "\n")
 
@@ -324,13 +356,7 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
         opt, [int(m) for m in cfg["lr_milestones"]], float(cfg["lr_gamma"]))
     epoch, best, added = 0, None, []
     if resume and files["state"].is_file():
-        state = torch.load(files["state"], map_location="cpu", weights_only=False)
-        net.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        sched.load_state_dict(state["scheduler"])
-        _set_rng_state(state["rng"])
-        epoch, best = int(state["epoch"]), state["best"]
-        added = load_additions(files["additions"])[:int(state["additions"])]
+        epoch, best, added = _restore(files, net, opt, sched)
         for traj in added:
             data.add(traj)
         log(f"resumed {out} at epoch {epoch} ({len(added)} online-expert trajectories)")
