@@ -32,7 +32,7 @@ from pathlib import Path
 from statistics import mean
 from typing import Dict, List, Tuple
 
-from gatgs_ros.cli.main import EXIT_OK, UsageError
+from gatgs_ros.cli.main import EXIT_OK, UsageError, finite_float
 from gatgs_ros.config import load_config, share_dir
 from gatgs_ros.core.arbiter import (
     SHIELDS, ShieldSettings, parse_distance_weight, parse_temperature,
@@ -58,7 +58,7 @@ def register(subparsers):
                         help="use untrained weights (smoke tests only)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the untrained weights (default %(default)s)")
-    parser.add_argument("--gain", type=float, default=1.0,
+    parser.add_argument("--gain", type=finite_float, default=1.0,
                         help="scale of the untrained weights (default %(default)s; ~8 makes "
                              "a random policy react to its neighbours)")
     parser.add_argument("--shield", choices=SHIELDS, default=None,
