@@ -1,63 +1,70 @@
 # The `agent` node: one robot (robot_id) or several sharing one process (robot_ids).
-# Every key is a ROS parameter: override with `--ros-args -p key:=value`.
+# A ROS 2 params file holding the defaults: every key is a ROS parameter; override
+# it with `--ros-args -p key:=value` or a params file of your own
+# (`--ros-args --params-file FILE`, same layout).  Target `/**:` there: the process
+# reads its settings once, on a launcher node of its own (`agent_launcher_<pid>`),
+# and they apply to every robot it runs.  A key that is not one of these is
+# refused (exit 2).
 
-# Which robot(s) this process runs.  robot_ids (non-empty) wins over robot_id.
-robot_id: -1
-robot_ids: []
+/**:
+  ros__parameters:
+    # Which robot(s) this process runs.  robot_ids (non-empty) wins over robot_id.
+    robot_id: -1
+    robot_ids: []
 
-# The policy: a variant of config/policy.yaml and its weights.  model: a checkpoint
-# path; "" = the shipped <share>/models/<weights>.pt of the variant; "untrained" =
-# reproducible random weights (untrained_seed; untrained_gain scales them, ~8 makes
-# a random policy react to its neighbours), for smoke tests only.
-variant: gat_gs
-model: ""
-untrained_seed: 0
-untrained_gain: 1.0
-# The FOV [rows, cols] the robot's sensor has; [] = the checkpoint's.  A FOV the
-# checkpoint was not trained for is refused at startup.
-fov: []
+    # The policy: a variant of config/policy.yaml and its weights.  model: a checkpoint
+    # path; "" = the shipped <share>/models/<weights>.pt of the variant; "untrained" =
+    # reproducible random weights (untrained_seed; untrained_gain scales them, ~8 makes
+    # a random policy react to its neighbours), for smoke tests only.
+    variant: gat_gs
+    model: ""
+    untrained_seed: 0
+    untrained_gain: 1.0
+    # The FOV [rows, cols] the robot's sensor has; [] = the checkpoint's.  A FOV the
+    # checkpoint was not trained for is refused at startup.
+    fov: []
 
-# How the policy's logits become the full action order sent with each action (what
-# grid_sim's pibt shield uses): sorted | sampled, the softmax temperature (> 0), the
-# seed of the draws and the weight of the goal-distance prior (>= 0).
-# "" / 0 / -1 / -1 = config/sim.yaml's shielding section.
-preferences: ""
-temperature: 0.0
-preference_seed: -1
-distance_weight: -1.0
+    # How the policy's logits become the full action order sent with each action (what
+    # grid_sim's pibt shield uses): sorted | sampled, the softmax temperature (> 0), the
+    # seed of the draws and the weight of the goal-distance prior (>= 0).
+    # "" / 0 / -1 / -1 = config/sim.yaml's shielding section.
+    preferences: ""
+    temperature: 0.0
+    preference_seed: -1
+    distance_weight: -1.0
 
-# The robot's task.  goal: [row, col] (single robot only); [] = read this robot's
-# goal from the case (map + scen files, or preset + seed + case_index), as a robot
-# is handed its task.  Nothing else of the case is kept.
-goal: []
-map: ""
-scen: ""
-agents: 0
-preset: ""
-seed: 0
-case_index: 0
+    # The robot's task.  goal: [row, col] (single robot only); [] = read this robot's
+    # goal from the case (map + scen files, or preset + seed + case_index), as a robot
+    # is handed its task.  Nothing else of the case is kept.
+    goal: []
+    map: ""
+    scen: ""
+    agents: 0
+    preset: ""
+    seed: 0
+    case_index: 0
 
-# Feature exchange.  A request (including waiting for the peer's service to be
-# discovered) not answered within feature_timeout_s is dropped and counted, and
-# the robot decides without it.  A request for a step this robot has not reached
-# yet waits at most as long.
-feature_timeout_s: 5.0
-# A request unanswered this long is sent again (a reply can be lost while a new
-# client and its server are still discovering each other); the server counts a
-# requester once per step.
-feature_retry_s: 1.0
-# How often a pending request checks whether the peer's service is discovered.
-service_poll_s: 0.005
-# Create the feature client of every robot seen in the FOV at once, so discovery
-# overlaps with the steps before the first request.
-preconnect_visible: true
+    # Feature exchange.  A request (including waiting for the peer's service to be
+    # discovered) not answered within feature_timeout_s is dropped and counted, and
+    # the robot decides without it.  A request for a step this robot has not reached
+    # yet waits at most as long.
+    feature_timeout_s: 5.0
+    # A request unanswered this long is sent again (a reply can be lost while a new
+    # client and its server are still discovering each other); the server counts a
+    # requester once per step.
+    feature_retry_s: 1.0
+    # How often a pending request checks whether the peer's service is discovered.
+    service_poll_s: 0.005
+    # Create the feature client of every robot seen in the FOV at once, so discovery
+    # overlaps with the steps before the first request.
+    preconnect_visible: true
 
-# Queue depth of the sense/action topics.
-qos_depth: 10
-# Threads torch may use in this process (many agents share few cores).
-torch_threads: 1
-# Leave when /episode_status says the episode ended.
-exit_on_episode_end: true
-# The standard parameter services of every node (12 DDS endpoints each); off by
-# default, since with 100 robots they only slow discovery down.
-parameter_services: false
+    # Queue depth of the sense/action topics.
+    qos_depth: 10
+    # Threads torch may use in this process (many agents share few cores).
+    torch_threads: 1
+    # Leave when /episode_status says the episode ended.
+    exit_on_episode_end: true
+    # The standard parameter services of every node (12 DDS endpoints each); off by
+    # default, since with 100 robots they only slow discovery down.
+    parameter_services: false

@@ -1,55 +1,60 @@
 # The `grid_sim` node: steps the shared grid in lock-step with the agents.
-# Every key is a ROS parameter: override with `--ros-args -p key:=value`.  The time
-# limit rule and shielding come from config/sim.yaml, shared with the in-process
-# simulator (`shield` below picks the shield for one run).
+# A ROS 2 params file holding the defaults: every key is a ROS parameter; override
+# it with `--ros-args -p key:=value` or a params file of your own
+# (`--ros-args --params-file FILE`, same layout: `/**:` or `grid_sim:`, then
+# `ros__parameters:`).  A key that is not one of these is refused (exit 2).  The
+# time limit rule and shielding come from config/sim.yaml, shared with the
+# in-process simulator (`shield` below picks the shield for one run).
 
-# The case: map + scen files (agents: how many of the .scen, 0 = all), or a preset
-# of config/cases.yaml with seed and case_index.
-map: ""
-scen: ""
-agents: 0
-preset: ""
-seed: 0
-case_index: 0
+/**:
+  ros__parameters:
+    # The case: map + scen files (agents: how many of the .scen, 0 = all), or a preset
+    # of config/cases.yaml with seed and case_index.
+    map: ""
+    scen: ""
+    agents: 0
+    preset: ""
+    seed: 0
+    case_index: 0
 
-# The robots' sensor [rows, cols]; [] = the FOV of config/policy.yaml.
-fov: []
-# Episode length in steps; 0 = config/sim.yaml's rule (3 x the expert makespan).
-time_limit: 0
-# The shield that makes the robots' moves safe: idle (the paper's: unsafe moves
-# stay) or pibt (CS-PIBT over the robots' preference orders); "" = config/sim.yaml's
-# shielding.shield.  vertex_tie comes from config/sim.yaml.
-shield: ""
+    # The robots' sensor [rows, cols]; [] = the FOV of config/policy.yaml.
+    fov: []
+    # Episode length in steps; 0 = config/sim.yaml's rule (3 x the expert makespan).
+    time_limit: 0
+    # The shield that makes the robots' moves safe: idle (the paper's: unsafe moves
+    # stay) or pibt (CS-PIBT over the robots' preference orders); "" = config/sim.yaml's
+    # shielding.shield.  vertex_tie comes from config/sim.yaml.
+    shield: ""
 
-# Wall-clock seconds to wait for a step's actions; a robot that misses it stays
-# that step, is logged, and is not waited for again until it speaks.
-step_deadline_s: 10.0
-# Wait at most this long for every robot's action publisher and sense
-# subscription to be matched before step 0.
-startup_timeout_s: 120.0
-# How often the startup wait checks the graph, and how often the graph is scanned
-# for action topics of robots not in the case.
-graph_poll_s: 0.05
-graph_scan_period_s: 2.0
-# At least this long per step (0 = as fast as the robots decide); for watching.
-step_period_s: 0.0
-# Wait at most this long for the final report round (served counts of the last step).
-final_report_timeout_s: 5.0
-# After the end, stay up at most this long while agents are still connected, so
-# they see the final /episode_status.
-shutdown_linger_s: 5.0
+    # Wall-clock seconds to wait for a step's actions; a robot that misses it stays
+    # that step, is logged, and is not waited for again until it speaks.
+    step_deadline_s: 10.0
+    # Wait at most this long for every robot's action publisher and sense
+    # subscription to be matched before step 0.
+    startup_timeout_s: 120.0
+    # How often the startup wait checks the graph, and how often the graph is scanned
+    # for action topics of robots not in the case.
+    graph_poll_s: 0.05
+    graph_scan_period_s: 2.0
+    # At least this long per step (0 = as fast as the robots decide); for watching.
+    step_period_s: 0.0
+    # Wait at most this long for the final report round (served counts of the last step).
+    final_report_timeout_s: 5.0
+    # After the end, stay up at most this long while agents are still connected, so
+    # they see the final /episode_status.
+    shutdown_linger_s: 5.0
 
-# Markers on /markers (only built when someone subscribes): the last
-# marker_path_tail cells of each trajectory.
-marker_path_tail: 30
-qos_depth: 10
-# Where to write the result JSON ("" = not written; the summary is logged).
-result_file: ""
-# Log a progress line every this many steps (0 = only start and end).
-log_progress_every: 0
-# Rejections logged in full per reason before logging only every log_every-th.
-log_rejections: 5
-log_every: 100
-# Rejected messages kept with their details in the result.
-keep_rejections: 20
-parameter_services: false
+    # Markers on /markers (only built when someone subscribes): the last
+    # marker_path_tail cells of each trajectory.
+    marker_path_tail: 30
+    qos_depth: 10
+    # Where to write the result JSON ("" = not written; the summary is logged).
+    result_file: ""
+    # Log a progress line every this many steps (0 = only start and end).
+    log_progress_every: 0
+    # Rejections logged in full per reason before logging only every log_every-th.
+    log_rejections: 5
+    log_every: 100
+    # Rejected messages kept with their details in the result.
+    keep_rejections: 20
+    parameter_services: false

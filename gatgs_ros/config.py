@@ -69,9 +69,52 @@ def load_yaml(path) -> dict:
     return data
 
 
+ROS_PARAMETERS = "ros__parameters"
+
+
+def is_params_file(doc: dict) -> bool:
+    """Tell whether ``doc`` has a ROS 2 params file's layout (``<node>: ros__parameters:``)."""
+    return bool(doc) and all(isinstance(v, dict) and ROS_PARAMETERS in v
+                             for v in doc.values())
+
+
+def node_parameters(doc: dict, path="") -> dict:
+    """Return the parameters of a ROS 2 params file with one node entry (e.g. ``/**``).
+
+    ``{"/**": {"ros__parameters": {...}}}`` gives the inner mapping, as the
+    node sees it.  Raises ``ValueError`` for any other layout.
+    """
+    if not is_params_file(doc) or len(doc) != 1:
+        raise ValueError(f"{path or 'config'} must be a ROS 2 params file with one node "
+                         f"entry ('/**:' then '{ROS_PARAMETERS}:')")
+    (entry,) = doc.values()
+    if set(entry) != {ROS_PARAMETERS} or not isinstance(entry[ROS_PARAMETERS], dict):
+        raise ValueError(f"{path or 'config'}: the node entry must hold only a "
+                         f"'{ROS_PARAMETERS}' mapping")
+    return entry[ROS_PARAMETERS]
+
+
+def load_node_config(name: str, overrides: dict = None) -> dict:
+    """Load the parameters of node params file ``config/<name>.yaml`` (agent, grid_sim).
+
+    The file is a ROS 2 params file (``/**: ros__parameters: ...``, so
+    ``--ros-args --params-file`` takes it); this returns the mapping inside, the
+    node's parameters and their defaults, with ``overrides`` merged in.
+    """
+    path = config_dir() / f"{name}.yaml"
+    return deep_update(node_parameters(load_yaml(path), path), overrides or {})
+
+
 def load_config(name: str, overrides: dict = None) -> dict:
-    """Load ``config/<name>.yaml`` and merge ``overrides`` into it."""
-    return deep_update(load_yaml(config_dir() / f"{name}.yaml"), overrides or {})
+    """Load ``config/<name>.yaml`` and merge ``overrides`` into it.
+
+    A node's params file (see :func:`load_node_config`) gives its parameters.
+    """
+    path = config_dir() / f"{name}.yaml"
+    doc = load_yaml(path)
+    if is_params_file(doc):
+        doc = node_parameters(doc, path)
+    return deep_update(doc, overrides or {})
 
 
 def load_preset(name: str, section: str, preset: str, overrides: dict = None) -> dict:

@@ -36,7 +36,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.task import Future
 
-from gatgs_ros.config import load_config, share_dir
+from gatgs_ros.config import load_config, load_node_config, share_dir
 from gatgs_ros.core.arbiter import ShieldSettings
 from gatgs_ros.core.grid import STAY
 from gatgs_ros.core.preferences import PreferenceRule
@@ -44,7 +44,7 @@ from gatgs_ros.core.preferences import PreferenceRule
 from . import protocol
 from .case_source import CaseInputError, describe, goal_of, load_case
 from .node_runtime import EXIT_BAD_INPUT, EXIT_OK, NodeExit, run_nodes
-from .params import declare_config
+from .params import UnknownParameterError, check_overrides, declare_config
 
 EXPERT = "expert"  # gatgs_ros.policy.switching.EXPERT, without importing torch here
 
@@ -196,8 +196,13 @@ class RobotAgent(Node):
         super().__init__("agent", namespace=protocol.robot_namespace(robot_id),
                          start_parameter_services=bool(settings["parameter_services"]),
                          parameter_overrides=list(protocol.LEAN_NODE_OVERRIDES))
+        try:  # a params file may target this node (/robot_<id>/agent) alone
+            check_overrides(self, settings, "agent",
+                            [p.name for p in protocol.LEAN_NODE_OVERRIDES])
+        except UnknownParameterError as err:
+            raise NodeExit(EXIT_BAD_INPUT, str(err))
         if settings["parameter_services"]:  # only visible (and worth the events) then
-            declare_config(self, load_config("agent"), LIST_TYPES)
+            declare_config(self, load_node_config("agent"), LIST_TYPES)
         self.robot_id = int(robot_id)
         self.settings = settings
         self.policy = policy
@@ -510,7 +515,11 @@ def build_agents() -> List[RobotAgent]:
     probe = Node(f"agent_launcher_{os.getpid()}", start_parameter_services=False,
                  enable_rosout=False)
     try:
-        settings = declare_config(probe, load_config("agent"), LIST_TYPES)
+        defaults = load_node_config("agent")
+        check_overrides(probe, defaults, "agent")
+        settings = declare_config(probe, defaults, LIST_TYPES)
+    except UnknownParameterError as err:
+        raise NodeExit(EXIT_BAD_INPUT, str(err))
     except Exception as err:  # noqa: BLE001 - any bad override is one clear line
         raise NodeExit(EXIT_BAD_INPUT, f"bad parameter: {err}")
     finally:

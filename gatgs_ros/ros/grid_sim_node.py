@@ -35,7 +35,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
-from gatgs_ros.config import load_config
+from gatgs_ros.config import load_config, load_node_config
 from gatgs_ros.core import metrics
 from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
 from gatgs_ros.core.astar import DistanceCache
@@ -47,7 +47,7 @@ from .case_source import CaseInputError, describe, load_case
 from .episode import EpisodeBook
 from .markers import episode_markers
 from .node_runtime import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, NodeExit, run_node
-from .params import declare_config
+from .params import UnknownParameterError, check_overrides, declare_config
 
 ACTION_TOPIC_RE = re.compile(r"^/robot_(\d+)/action$")
 
@@ -64,10 +64,15 @@ class GridSimNode(Node):
     """The shared world (see the module doc)."""
 
     def __init__(self):
-        defaults = load_config("grid_sim")
+        defaults = load_node_config("grid_sim")
         super().__init__("grid_sim",
                          start_parameter_services=bool(defaults["parameter_services"]),
                          parameter_overrides=list(protocol.LEAN_NODE_OVERRIDES))
+        try:
+            check_overrides(self, defaults, "grid_sim",
+                            [p.name for p in protocol.LEAN_NODE_OVERRIDES])
+        except UnknownParameterError as err:
+            raise NodeExit(EXIT_BAD_INPUT, str(err))
         try:
             cfg = declare_config(self, defaults, {"fov": int})
         except Exception as err:  # noqa: BLE001 - any bad override is one clear line

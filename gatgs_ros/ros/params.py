@@ -4,11 +4,16 @@ Defaults live in ``config/<node>.yaml``; this module only carries them over.  A
 nested mapping becomes dotted names (``a: {b: 1}`` -> ``a.b``).  ROS cannot infer
 the type of an empty list, so the caller names the element type of those keys;
 an empty list that nobody overrides reads back as ``[]``.
+
+ROS applies ``-p`` and ``--params-file`` values as parameter overrides, which only
+take effect for declared names; :func:`check_overrides` refuses the others, so a
+misspelled key is an error instead of being silently ignored.
 """
 
 from __future__ import annotations
 
-from typing import Any, Dict, List, Mapping
+import difflib
+from typing import Any, Dict, Iterable, List, Mapping
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterUninitializedException
@@ -31,6 +36,55 @@ def _flatten(cfg: Mapping[str, Any], prefix: str = "") -> Dict[str, Any]:
         else:
             out[name] = value
     return out
+
+
+# Parameters rclpy declares on every node itself (time source, type description
+# service); the node's own declared parameters count as known too.
+ROS_OWN_PARAMETERS = ("use_sim_time", "start_type_description_service")
+
+
+class UnknownParameterError(ValueError):
+    """An override (``-p`` or a params file) names a parameter the node does not have."""
+
+
+def unknown_overrides(node, cfg: Mapping[str, Any], also: Iterable[str] = ()) -> List[str]:
+    """Return the override names that are no key of ``cfg`` (flat names) nor ROS's own.
+
+    The overrides are what rcl resolved for this node from ``-p`` and the params
+    files whose node entry matches it, plus the constructor's ``parameter_overrides``
+    (pass their names, or any other accepted names, as ``also``).  rclpy keeps them
+    in ``Node._parameter_overrides`` and offers no public accessor: the only public
+    route, ``automatically_declare_parameters_from_overrides``, would declare them
+    untyped on the node.
+    """
+    overrides = getattr(node, "_parameter_overrides", None)
+    if overrides is None:
+        raise RuntimeError("rclpy.node.Node has no _parameter_overrides: cannot check "
+                           "the parameters given")
+    known = set(_flatten(cfg)) | set(ROS_OWN_PARAMETERS) | set(also)
+    known |= set(node.list_parameters([], 0).names)
+    return sorted(name for name in overrides if name not in known)
+
+
+def check_overrides(node, cfg: Mapping[str, Any], label: str = None,
+                    also: Iterable[str] = ()) -> None:
+    """Raise :class:`UnknownParameterError` naming every unknown override (see above).
+
+    The message names the node (``label``: its config's name, default the node's
+    name), each unknown key and the closest known key when one is close.
+    """
+    unknown = unknown_overrides(node, cfg, also)
+    if not unknown:
+        return
+    names = sorted(_flatten(cfg))
+    parts = []
+    for name in unknown:
+        close = difflib.get_close_matches(name, names, n=1)
+        parts.append(f"'{name}'" + (f" (did you mean '{close[0]}'?)" if close else ""))
+    plural = "s" if len(unknown) > 1 else ""
+    label = label or node.get_name()
+    raise UnknownParameterError(f"unknown parameter{plural} of {label}: {', '.join(parts)}; "
+                                f"its parameters are the keys of config/{label}.yaml")
 
 
 def declare_config(node, cfg: Mapping[str, Any],
