@@ -191,3 +191,16 @@ def test_ros_own_parameters_are_not_refused(tmp_path):
                                   "--params-file", mine, "-p", f"result_file:={out_file}"])
     assert code == 1 and out_file.is_file(), out
     assert "FATAL" not in out
+
+
+@pytest.mark.parametrize("node", ["grid_sim", "agent"])
+def test_missing_or_broken_params_file_is_one_fatal_line(node, tmp_path):
+    """Check a --params-file that does not exist or is not YAML: exit 2, no traceback."""
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("/**: {ros__parameters: [unclosed\n")
+    for path in (tmp_path / "missing.yaml", broken):
+        code, out = _run(node, ["--params-file", path])
+        fatal = [line for line in out.splitlines() if "FATAL" in line]
+        assert code == 2, out
+        assert len(fatal) == 1 and "params file" in fatal[0], out
+        assert "Traceback" not in out, out

@@ -12,6 +12,9 @@ import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
+
+RCLError = rclpy_implementation.RCLError  # as rclpy's own modules name it
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -42,7 +45,11 @@ def run_nodes(factory, args=None) -> int:
     method has it called when a signal ended the spin (e.g. to save a partial
     result); it may set ``exit_code``.
     """
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RCLError as err:  # e.g. a --params-file that is missing or not YAML
+        print(f"[FATAL] bad ROS arguments: {' '.join(str(err).split())}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     executor = SingleThreadedExecutor()
     nodes = []
     code = EXIT_OK
