@@ -13,7 +13,6 @@ from gatgs_ros.cli.main import EXIT_BAD_INPUT, main
 from gatgs_ros.policy.checkpoint import save_checkpoint
 from gatgs_ros.policy.model import build_net
 from gatgs_ros.policy.variants import load_variant
-from gatgs_ros.training import dataset as ds
 
 PRESET = "20x20_10"
 TRAIN = ["--preset", "quick", "--no-progress", "--threads", "1"]
@@ -48,14 +47,6 @@ def case_files(tmp_path_factory):
     out = tmp_path_factory.mktemp("cases")
     assert main(["cases", "--preset", PRESET, "--count", "1", "--out", str(out)]) == 0
     return ["--map", str(out / "case_0000.map"), "--scen", str(out / "case_0000.scen")]
-
-
-@pytest.fixture(scope="module")
-def data_dir(tmp_path_factory):
-    root = tmp_path_factory.mktemp("data")
-    ds.generate(root, ds.dataset_config("quick", {"maps": 4, "cases_per_map": 3}),
-                workers=1, progress=False)
-    return root
 
 
 @pytest.fixture(scope="module")

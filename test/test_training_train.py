@@ -15,20 +15,11 @@ from gatgs_ros.policy.checkpoint import CheckpointError, load_checkpoint, save_c
 from gatgs_ros.policy.model import build_net
 from gatgs_ros.policy.simulator import simulate
 from gatgs_ros.policy.variants import load_variant
-from gatgs_ros.training import dataset as ds
 from gatgs_ros.training import online_expert as oe
 from gatgs_ros.training.samples import make_batch, training_variant
 from gatgs_ros.training.train import TrainingData, dataset_loss, train, train_config
 
 QUICK = {"progress": False}
-
-
-@pytest.fixture(scope="module")
-def data_dir(tmp_path_factory):
-    root = tmp_path_factory.mktemp("data")
-    ds.generate(root, ds.dataset_config("quick", {"maps": 4, "cases_per_map": 3}),
-                workers=1, progress=False)
-    return root
 
 
 @pytest.fixture(scope="module")
