@@ -22,7 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402 (the backend must be chosen first)
 from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS  # noqa: E402
 
 from .aggregation import Summary  # noqa: E402
-from .rows import row_label  # noqa: E402
+from .rows import ROW_SEP, row_label  # noqa: E402
 
 PANELS = (("success_cat1", "success", CATEGORY_1, "(a)"),
           ("success_cat2", "success", CATEGORY_2, "(b)"),
@@ -69,21 +69,27 @@ def draw_panel(ax, kind: str, category: Sequence[str], summaries: Sequence[Summa
     xs = list(range(len(presets)))
     methods = list(dict.fromkeys(s.method for s in summaries if s.method != expert))
     by = {(s.preset, s.method): s for s in summaries}
+    # One colour per variant, in both shields; CS-PIBT rows dashed with squares.
+    variants = list(dict.fromkeys(m.partition(ROW_SEP)[0] for m in methods))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for k, method in enumerate(methods):
         rows = [by.get((p, method)) for p in presets]
         label = row_label(method, config)
+        variant, _, shield = method.partition(ROW_SEP)
+        style = {"color": colours[variants.index(variant) % len(colours)],
+                 "marker": "s" if shield else "o",
+                 "linestyle": "--" if shield else "-"}
         # Methods side by side around each preset, so their intervals stay apart.
         shifted = [x + (k - (len(methods) - 1) / 2.0) * fig_cfg["dodge"] for x in xs]
         if kind == "success":
             ys = [r.success_rate if r else math.nan for r in rows]
             low = [y - r.ci_low if r else math.nan for y, r in zip(ys, rows)]
             high = [r.ci_high - y if r else math.nan for y, r in zip(ys, rows)]
-            ax.errorbar(shifted, ys, yerr=[low, high], marker="o",
-                        markersize=fig_cfg["marker_size"], capsize=fig_cfg["capsize"],
-                        label=label)
+            ax.errorbar(shifted, ys, yerr=[low, high], markersize=fig_cfg["marker_size"],
+                        capsize=fig_cfg["capsize"], label=label, **style)
         else:
             ys = [r.fv_mean if r else math.nan for r in rows]
-            ax.plot(shifted, ys, marker="o", markersize=fig_cfg["marker_size"], label=label)
+            ax.plot(shifted, ys, markersize=fig_cfg["marker_size"], label=label, **style)
     _references(ax, kind, presets, category_2, config)
     ax.set_xticks(xs)
     ax.set_xticklabels([_tick(p, category_2) for p in presets], fontsize="small")
