@@ -8,10 +8,10 @@ selection of ``S_i``), the features of ``S_i`` over the ``get_features``
 services, ``decide``, then ``preferences(step, rule)``: the action goes out with
 the robot's full order of the five actions (what grid_sim's ``pibt`` shield
 uses; the rule is ``config/sim.yaml``'s ``shielding`` section, overridden by the
-parameters ``preferences``, ``temperature`` and ``preference_seed``).  Embeddings
-travel in the service reply, so only requested embeddings cross the wire: every
-reply is one transfer ``j -> i`` of the paper's count, and wire traffic equals the
-counted traffic.
+parameters ``preferences``, ``temperature``, ``preference_seed`` and
+``distance_weight``).  Embeddings travel in the service reply, so only requested
+embeddings cross the wire: every reply is one transfer ``j -> i`` of the paper's
+count, and wire traffic equals the counted traffic.
 
 Nothing here blocks the executor: the sense callback is a coroutine that awaits
 the replies, and the service callback awaits this robot's own embedding of the
