@@ -4,6 +4,7 @@
 #   run_episode.sh (--preset P [--seed S] [--case-index K] | --map M --scen S [--agents N])
 #                  [--variant gat_gs] [--model PATH|untrained] [--per-process K|auto]
 #                  [--shield idle|pibt] [--preferences sorted|sampled] [--temperature T]
+#                  [--distance-weight W]
 #                  [--deadline SEC] [--time-limit STEPS] [--step-period SEC]
 #                  [--run-dir DIR] [--result FILE] [--timeout SEC] [--json]
 #                  [--sim-param KEY:=VALUE]... [--agent-param KEY:=VALUE]...
@@ -15,8 +16,9 @@
 # --per-process: robots per agent process; auto (default) = about two processes per
 # CPU core, which measured fastest (one process per robot costs ~250 MB each and
 # loses to context switches beyond a few processes per core; see the README).
-# --shield: grid_sim's shield (default: config/sim.yaml's, pibt); --preferences and
-# --temperature: how the agents turn logits into orders (default: config/sim.yaml's).
+# --shield: grid_sim's shield (default: config/sim.yaml's, pibt); --preferences,
+# --temperature and --distance-weight: how the agents turn logits into orders
+# (default: config/sim.yaml's).
 # Logs and the result JSON go to --run-dir (default: a temporary folder, kept).
 # Prints a summary (--json: the whole result) and exits with grid_sim's code:
 # 0 success, 1 failed episode, 2 bad input.  Every process it started is stopped on
@@ -27,13 +29,13 @@
 # blocks, one per agent namespace, whose logs go to DIR/<namespace>/.
 set -uo pipefail
 
-usage() { sed -n '2,27p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { awk 'NR > 1 && !/^#/ { exit } NR > 1 { sub(/^# ?/, ""); print }' "$0"; exit 2; }
 die() { echo "run_episode.sh: $*" >&2; exit 2; }
 
 here=$(cd "$(dirname "$0")" && pwd)
 preset="" seed=0 case_index=0 map="" scen="" agents=0 variant=gat_gs model=""
 per_process=auto deadline="" time_limit="" step_period="" run_dir="" result=""
-timeout=0 json=0 sim_netns="" agent_netns="" shield="" preferences="" temperature=""
+timeout=0 json=0 sim_netns="" agent_netns="" shield="" preferences="" temperature="" distance_weight=""
 sim_args=() agent_args=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -49,6 +51,7 @@ while [ $# -gt 0 ]; do
     --shield) shield=$2; shift 2 ;;
     --preferences) preferences=$2; shift 2 ;;
     --temperature) temperature=$2; shift 2 ;;
+    --distance-weight) distance_weight=$2; shift 2 ;;
     --deadline) deadline=$2; shift 2 ;;
     --time-limit) time_limit=$2; shift 2 ;;
     --step-period) step_period=$2; shift 2 ;;
@@ -125,6 +128,7 @@ sim_params=("${case_args[@]}" -p "result_file:=$result")
 agent_params=("${case_args[@]}" -p "variant:=$variant" -p "model:=$model")
 [ -n "$preferences" ] && agent_params+=(-p "preferences:=$preferences")
 [ -n "$temperature" ] && agent_params+=(-p "temperature:=$temperature")
+[ -n "$distance_weight" ] && agent_params+=(-p "distance_weight:=$distance_weight")
 
 # The agent namespaces ("" = this one) and a command prefix per namespace.
 IFS=, read -r -a hosts <<< "$agent_netns"
