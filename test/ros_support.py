@@ -128,12 +128,20 @@ def pids_of_run(run_dir: Path) -> List[int]:
 
 
 def alive(pid: int) -> bool:
-    """Tell whether a process of this id exists."""
+    """Tell whether a process of this id exists and runs (a zombie has already exited).
+
+    A SIGKILLed agent whose parent is gone is reparented to init and stays a
+    zombie until init reaps it; it holds nothing, so it is no leftover.
+    """
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    return True
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def kill_leftovers(pids) -> None:
