@@ -68,6 +68,25 @@ while [ $# -gt 0 ]; do
   esac
 done
 
+# Refuse bad input here, before anything starts.
+[[ $agents =~ ^[0-9]+$ ]] || die "--agents must be an integer >= 0 (0 = all), not '$agents'"
+[ -z "$deadline" ] || { [[ $deadline =~ ^([0-9]+\.?[0-9]*|\.[0-9]+)$ ]] && [[ $deadline =~ [1-9] ]]; } \
+  || die "--deadline must be a number of seconds > 0, not '$deadline'"
+[ -z "$time_limit" ] || [[ $time_limit =~ ^(0|[1-9][0-9]*)$ ]] \
+  || die "--time-limit must be an integer >= 0 (0 = the rule), not '$time_limit'"
+[ "$per_process" = auto ] || [[ $per_process =~ ^[1-9][0-9]*$ ]] \
+  || die "--per-process must be auto or an integer >= 1, not '$per_process'"
+if [ -n "$result" ]; then
+  result_dir=$(dirname "$result")
+  mkdir -p "$result_dir" 2>/dev/null || die "cannot create the result's folder $result_dir"
+  [ ! -d "$result" ] || die "--result is a folder, not a file: $result"
+  probe=$(mktemp "$result_dir/.run_episode.XXXXXX" 2>/dev/null) && rm -f "$probe" \
+    || die "cannot write in the result's folder $result_dir"
+fi
+for f in "$map" "$scen"; do
+  [ -z "$f" ] || [ ! -f "$f" ] || [ -r "$f" ] || die "cannot read $f (permission denied)"
+done
+
 if ! command -v grid_sim >/dev/null 2>&1; then
   # shellcheck source=env.sh
   source "$here/env.sh"
@@ -80,18 +99,23 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 if [ -n "$preset" ]; then
   [ -z "$map$scen" ] || die "give --preset or --map/--scen, not both"
   case_args=(-p "preset:=$preset" -p "seed:=$seed" -p "case_index:=$case_index")
-  n=$(python -c "from gatgs_ros.core.cases import get_preset as g; print(g('$preset').num_agents)" \
-      2>/dev/null) || die "unknown preset $preset"
+  n=$(python -c 'import sys; from gatgs_ros.core.cases import get_preset as g
+print(g(sys.argv[1]).num_agents)' "$preset" 2>/dev/null) || die "unknown preset $preset"
 else
   [ -n "$map" ] && [ -n "$scen" ] || die "no case: give --preset P or --map M --scen S"
   [ -f "$map" ] || die "map file not found: $map"
   [ -f "$scen" ] || die "scen file not found: $scen"
   map=$(realpath "$map") scen=$(realpath "$scen")
   case_args=(-p "map:=$map" -p "scen:=$scen" -p "agents:=$agents")
-  n=$(python -c "
+  n=$(python -c '
+import sys
 from gatgs_ros.core.movingai import load_case
-print(load_case('$map', '$scen', $agents or None, allow_overlap=True).num_agents)") \
-    || die "cannot read the case $map + $scen"
+try:
+    print(load_case(sys.argv[1], sys.argv[2], int(sys.argv[3]) or None,
+                    allow_overlap=True).num_agents)
+except Exception as e:  # one line, not a traceback: the message names the file
+    print(e)
+    sys.exit(1)' "$map" "$scen" "$agents") || die "cannot read the case: $n"
 fi
 
 if [ "$per_process" = auto ]; then
@@ -100,11 +124,13 @@ if [ "$per_process" = auto ]; then
 fi
 
 if [ -z "$model" ]; then
-  shipped=$(python -c "
+  shipped=$(python -c '
+import sys
 from gatgs_ros.config import load_config, share_dir
 from gatgs_ros.policy.variants import load_variant
-print(share_dir() / load_config('policy')['eval']['models_dir'] / (load_variant('$variant').weights + '.pt'))
-" 2>/dev/null) || die "unknown variant $variant"
+print(share_dir() / load_config("policy")["eval"]["models_dir"]
+      / (load_variant(sys.argv[1]).weights + ".pt"))
+' "$variant" 2>/dev/null) || die "unknown variant $variant"
   if [ -f "$shipped" ]; then
     model=$shipped
   else
@@ -116,7 +142,7 @@ print(share_dir() / load_config('policy')['eval']['models_dir'] / (load_variant(
 fi
 
 run_dir=${run_dir:-$(mktemp -d "${TMPDIR:-/tmp}/gatgs_episode.XXXXXX")}
-mkdir -p "$run_dir"
+mkdir -p "$run_dir" 2>/dev/null || die "cannot create the run folder $run_dir"
 result=${result:-$run_dir/result.json}
 rm -f "$result"
 

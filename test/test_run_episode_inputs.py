@@ -1,0 +1,124 @@
+"""run_episode.sh refuses bad input with one line and exit 2, before it starts anything.
+
+Every probe runs the script with a fresh ``--run-dir``: grid_sim's log there (and the
+script's "logs in" line) would mean a process was started.  Paths reach Python as
+arguments, never spliced into ``python -c`` source, so a quote in a path is no
+SyntaxError and a crafted path runs no code.
+"""
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+SCRIPT = REPO / "scripts" / "run_episode.sh"
+
+
+def _run(*args, cwd=None):
+    return subprocess.run(["bash", str(SCRIPT), *map(str, args)], timeout=60,
+                          capture_output=True, text=True, cwd=cwd)
+
+
+def _assert_refused(done, run_dir: Path, *words):
+    """Assert exit 2, one last stderr line naming the problem, no traceback, no launch."""
+    output = done.stdout + done.stderr
+    assert done.returncode == 2, output
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("run_episode.sh: "), output
+    for word in words:
+        assert word in last, output
+    assert "Traceback" not in output
+    assert "logs in" not in done.stderr, output
+    assert not (run_dir / "grid_sim.log").exists() and not (run_dir / "grid_sim.pid").exists()
+
+
+@pytest.fixture(scope="module")
+def case_dir(tmp_path_factory):
+    """Return a folder holding one generated 20x20_10 case (case_0000.map/.scen)."""
+    from gatgs_ros.cli.main import main
+
+    out = tmp_path_factory.mktemp("case")
+    assert main(["cases", "--preset", "20x20_10", "--count", "1", "--out", str(out)]) in (0, None)
+    return out
+
+
+def _copy_case(case_dir: Path, folder: Path):
+    folder.mkdir(parents=True)
+    for name in ("case_0000.map", "case_0000.scen"):
+        shutil.copy(case_dir / name, folder / name)
+    return folder / "case_0000.map", folder / "case_0000.scen"
+
+
+def test_paths_with_a_quote_reach_the_episode(case_dir, tmp_path):
+    """Probe 1: a quote in every path is no SyntaxError; the episode runs."""
+    quoted = tmp_path / "it's here"
+    map_path, scen_path = _copy_case(case_dir, quoted)
+    model = REPO / "models" / "gat_gs.pt"
+    if model.is_file():
+        shutil.copy(model, quoted / "model.pt")
+        model = quoted / "model.pt"
+    else:
+        model = "untrained"
+    result = quoted / "out" / "result.json"
+    done = _run("--map", map_path, "--scen", scen_path, "--model", model,
+                "--time-limit", 1, "--timeout", 60, "--run-dir", quoted / "run",
+                "--result", result)
+    output = done.stdout + done.stderr
+    assert done.returncode in (0, 1), output
+    assert "SyntaxError" not in output and "Traceback" not in output
+    assert result.is_file(), output
+
+
+def test_a_crafted_path_runs_no_code(case_dir, tmp_path):
+    """Probe 1: a folder name that was valid Python once spliced in is only a name."""
+    crafted = tmp_path / "c',print('INJECTED'),'x"
+    map_path, scen_path = _copy_case(case_dir, crafted)
+    run_dir = tmp_path / "run"
+    # The case is read, then the unknown variant stops the run before any launch.
+    done = _run("--map", map_path, "--scen", scen_path, "--variant", "no_such_variant",
+                "--run-dir", run_dir)
+    _assert_refused(done, run_dir, "unknown variant")
+    assert "INJECTED" not in (done.stdout + done.stderr).splitlines()
+
+
+@pytest.mark.parametrize("option, value, words", [
+    ("--deadline", "0", ["--deadline", "> 0"]),
+    ("--deadline", "-1", ["--deadline"]),
+    ("--deadline", "soon", ["--deadline"]),
+    ("--time-limit", "-5", ["--time-limit", ">= 0"]),
+    ("--time-limit", "1.5", ["--time-limit"]),
+    ("--per-process", "0", ["--per-process", ">= 1"]),
+    ("--per-process", "many", ["--per-process"]),
+    ("--agents", "1); print('INJECTED')#", ["--agents"]),
+])
+def test_bad_numbers_are_refused(tmp_path, option, value, words):
+    """Probes 2 and 3: a deadline, time limit, per-process count out of range."""
+    run_dir = tmp_path / "run"
+    done = _run("--preset", "20x20_10", option, value, "--run-dir", run_dir)
+    _assert_refused(done, run_dir, *words)
+    assert "INJECTED" not in (done.stdout + done.stderr).splitlines()
+
+
+def test_an_unwritable_result_is_refused_up_front(tmp_path):
+    """Probe 4: --result whose folder cannot be made or written stops the run at once."""
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    run_dir = tmp_path / "run"
+    done = _run("--preset", "20x20_10", "--result", a_file / "result.json",
+                "--run-dir", run_dir)
+    _assert_refused(done, run_dir, "result", str(a_file))
+    done = _run("--preset", "20x20_10", "--result", "/proc/result.json", "--run-dir", run_dir)
+    _assert_refused(done, run_dir, "result", "/proc")
+
+
+def test_bad_case_files_are_refused_in_one_line(case_dir, tmp_path):
+    """Probe 5: a missing map, or one that is no map, is named in one line."""
+    run_dir = tmp_path / "run"
+    missing = tmp_path / "missing.map"
+    done = _run("--map", missing, "--scen", case_dir / "case_0000.scen", "--run-dir", run_dir)
+    _assert_refused(done, run_dir, str(missing))
+    not_a_map = case_dir / "case_0000.scen"
+    done = _run("--map", not_a_map, "--scen", not_a_map, "--run-dir", run_dir)
+    _assert_refused(done, run_dir, str(not_a_map))
