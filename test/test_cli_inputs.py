@@ -165,3 +165,21 @@ def test_train_resume_from_a_corrupt_file(capsys, data_dir, run_dir, tmp_path, n
     path.write_bytes(b"\x00corrupt\n")
     _usage_error(capsys, ["train", "--data", str(data_dir), "--out", str(out), "--resume",
                           "--epochs", "2", *TRAIN], needle.format(path=path))
+
+
+@pytest.mark.parametrize("flag, value, needle", [
+    ("--temperature", "0", "temperature must be a finite number > 0"),
+    ("--distance-weight", "-1", "distance_weight must be a finite number >= 0"),
+])
+def test_eval_bad_preference_rule(capsys, tmp_path, flag, value, needle):
+    """A bad temperature or distance weight is refused before any model loads."""
+    assert main(["cases", "--preset", PRESET, "--count", "1", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    _usage_error(capsys, ["eval", "--cases", str(tmp_path), "--untrained", flag, value],
+                 needle)
+
+
+def test_eval_non_finite_temperature(capsys, tmp_path):
+    """--temperature nan is argparse's refusal."""
+    _argparse_error(capsys, ["eval", "--cases", str(tmp_path), "--temperature", "nan"],
+                    "must be a finite number")

@@ -25,7 +25,6 @@ smoke tests.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -34,12 +33,8 @@ from typing import Dict, List, Tuple
 
 from gatgs_ros.cli.main import EXIT_OK, UsageError, finite_float
 from gatgs_ros.config import load_config, share_dir
-from gatgs_ros.core.arbiter import (
-    SHIELDS, ShieldSettings, parse_distance_weight, parse_temperature,
-)
+from gatgs_ros.core.arbiter import BASELINE, SHIELDS, ShieldSettings
 from gatgs_ros.core.preferences import PREFERENCE_KINDS
-
-BASELINE = "pibt"  # gatgs_ros.policy.simulator.BASELINE, without importing torch here
 
 
 def register(subparsers):
@@ -65,29 +60,15 @@ def register(subparsers):
                         help="idle (the paper's) or pibt (CS-PIBT); default config/sim.yaml's")
     parser.add_argument("--preferences", choices=PREFERENCE_KINDS, default=None,
                         help="pibt: sorted or sampled preference orders (default sim.yaml's)")
-    parser.add_argument("--temperature", type=_temperature, default=None,
+    parser.add_argument("--temperature", type=finite_float, default=None,
                         help="pibt: softmax temperature of sampled orders (default sim.yaml's)")
-    parser.add_argument("--distance-weight", type=_distance_weight, default=None,
+    parser.add_argument("--distance-weight", type=finite_float, default=None,
                         help="pibt: weight of the goal-distance prior on the logits "
                         "(default sim.yaml's)")
     parser.add_argument("--out", default=None, help="write per-case JSON lines here")
     parser.add_argument("--limit", type=int, default=None, help="evaluate the first N cases")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
-
-
-def _temperature(text: str) -> float:
-    try:
-        return parse_temperature(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
-
-
-def _distance_weight(text: str) -> float:
-    try:
-        return parse_distance_weight(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def find_cases(folder: Path) -> List[Tuple[Path, Path]]:
@@ -202,6 +183,14 @@ def run(args) -> int:
         raise UsageError(f"--cases: no .map/.scen pairs in {folder}")
     pairs = pairs[:args.limit] if args.limit else pairs
     variants = _variants(args.variants)
+    sim_cfg = load_config("sim")
+    overrides = {"shield": args.shield, "preferences": args.preferences,
+                 "temperature": args.temperature, "distance_weight": args.distance_weight}
+    try:
+        settings = ShieldSettings.from_config(sim_cfg["shielding"], overrides)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    sim_cfg["shielding"] = settings.as_dict()
 
     import torch  # noqa: PLC0415
     from tqdm import tqdm  # noqa: PLC0415
@@ -212,11 +201,6 @@ def run(args) -> int:
     from gatgs_ros.core.reference import expert_reference  # noqa: PLC0415
     from gatgs_ros.policy.simulator import simulate  # noqa: PLC0415
 
-    sim_cfg = load_config("sim")
-    overrides = {"shield": args.shield, "preferences": args.preferences,
-                 "temperature": args.temperature, "distance_weight": args.distance_weight}
-    settings = ShieldSettings.from_config(sim_cfg["shielding"], overrides)
-    sim_cfg["shielding"] = settings.as_dict()
     threads = sim_cfg.get("torch_threads")
     if threads:
         torch.set_num_threads(int(threads))

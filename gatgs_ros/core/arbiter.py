@@ -15,7 +15,6 @@ both step an :class:`Arbiter`, so both move the robots alike.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import List, Mapping, Optional, Sequence
 
@@ -26,6 +25,8 @@ from .preferences import PreferenceRule
 from .shielding import VERTEX_TIES, shield
 
 SHIELDS = ("idle", "pibt")
+# The method name of the non-learned baseline: PIBT with distance-to-goal preferences.
+BASELINE = "pibt"
 SETTING_KEYS = ("shield", "vertex_tie", "preferences", "temperature", "seed",
                 "distance_weight")
 
@@ -56,35 +57,15 @@ class ShieldSettings:
         if merged["vertex_tie"] not in VERTEX_TIES:
             raise ValueError(f"vertex_tie must be one of {', '.join(VERTEX_TIES)}, "
                              f"not {merged['vertex_tie']!r}")
-        temperature, weight = merged["temperature"], merged["distance_weight"]
-        if isinstance(temperature, int) and not isinstance(temperature, bool):
-            temperature = float(temperature)
-        if isinstance(weight, int) and not isinstance(weight, bool):
-            weight = float(weight)
         return cls(merged["shield"], merged["vertex_tie"],
-                   PreferenceRule(merged["preferences"], temperature, merged["seed"], weight))
+                   PreferenceRule(merged["preferences"], merged["temperature"], merged["seed"],
+                                  merged["distance_weight"]))
 
     def as_dict(self) -> dict:
         """Return the section again, for results and cache keys."""
         return {"shield": self.shield, "vertex_tie": self.vertex_tie,
                 "preferences": self.rule.kind, "temperature": self.rule.temperature,
                 "seed": self.rule.seed, "distance_weight": self.rule.distance_weight}
-
-
-def parse_temperature(text: str) -> float:
-    """Parse a command-line temperature: a finite number > 0 (``ValueError`` otherwise)."""
-    value = float(text)
-    if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"temperature must be a finite number > 0, not {text}")
-    return value
-
-
-def parse_distance_weight(text: str) -> float:
-    """Parse a command-line distance weight: a finite number >= 0 (``ValueError`` otherwise)."""
-    value = float(text)
-    if not math.isfinite(value) or value < 0:
-        raise ValueError(f"distance weight must be a finite number >= 0, not {text}")
-    return value
 
 
 class Arbiter:

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import List, Mapping, Optional, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -68,12 +68,9 @@ class PreferenceRule:
         if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) \
                 or w < 0:
             raise ValueError(f"distance_weight must be a finite number >= 0, not {w!r}")
-
-    @classmethod
-    def from_config(cls, cfg: Mapping) -> "PreferenceRule":
-        """Build from a ``shielding`` section (``preferences``, ``temperature``, ...)."""
-        return cls(cfg["preferences"], cfg["temperature"], cfg["seed"],
-                   cfg["distance_weight"])
+        # YAML and ROS parameters give 1 for 1.0: keep the numbers floats.
+        object.__setattr__(self, "temperature", float(t))
+        object.__setattr__(self, "distance_weight", float(w))
 
 
 def _splitmix64(z: int) -> int:

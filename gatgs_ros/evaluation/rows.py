@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Optional
 
-BASELINE = "pibt"  # gatgs_ros.policy.simulator.BASELINE (that module imports torch)
+from gatgs_ros.core.arbiter import BASELINE
 ROW_SEP = "+"
 
 

@@ -26,12 +26,12 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Dict, List, Optional
 
 from gatgs_ros.config import load_config
 from gatgs_ros.core import metrics
-from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
+from gatgs_ros.core.arbiter import BASELINE, Arbiter, ShieldSettings
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.grid import STAY, Cell
 from gatgs_ros.core.preferences import distance_preferences, uniforms
@@ -41,8 +41,7 @@ from gatgs_ros.core.validate import validate_paths
 
 from .api import Planner, Policy, StepResult
 
-BASELINE = "pibt"     # the variant name of the non-learned baseline
-BASELINE_MODE = "rule"
+BASELINE_MODE = "rule"  # the mode the baseline's robots report
 
 
 @dataclass
@@ -84,12 +83,11 @@ class EpisodeResult:
 class BaselinePlanner:
     """The ``pibt`` baseline: distance-to-goal preferences, PIBT, nothing learned."""
 
-    def __init__(self, gmap, goals, distances: DistanceCache):
+    def __init__(self, gmap, goals, distances: DistanceCache, settings: ShieldSettings):
         self.gmap = gmap
         self.goals = [(int(g[0]), int(g[1])) for g in goals]
         self.fields = [distances.field(g) for g in self.goals]
-        settings = ShieldSettings.from_config(load_config("sim")["shielding"],
-                                              {"shield": "pibt"})
+        settings = replace(settings, shield="pibt")  # PIBT whatever the episode's shield
         self.arbiter = Arbiter(settings, gmap, self.goals, distances)
         self.seed = settings.rule.seed
         self.steps = 0
@@ -127,7 +125,7 @@ def simulate(case, policy: Optional[Policy], time_limit: Optional[int] = None,
         source = "given"
     began = time.perf_counter()
     if policy is None:
-        planner = BaselinePlanner(case.gmap, case.goals, distances)
+        planner = BaselinePlanner(case.gmap, case.goals, distances, settings)
         variant, shield_name = BASELINE, "pibt"
     else:
         planner = Planner(policy, case.gmap, case.goals, distances, settings)
