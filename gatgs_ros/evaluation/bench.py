@@ -142,11 +142,15 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def pibt_rule_id() -> str:
-    """Return ``config/sim.yaml``'s preference rule as a cache id (``pibt:sampled:T=1:seed=0``)."""
+def pibt_rule():
+    """Return ``config/sim.yaml``'s preference rule (what ``pibt`` rows run with)."""
     from gatgs_ros.core.arbiter import ShieldSettings  # noqa: PLC0415
 
-    rule = ShieldSettings.from_config(load_config("sim")["shielding"]).rule
+    return ShieldSettings.from_config(load_config("sim")["shielding"]).rule
+
+
+def pibt_rule_id(rule) -> str:
+    """Return a preference rule as a cache id (``pibt:sampled:T=1:seed=0:w=5``)."""
     weight = f":w={rule.distance_weight:g}" if rule.distance_weight else ""
     return f"pibt:{rule.kind}:T={rule.temperature:g}:seed={rule.seed}{weight}"
 
@@ -185,17 +189,19 @@ def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
                 load_checkpoint(path, method)
             except CheckpointError as err:
                 raise BenchError(f"unusable model file for method {method}: {err}") from None
-    rule = pibt_rule_id() if "pibt" in shields else ""
+    rule = pibt_rule() if "pibt" in shields else None
     specs = {}
     for shield in shields:
         for method in methods:
             path, model_id = weights[method]
             row = row_name(method, shield)
             specs[row] = ModelSpec(row, path, model_id if shield == "idle"
-                                   else f"{model_id}|{rule}",
+                                   else f"{model_id}|{pibt_rule_id(rule)}",
                                    untrained_seed if untrained else None, method, shield)
     if "pibt" in shields:
-        specs[BASELINE] = ModelSpec(BASELINE, None, "rule:pibt", None, None, "pibt")
+        # the baseline draws its tie-breaks from the rule's seed, and uses nothing else of it
+        specs[BASELINE] = ModelSpec(BASELINE, None, f"rule:pibt:seed={rule.seed}", None, None,
+                                    "pibt")
     return specs
 
 

@@ -255,7 +255,9 @@ def _run_lines(manifest: dict) -> List[str]:
         lines.append("* **Models: untrained (seeded random weights) - a smoke run, "
                      "not a result.**")
     else:
-        lines += [f"* {m}: `{s['file']}` ({s['id']})" for m, s in manifest["models"].items()]
+        for m, s in manifest["models"].items():
+            where = f"`{s['file']}`" if s["file"] else "no model"
+            lines.append(f"* {m}: {where} ({s['id']})")
     runs = manifest.get("runs", [])
     if runs:
         last = runs[-1]
