@@ -1,11 +1,14 @@
 """The cost convention of metrics.py on small hand-made paths."""
 
 import math
+import random
 
+import numpy as np
 import pytest
 
 from gatgs_ros.core.metrics import (
-    arrival_steps, flowtime, flowtime_variation, makespan, pad_paths, success, trim_paths)
+    arrival_steps, flowtime, flowtime_variation, makespan, pad_paths, percentile, success,
+    trim_paths)
 
 GOALS = [(0, 2), (1, 1), (2, 2)]
 PATHS = [
@@ -60,3 +63,22 @@ def test_pad_and_trim():
 def test_mismatched_lengths():
     with pytest.raises(ValueError):
         arrival_steps(PATHS, GOALS[:2])
+
+
+def test_percentile_is_the_nearest_rank():
+    """Check percentile against numpy's inverted-CDF quantile and hand-worked ranks."""
+    rng = random.Random(3)
+    for n in range(1, 60):
+        values = [rng.uniform(0, 10) for _ in range(n)]
+        for fraction in (0.01, 0.1, 0.25, 0.5, 0.9, 0.95, 0.99, 1.0, 1 / 3, 0.07):
+            expected = float(np.quantile(values, fraction, method="inverted_cdf"))
+            assert percentile(values, fraction) == expected, (n, fraction)
+    # p95 of 1..20 is the 19th value, of 1..10 the 10th (ceil(9.5)), p50 of 1..4 the 2nd.
+    assert percentile(list(range(20, 0, -1)), 0.95) == 19
+    assert percentile(range(1, 11), 0.95) == 10
+    assert percentile([4, 1, 3, 2], 0.5) == 2
+    assert percentile([7.5], 0.01) == 7.5
+    assert percentile([], 0.95) is None
+    for fraction in (0, -0.1, 1.5):
+        with pytest.raises(ValueError):
+            percentile([1.0], fraction)

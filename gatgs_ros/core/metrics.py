@@ -16,10 +16,14 @@ Convention, used by the experts, the simulator and the evaluation alike:
   also the sum of costs of MAPF) the sum of arrival steps.  ``success`` means
   every agent arrived; whether the paths are collision-free is
   :mod:`gatgs_ros.core.validate`'s question, not this module's.
+
+Timing tables (the benches, grid_sim's step walls) report :func:`percentile`, the
+one nearest-rank rule of the project.
 """
 
 from __future__ import annotations
 
+import math
 from typing import List, Optional, Sequence
 
 from .grid import Cell
@@ -103,3 +107,17 @@ def trim_paths(paths: Sequence[Sequence[Cell]], goals: Sequence[Cell]) -> List[L
         path = [tuple(cell) for cell in path]
         trimmed.append(path if step is None else path[:step + 1])
     return trimmed
+
+
+def percentile(values: Sequence[float], fraction: float) -> Optional[float]:
+    """Return the nearest-rank percentile: the ``ceil(n * fraction)``-th smallest value.
+
+    ``fraction`` is in (0, 1] (0.95 for p95); ``None`` for no values.  This is
+    numpy's ``quantile(..., method="inverted_cdf")``: always one of the values.
+    """
+    if not 0 < fraction <= 1:
+        raise ValueError(f"percentile fraction must be in (0, 1], got {fraction}")
+    ordered = sorted(values)
+    if not ordered:
+        return None
+    return ordered[max(1, math.ceil(len(ordered) * fraction)) - 1]
