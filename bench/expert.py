@@ -22,15 +22,9 @@ from gatgs_ros.core.astar import DistanceCache  # noqa: E402
 from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS, generate_cases  # noqa: E402
 from gatgs_ros.core.cbs import solve_cbs  # noqa: E402
 from gatgs_ros.core.ecbs import expert_config, solve_ecbs  # noqa: E402
+from gatgs_ros.core.metrics import percentile  # noqa: E402
 
 PERCENTILE = 0.95
-
-
-def percentile(values, fraction):
-    """Nearest-rank percentile of ``values``."""
-    ordered = sorted(values)
-    rank = max(1, -(-len(ordered) * fraction // 1))
-    return ordered[int(rank) - 1]
 
 
 def bench_preset(name, cases, seed, time_limit, optimal, optimal_time_limit):

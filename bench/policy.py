@@ -40,19 +40,13 @@ import torch  # noqa: E402
 from gatgs_ros.config import load_config  # noqa: E402
 from gatgs_ros.core.astar import DistanceCache  # noqa: E402
 from gatgs_ros.core.cases import generate_cases  # noqa: E402
+from gatgs_ros.core.metrics import percentile  # noqa: E402
 from gatgs_ros.core.shielding import apply_actions  # noqa: E402
 from gatgs_ros.policy.api import AgentBrain, Planner, Policy  # noqa: E402
 from gatgs_ros.policy.observation import visible_neighbours  # noqa: E402
 from gatgs_ros.core.reference import expert_reference  # noqa: E402
 from gatgs_ros.policy.simulator import simulate  # noqa: E402
 from gatgs_ros.policy.variants import load_variant  # noqa: E402
-
-
-def percentile(values, fraction):
-    """Nearest-rank percentile of ``values``."""
-    ordered = sorted(values)
-    rank = max(1, -(-len(ordered) * fraction // 1))
-    return ordered[int(rank) - 1]
 
 
 def make_policy(args, cache=True):

@@ -41,16 +41,11 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from gatgs_ros.config import load_config  # noqa: E402
+from gatgs_ros.core.metrics import percentile  # noqa: E402
 from gatgs_ros.ros.params import ros_args  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(os.environ.get("GATGS_VENV", REPO / ".venv")) / "lib" / "gatgs_ros"
-
-
-def percentile(values, fraction):
-    """Return the nearest-rank percentile of ``values``."""
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, max(0, round(fraction * (len(ordered) - 1))))]
 
 
 def _proc_kib(pid: int, path: str, field: str) -> int:

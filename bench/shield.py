@@ -26,13 +26,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from gatgs_ros.config import deep_update, load_config  # noqa: E402
 from gatgs_ros.core.arbiter import Arbiter, ShieldSettings  # noqa: E402
 from gatgs_ros.core.astar import DistanceCache  # noqa: E402
 from gatgs_ros.core.cases import generate_cases  # noqa: E402
+from gatgs_ros.core.metrics import percentile  # noqa: E402
 from gatgs_ros.core.reference import episode_time_limit, expert_reference  # noqa: E402
 from gatgs_ros.core.shielding import apply_actions  # noqa: E402
 from gatgs_ros.policy.api import Planner, Policy  # noqa: E402
@@ -104,10 +104,9 @@ def main() -> int:
                                sim_config=cfg)
                 wall[shield].append(res.wall_time)
                 success[shield] += res.success
-        p = np.percentile
         print(f"| {preset} | {cases[0].num_agents} | {len(pibt_ms)} | "
-              f"{statistics.median(pibt_ms):.3f} | {p(pibt_ms, 95):.3f} | "
-              f"{statistics.median(idle_ms):.3f} | {p(idle_ms, 95):.3f} | "
+              f"{statistics.median(pibt_ms):.3f} | {percentile(pibt_ms, 0.95):.3f} | "
+              f"{statistics.median(idle_ms):.3f} | {percentile(idle_ms, 0.95):.3f} | "
               f"{statistics.mean(wall['idle']):.2f} | {statistics.mean(wall['pibt']):.2f} | "
               f"{success['idle']}/{len(cases)} | {success['pibt']}/{len(cases)} |")
     return 0
