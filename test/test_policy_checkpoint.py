@@ -1,6 +1,7 @@
 """Checkpoints and ``gatgs eval``."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,7 +9,10 @@ import torch
 
 from gatgs_ros.cli.main import main
 from gatgs_ros.policy.api import Policy
-from gatgs_ros.policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from gatgs_ros.config import config_dir
+from gatgs_ros.policy.checkpoint import (
+    CheckpointError, load_checkpoint, save_checkpoint, shipped_model_path)
+from gatgs_ros.policy.variants import load_variant, variant_names
 
 torch.set_num_threads(1)
 
@@ -25,6 +29,18 @@ def test_round_trip_and_shared_weights(tmp_path):
     assert loaded.variant.name == "gat_gs"
     obs = (torch.rand(5, 4, 7, 7) < 0.3).double()
     assert np.array_equal(loaded.embed(obs), policy.embed(obs))
+
+
+def test_shipped_model_path():
+    """Check every variant's shipped checkpoint is <share>/models/<weights>.pt and loads."""
+    models = config_dir().parent / "models"
+    for name in variant_names():
+        weights = load_variant(name).weights
+        path = shipped_model_path(weights)
+        assert path == models / f"{weights}.pt"
+        assert path.is_file(), path
+        load_checkpoint(path, name)
+    assert shipped_model_path("gnn", "/tmp/x") == Path("/tmp/x/gnn.pt")
 
 
 def test_mismatch_missing_and_corrupt(tmp_path):

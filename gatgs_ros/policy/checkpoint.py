@@ -20,6 +20,8 @@ from typing import Any, Dict, Optional, Tuple, Union
 
 import torch
 
+from gatgs_ros.config import load_config, share_dir
+
 from .model import PolicyNet
 from .variants import VariantConfig, load_variant
 
@@ -29,6 +31,20 @@ VERSION = 1
 
 class CheckpointError(ValueError):
     """A checkpoint that is missing, corrupt, or does not fit the requested variant."""
+
+
+def shipped_models_dir() -> Path:
+    """Return the shipped checkpoints' folder (``models/`` of the source or share folder)."""
+    return share_dir() / load_config("policy")["eval"]["models_dir"]
+
+
+def shipped_model_path(weights: str, folder=None) -> Path:
+    """Return the checkpoint file of ``weights`` (a variant's ``weights`` name).
+
+    ``<folder>/<weights>.pt``, by default in :func:`shipped_models_dir`.  The path
+    may not exist (nothing trained yet): callers say what to do about it.
+    """
+    return (shipped_models_dir() if folder is None else Path(folder)) / f"{weights}.pt"
 
 
 def save_checkpoint(path, net: PolicyNet, variant: Union[str, VariantConfig],
