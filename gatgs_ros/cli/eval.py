@@ -32,7 +32,7 @@ from statistics import mean
 from typing import Dict, List, Tuple
 
 from gatgs_ros.cli.main import EXIT_OK, UsageError, finite_float
-from gatgs_ros.config import load_config, share_dir
+from gatgs_ros.config import load_config
 from gatgs_ros.core.arbiter import BASELINE, SHIELDS, ShieldSettings
 from gatgs_ros.core.preferences import PREFERENCE_KINDS
 
@@ -101,6 +101,7 @@ def _variants(text: str) -> List[str]:
 
 
 def _model_paths(args, variants: List[str]) -> Dict[str, Path]:
+    from gatgs_ros.policy.checkpoint import shipped_model_path  # noqa: PLC0415
     from gatgs_ros.policy.variants import load_variant  # noqa: PLC0415
 
     general, specific = [], {}
@@ -122,10 +123,10 @@ def _model_paths(args, variants: List[str]) -> Dict[str, Path]:
         if v in specific:
             path = specific[v]
         elif general:
-            path = general[0] / f"{weights}.pt" if general[0].is_dir() else general[0]
+            path = (shipped_model_path(weights, general[0]) if general[0].is_dir()
+                    else general[0])
         else:
-            folder = share_dir() / load_config("policy")["eval"]["models_dir"]
-            path = folder / f"{weights}.pt"
+            path = shipped_model_path(weights)
             if not path.is_file():
                 raise UsageError(f"no trained model for variant {v} ({path} does not exist): "
                                  "pass --model PATH, or --untrained --seed S for a smoke test")

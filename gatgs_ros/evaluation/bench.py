@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
-from gatgs_ros.config import deep_update, load_config, share_dir
+from gatgs_ros.config import deep_update, load_config
 from gatgs_ros.core import metrics
 from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS, Case, generate_cases
 from gatgs_ros.core.grid import GridMap
@@ -129,11 +129,6 @@ class ModelSpec:
     shield: str = "idle"
 
 
-def default_models_dir() -> Path:
-    """Return the shipped checkpoints' folder (``models/`` of the source or share folder)."""
-    return share_dir() / load_config("policy")["eval"]["models_dir"]
-
-
 def _sha256(path: Path) -> str:
     digest = hashlib.sha256()
     with path.open("rb") as fh:
@@ -164,17 +159,17 @@ def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
     not load as its method's variant (corrupt, another architecture): checked
     here, in the main process, before any episode runs in a worker.
     """
-    from gatgs_ros.policy.checkpoint import CheckpointError, load_checkpoint  # noqa: PLC0415
+    from gatgs_ros.policy.checkpoint import (  # noqa: PLC0415
+        CheckpointError, load_checkpoint, shipped_model_path)
     from gatgs_ros.policy.variants import load_variant  # noqa: PLC0415
 
     weights: Dict[str, Tuple[Optional[str], str]] = {}
     missing = []
-    models_dir = Path(models_dir) if models_dir is not None else default_models_dir()
     for method in methods:
         if untrained:
             weights[method] = (None, f"untrained:{untrained_seed}")
             continue
-        path = models_dir / f"{load_variant(method).weights}.pt"
+        path = shipped_model_path(load_variant(method).weights, models_dir)
         if not path.is_file():
             missing.append(f"{path} (method {method})")
             continue
