@@ -28,7 +28,6 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from statistics import mean
 from typing import Dict, List, Tuple
 
 from gatgs_ros.cli.main import EXIT_OK, UsageError, finite_float
@@ -157,21 +156,6 @@ def _policies(args, variants):
     return out
 
 
-def summarize(records: List[dict]) -> Dict[str, float]:
-    """Aggregate metrics of one variant over cases the expert solved."""
-    scored = [r for r in records if r["expert_makespan"] is not None]
-    ok = [r for r in scored if r["success"]]
-    fvs = [r["flowtime_variation"] for r in ok if r["flowtime_variation"] is not None]
-    return {
-        "cases": len(scored),
-        "success_rate": len(ok) / len(scored) if scored else float("nan"),
-        "flowtime_variation": mean(fvs) if fvs else float("nan"),
-        "makespan": mean(r["makespan"] for r in ok) if ok else float("nan"),
-        "comm_frequency": mean(r["comm_frequency"] for r in scored) if scored else float("nan"),
-        "wall_time": mean(r["wall_time"] for r in scored) if scored else float("nan"),
-    }
-
-
 def run(args) -> int:
     """Evaluate, print the table, write the JSON lines."""
     folder = Path(args.cases)
@@ -200,7 +184,9 @@ def run(args) -> int:
     from gatgs_ros.core.cases import InvalidCaseError  # noqa: PLC0415
     from gatgs_ros.core.movingai import load_case  # noqa: PLC0415
     from gatgs_ros.core.reference import expert_reference  # noqa: PLC0415
-    from gatgs_ros.policy.simulator import simulate  # noqa: PLC0415
+    from gatgs_ros.evaluation.aggregation import summarize  # noqa: PLC0415
+    from gatgs_ros.evaluation.bench import bench_config  # noqa: PLC0415
+    from gatgs_ros.evaluation.rollouts import roll_out  # noqa: PLC0415
 
     threads = sim_cfg.get("torch_threads")
     if threads:
@@ -226,13 +212,12 @@ def run(args) -> int:
             distances = DistanceCache(case.gmap)
             expert = expert_reference(case, distances)
             unsolved += expert.makespan is None
-            for v in variants:
-                bar.set_postfix_str(f"{case.name} {v}")
-                res = simulate(case, policies[v], expert=expert, distances=distances,
-                               sim_config=sim_cfg)
-                rec = res.to_dict()
+            bar.set_postfix_str(case.name)
+            for rollout in roll_out(case, {v: policies[v] for v in variants}, sim_cfg,
+                                    expert=expert, distances=distances):
+                rec = rollout.result.to_dict()
                 rec["expert_reason"] = expert.reason
-                records[v].append(rec)
+                records[rollout.method].append(rec)
                 if out:
                     out.write(json.dumps(rec, separators=(",", ":")) + "\n")
                 bar.update(1)
@@ -251,11 +236,13 @@ def run(args) -> int:
              if BASELINE in variants and settings.shield != "pibt" else ""))
     print(f"{'variant':<12} {'cases':>5} {'success':>8} {'f_v':>8} {'makespan':>9} "
           f"{'comm/ep':>9} {'wall s':>7}")
+    confidence = float(bench_config()["confidence"])
     for v in variants:
-        s = summarize(records[v])
-        print(f"{v:<12} {s['cases']:>5} {s['success_rate']:>8.3f} "
-              f"{s['flowtime_variation']:>8.4f} {s['makespan']:>9.1f} "
-              f"{s['comm_frequency']:>9.1f} {s['wall_time']:>7.2f}")
+        # the aggregates of gatgs bench, over the cases the expert solved
+        s = summarize("", v, [r for r in records[v] if r["expert_makespan"] is not None],
+                      confidence)
+        print(f"{v:<12} {s.cases:>5} {s.success_rate:>8.3f} {s.fv_mean:>8.4f} "
+              f"{s.makespan_mean:>9.1f} {s.cf_mean:>9.1f} {s.wall_mean_s:>7.2f}")
     if args.out:
         print(f"wrote {sum(len(r) for r in records.values())} records to {args.out}")
     return EXIT_OK

@@ -296,19 +296,17 @@ def _policy(spec: ModelSpec):
 
 def run_episode(task: Tuple[ModelSpec, dict, float]) -> Tuple[dict, dict]:
     """Roll one method out on one cached case; return its ``(cases, episodes)`` records."""
-    from gatgs_ros.core.astar import DistanceCache  # noqa: PLC0415
     from gatgs_ros.core.reference import ExpertReference  # noqa: PLC0415
-    from gatgs_ros.policy.simulator import simulate  # noqa: PLC0415
+
+    from .rollouts import roll_out  # noqa: PLC0415 (imports torch)
 
     spec, expert, factor = task
     case = case_from_record(expert)
     sim_cfg = deep_update(load_config("sim"), {"time_limit_factor": factor,
                                                "shielding": {"shield": spec.shield}})
     ref = ExpertReference(expert["makespan"], expert["flowtime"], "solved")
-    cpu = time.process_time()
-    res = simulate(case, _policy(spec), expert=ref, distances=DistanceCache(case.gmap),
-                   sim_config=sim_cfg)
-    cpu = time.process_time() - cpu
+    (rollout,) = roll_out(case, {spec.method: _policy(spec)}, sim_cfg, expert=ref)
+    res, cpu = rollout.result, rollout.cpu_time
     guided = expert_steps(res.modes, case.num_agents)
     arrived = metrics.arrival_steps(res.paths, case.goals)
     key = {"preset": expert["preset"], "seed": expert["seed"], "index": expert["index"],
