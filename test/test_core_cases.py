@@ -5,8 +5,8 @@ import pytest
 
 from gatgs_ros.core.astar import UNREACHABLE, DistanceCache
 from gatgs_ros.core.cases import (
-    CATEGORY_1, CATEGORY_2, PRESETS, Case, InvalidCaseError, Preset, generate_cases,
-    random_case, random_map, validate_case)
+    CATEGORY_1, CATEGORY_2, PRESETS, Case, InvalidCaseError, Preset, draw_distinct_cases,
+    generate_cases, max_draws, random_case, random_map, validate_case)
 from gatgs_ros.core.grid import GridMap
 
 
@@ -112,6 +112,31 @@ def test_generate_cases_rejects_duplicates():
     assert len({c.key() for c in cases}) == 12
     with pytest.raises(RuntimeError, match="distinct"):
         generate_cases(tiny, 13, seed=0)
+
+
+def test_draw_distinct_cases_drops_repeats_and_stops_at_the_draw_budget():
+    """Check repeats are redrawn, names follow the kept count, and the budget ends the loop."""
+    gmap = GridMap(np.zeros((1, 4), dtype=np.uint8))
+    pool = [((0, 0), (0, 3)), ((0, 0), (0, 3)), ((0, 1), (0, 2)), ((0, 0), (0, 3)),
+            ((0, 3), (0, 0))]
+    calls = []
+
+    def draw(index):
+        calls.append(index)
+        start, goal = pool[len(calls) - 1]
+        return Case(gmap, (start,), (goal,), f"c{index}")
+
+    cases = draw_distinct_cases(draw, 3)
+    assert [(c.starts[0], c.goals[0], c.name) for c in cases] == [
+        ((0, 0), (0, 3), "c0"), ((0, 1), (0, 2), "c1"), ((0, 3), (0, 0), "c2")]
+    assert calls == [0, 1, 1, 2, 2]
+    same = draw_distinct_cases(lambda i: Case(gmap, ((0, 0),), ((0, 1),), "x"), 2)
+    assert len(same) == 1
+    budget = []
+    draw_distinct_cases(lambda i: budget.append(i) or same[0], 4)
+    assert len(budget) == max_draws(4) > 4
+    with pytest.raises(InvalidCaseError):
+        draw_distinct_cases(lambda i: Case(gmap, ((0, 0),), ((0, 0),)), 1)
 
 
 def test_unknown_preset():

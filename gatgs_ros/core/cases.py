@@ -11,7 +11,7 @@ is read from ``config/cases.yaml``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Dict, List, Tuple, Union
+from typing import Callable, Dict, List, Tuple, Union
 
 import numpy as np
 
@@ -227,16 +227,38 @@ def generate_cases(preset: Union[str, Preset], count: int, seed: int) -> List[Ca
     preset = get_preset(preset)
     if count < 0:
         raise ValueError(f"case count must be non-negative, got {count}")
-    max_draws = int(load_config("cases")["max_draws_per_case"]) * max(count, 1)
     rng = np.random.default_rng(seed)
-    cases, seen, draws = [], set(), 0
-    while len(cases) < count:
-        if draws == max_draws:
-            raise RuntimeError(
-                f"could not draw {count} distinct cases of {preset.name} in {draws} draws")
-        draws += 1
+
+    def draw(index: int) -> Case:
         gmap = random_map(preset.height, preset.width, preset.density, rng)
-        case = random_case(gmap, preset.num_agents, rng, name=f"{preset.name}_{len(cases):04d}")
+        return random_case(gmap, preset.num_agents, rng, name=f"{preset.name}_{index:04d}")
+
+    cases = draw_distinct_cases(draw, count)
+    if len(cases) < count:
+        raise RuntimeError(f"could not draw {count} distinct cases of {preset.name} in "
+                           f"{max_draws(count)} draws")
+    return cases
+
+
+def max_draws(count: int) -> int:
+    """Return how many draws :func:`draw_distinct_cases` may spend on ``count`` cases."""
+    return int(load_config("cases")["max_draws_per_case"]) * max(count, 1)
+
+
+def draw_distinct_cases(draw: Callable[[int], Case], count: int) -> List[Case]:
+    """Return up to ``count`` distinct valid cases, drawn one by one by ``draw(index)``.
+
+    ``index`` is the number of cases kept so far (what the next one is named
+    after).  A draw identical to a kept case is dropped and drawn again; after
+    :func:`max_draws` draws the cases kept so far are returned, possibly fewer.
+    A drawn case that breaks a rule raises :class:`InvalidCaseError`.
+    """
+    cases: List[Case] = []
+    seen = set()
+    for _ in range(max_draws(count)):
+        if len(cases) == count:
+            break
+        case = draw(len(cases))
         if case.key() in seen:
             continue
         validate_case(case)

@@ -47,8 +47,8 @@ from typing import Any, Dict, Iterator, List, Optional, Sequence
 
 import numpy as np
 
-from gatgs_ros.config import load_config, load_preset
-from gatgs_ros.core.cases import Case, get_preset, random_case, random_map, validate_case
+from gatgs_ros.config import load_preset
+from gatgs_ros.core.cases import Case, draw_distinct_cases, get_preset, random_case, random_map
 from gatgs_ros.core.ecbs import solve_ecbs
 from gatgs_ros.core.grid import GridMap, action_between
 from gatgs_ros.core.metrics import pad_paths
@@ -98,20 +98,10 @@ def draw_map_cases(ident: Dict[str, Any], index: int) -> List[Case]:
     preset = get_preset(ident["case_preset"])
     rng = np.random.default_rng([int(ident["seed"]), int(index)])
     gmap = random_map(preset.height, preset.width, preset.density, rng)
-    want = int(ident["cases_per_map"])
-    max_draws = int(load_config("cases")["max_draws_per_case"]) * max(want, 1)
-    cases, seen = [], set()
-    for _ in range(max_draws):
-        if len(cases) == want:
-            break
-        case = random_case(gmap, preset.num_agents, rng,
-                           name=f"map{index:05d}_case{len(cases):03d}")
-        if case.key() in seen:
-            continue
-        validate_case(case)
-        seen.add(case.key())
-        cases.append(case)
-    return cases
+    return draw_distinct_cases(
+        lambda kept: random_case(gmap, preset.num_agents, rng,
+                                 name=f"map{index:05d}_case{kept:03d}"),
+        int(ident["cases_per_map"]))
 
 
 def expert_actions(paths: Sequence[Sequence]) -> np.ndarray:
