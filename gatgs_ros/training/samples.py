@@ -33,6 +33,8 @@ from gatgs_ros.policy.observation import ObstacleWindows, build_observations, vi
 from gatgs_ros.policy.selection import request_set
 from gatgs_ros.policy.variants import VariantConfig, load_variant
 
+from .timing import StageTimer
+
 COUNTERFACTUAL = "quadrant_counterfactual"
 
 
@@ -216,28 +218,34 @@ def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int) -> List[List[t
     return [[out.get((int(n), i), ()) for i in range(m)] for n in steps]
 
 
-def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True) -> Batch:
+def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True,
+               timer: Optional[StageTimer] = None) -> Batch:
     """Minibatch of team steps ``steps``; selects ``S_i`` with ``net`` where the variant does.
 
     ``select=False`` keeps every candidate ``N'_i`` of a counterfactual variant
-    (the quadrant agents), skipping the request-reply filter.
+    (the quadrant agents), skipping the request-reply filter.  ``timer``
+    receives the stages ``selection`` and ``batch``.
     """
+    timer = timer or StageTimer(enabled=False)
     f = samples.frozen()
     m = f["obs"].shape[1]
     b = len(steps)
-    if samples.counterfactual and select:
-        sets = _counterfactual_sets(net, f, steps, m)
-    else:
-        sets = [[tuple(int(j) for j in f["lists"][n, i] if j >= 0) for i in range(m)]
-                for n in steps]
-    width = max((len(s) for row in sets for s in row), default=0)
-    neigh = torch.full((b * m, max(width, 1)), -1, dtype=torch.long)
-    requests = 0
-    for q, row in enumerate(sets):
-        for i, s in enumerate(row):
-            if s:
-                neigh[q * m + i, :len(s)] = torch.tensor([q * m + j for j in s])
-                requests += len(s)
-    obs = torch.from_numpy(f["obs"][steps].reshape((b * m,) + f["obs"].shape[2:])).float()
-    return Batch(obs, neigh, torch.from_numpy(f["target"][steps].reshape(-1)),
-                 torch.from_numpy(f["decide"][steps].reshape(-1)), requests)
+    counterfactual = samples.counterfactual and select
+    if counterfactual:
+        with timer("selection"):
+            sets = _counterfactual_sets(net, f, steps, m)
+    with timer("batch"):
+        if not counterfactual:
+            sets = [[tuple(int(j) for j in f["lists"][n, i] if j >= 0) for i in range(m)]
+                    for n in steps]
+        width = max((len(s) for row in sets for s in row), default=0)
+        neigh = torch.full((b * m, max(width, 1)), -1, dtype=torch.long)
+        requests = 0
+        for q, row in enumerate(sets):
+            for i, s in enumerate(row):
+                if s:
+                    neigh[q * m + i, :len(s)] = torch.tensor([q * m + j for j in s])
+                    requests += len(s)
+        obs = torch.from_numpy(f["obs"][steps].reshape((b * m,) + f["obs"].shape[2:])).float()
+        return Batch(obs, neigh, torch.from_numpy(f["target"][steps].reshape(-1)),
+                     torch.from_numpy(f["decide"][steps].reshape(-1)), requests)

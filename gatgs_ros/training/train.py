@@ -51,8 +51,8 @@ from .samples import (
     COUNTERFACTUAL, SampleSet, add_trajectory, make_batch, selection_policy,
     training_variant,
 )
+from .timing import StageTimer
 
-TRAINABLE = ("gat_gs", "gat_s", "gat_g", "gnn", "magat_b")
 # Whom a GAT-GS/GAT-S agent hears in training: "selection" = S_i chosen with the
 # current net, as at inference; "candidates" = every quadrant agent N'_i.
 REQUEST_SETS = ("selection", "candidates")
@@ -306,6 +306,75 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     """
     began = time.perf_counter()
     variant = resolve_variant(variant)
+    cfg = _checked_config(variant, preset, overrides)
+    torch.set_num_threads(int(cfg["threads"]))
+    out = Path(out_dir)
+    files = {k: out / v for k, v in cfg["files"].items()}
+    init_net = _open_run(out, variant, cfg, data_dir, resume)
+    progress = bool(cfg["progress"])
+    data = TrainingData(data_dir, variant, progress)
+    summary = ds.summarize(data_dir)
+    net, opt, sched = _optimiser(data.variant, cfg, init_net)
+    epoch, best, added = 0, None, []
+    if resume and files["state"].is_file():
+        epoch, best, added = _restore(files, net, opt, sched)
+        for traj in added:
+            data.add(traj)
+        log(f"resumed {out} at epoch {epoch} ({len(added)} online-expert trajectories)")
+    rows = _read_log(files["log_csv"], epoch)
+    seed = int(cfg["seed"])
+    status = "finished"
+    while epoch < int(cfg["epochs"]):
+        t0 = time.perf_counter()
+        epoch += 1
+        order = np.random.default_rng([seed, epoch]).permutation(len(data.samples))
+        loss, accuracy = run_epoch(net, opt, data.samples, order, cfg,
+                                   desc=f"epoch {epoch}", progress=progress)
+        lr = opt.param_groups[0]["lr"]
+        sched.step()
+        row = {"epoch": epoch, "lr": lr, "loss": loss, "accuracy": accuracy,
+               "team_steps": len(data.samples), "decisions": data.samples.decisions(),
+               "trajectories": data.trajectories}
+        budget = cfg.get("time_budget_min")
+        out_of_time = (budget is not None
+                       and time.perf_counter() - began > 60.0 * float(budget))
+        check = epoch % int(cfg["online_expert"]["every_epochs"]) == 0
+        if check or epoch == int(cfg["epochs"]) or out_of_time:
+            # The online expert runs every C epochs only (so a run stopped and
+            # resumed trains exactly like one that never stopped); the last
+            # epoch, and one that stops for the time budget, is validated in
+            # any case (so best.pt exists).
+            report, metrics = _check_and_validate(net, data, variant, cfg, epoch, check)
+            added.extend(report.added)
+            row.update(added_failed=report.failed - report.unsolved,
+                       added_deviated=report.deviated, online_unsolved=report.unsolved,
+                       val_success=metrics["success"],
+                       val_flowtime_variation=metrics["flowtime_variation"])
+            if _better(metrics, best):
+                best = metrics
+                save_checkpoint(files["best"], net, load_variant(variant),
+                                _meta(cfg, summary, metrics, epoch, variant, data))
+            log(f"epoch {epoch}: online expert {report.to_dict()}, validation "
+                f"{metrics['success']:.3f} success, f_v {metrics['flowtime_variation']}")
+        row["epoch_s"] = round(time.perf_counter() - t0, 2)
+        row["elapsed_s"] = round(time.perf_counter() - began, 1)
+        rows.append(row)
+        save_checkpoint(files["last"], net, load_variant(variant),
+                        _meta(cfg, summary, best, epoch, variant, data))
+        _save_state(files, net, opt, sched, epoch, best, added)
+        _write_log(files["log_csv"], rows)
+        plot_log(rows, files["log_png"], f"{variant} ({preset})")
+        log(f"epoch {epoch}: loss {row['loss']:.4f}, accuracy {row['accuracy']:.3f}, "
+            f"{row['team_steps']} team steps, {row['epoch_s']} s")
+        if out_of_time and epoch < int(cfg["epochs"]):
+            status = "time_budget"
+            break
+    return {"status": status, "epoch": epoch, "best": best, "out": str(out),
+            "team_steps": len(data.samples), "trajectories": data.trajectories}
+
+
+def _checked_config(variant: str, preset: str, overrides) -> Dict[str, Any]:
+    """Resolve the run's config and reject combinations that cannot train."""
     cfg = train_config(preset, overrides)
     if cfg["request_sets"] not in REQUEST_SETS:
         raise TrainingError(f"request_sets must be one of {', '.join(REQUEST_SETS)}, "
@@ -313,11 +382,15 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     if float(cfg["skip_loss_weight"]) and load_variant(variant).aggregator != "gat":
         raise TrainingError(f"skip_loss_weight needs a GAT variant (the MLP of {variant} "
                             "does not take the CNN feature alone)")
-    torch.set_num_threads(int(cfg["threads"]))
-    out = Path(out_dir)
-    files = {k: out / v for k, v in cfg["files"].items()}
-    data_ident = ds.identity_of(data_dir)
-    identity = {"variant": variant, "dataset": data_ident,
+    return cfg
+
+
+def _open_run(out: Path, variant: str, cfg: Dict[str, Any], data_dir, resume: bool):
+    """Check ``out`` against the run asked for and write its ``run.json``.
+
+    Returns the warm-start net (``None`` without ``init_from``).
+    """
+    identity = {"variant": variant, "dataset": ds.identity_of(data_dir),
                 "config": _identity_config(cfg)}
     init_net = None
     if cfg.get("init_from"):
@@ -342,121 +415,96 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
                             "leave out --resume to start a run there")
     out.mkdir(parents=True, exist_ok=True)
     run_file.write_text(json.dumps(identity, indent=2, sort_keys=True) + "\n")
+    return init_net
 
-    progress = bool(cfg["progress"])
-    data = TrainingData(data_dir, variant, progress)
-    summary = ds.summarize(data_dir)
-    arch = data.variant.architecture()
-    net = build_net(arch, int(cfg["seed"]))
+
+def _optimiser(variant, cfg: Dict[str, Any], init_net=None):
+    """Return the fresh ``(net, Adam, MultiStepLR)`` of a run."""
+    net = build_net(variant.architecture(), int(cfg["seed"]))
     if init_net is not None:
         net.load_state_dict(init_net.state_dict())
     opt = torch.optim.Adam(net.parameters(), lr=float(cfg["lr"]),
                            betas=tuple(float(b) for b in cfg["betas"]))
     sched = torch.optim.lr_scheduler.MultiStepLR(
         opt, [int(m) for m in cfg["lr_milestones"]], float(cfg["lr_gamma"]))
-    epoch, best, added = 0, None, []
-    if resume and files["state"].is_file():
-        epoch, best, added = _restore(files, net, opt, sched)
-        for traj in added:
-            data.add(traj)
-        log(f"resumed {out} at epoch {epoch} ({len(added)} online-expert trajectories)")
-    rows = _read_log(files["log_csv"], epoch)
-    oe, vcfg = cfg["online_expert"], cfg["validation"]
-    val_variant = (load_variant(variant) if vcfg["strategy_switch"] else data.variant)
-    val_cases = data.val_cases[:int(vcfg["cases"])]
-    bsz = int(cfg["batch_team_steps"])
-    skip_weight = float(cfg["skip_loss_weight"])
-    select_in_training = cfg["request_sets"] == "selection"
-    seed = int(cfg["seed"])
-    status = "finished"
+    return net, opt, sched
+
+
+def run_epoch(net, opt, samples: SampleSet, order: np.ndarray, cfg: Dict[str, Any],
+              timer: StageTimer = None, desc: str = "epoch", progress: bool = False):
+    """One pass over ``samples`` in ``order`` (minibatches of team steps).
+
+    Returns ``(loss, accuracy)`` over the deciding agents; the logged loss is
+    the paper's (Eq. 11), the skip term only trains.  ``timer`` receives the
+    time of every stage (the training benchmark reads it).
+    """
     from tqdm import tqdm  # noqa: PLC0415
 
-    while epoch < int(cfg["epochs"]):
-        t0 = time.perf_counter()
-        epoch += 1
-        net.train()
-        order = np.random.default_rng([seed, epoch]).permutation(len(data.samples))
-        total, right, seen = 0.0, 0, 0
-        bar = tqdm(range(0, len(order), bsz), desc=f"epoch {epoch}", unit="batch",
-                   disable=not progress, leave=False)
-        for at in bar:
-            batch = make_batch(data.samples, order[at:at + bsz], net, select_in_training)
-            keep = batch.decide
-            if not bool(keep.any()):
-                continue
-            # The logged loss is the paper's (Eq. 11); the skip term only trains.
+    timer = timer or StageTimer(enabled=False)
+    bsz = int(cfg["batch_team_steps"])
+    skip_weight = float(cfg["skip_loss_weight"])
+    select = cfg["request_sets"] == "selection"
+    net.train()
+    total, right, seen = 0.0, 0, 0
+    for at in tqdm(range(0, len(order), bsz), desc=desc, unit="batch",
+                   disable=not progress, leave=False):
+        batch = make_batch(samples, order[at:at + bsz], net, select, timer)
+        keep = batch.decide
+        if not bool(keep.any()):
+            continue
+        with timer("cnn"):
+            feats = net.cnn(batch.obs)
+        with timer("aggregation_mlp"):
+            logits = net.aggregate_logits(feats, batch.neighbours)
+            loss = objective = F.cross_entropy(logits[keep], batch.target[keep])
             if skip_weight:
-                logits, skipped = net.logits_and_skip(batch.obs, batch.neighbours)
-                loss = F.cross_entropy(logits[keep], batch.target[keep])
-                objective = loss + skip_weight * F.cross_entropy(skipped[keep],
-                                                                 batch.target[keep])
-            else:
-                logits = net(batch.obs, batch.neighbours)
-                loss = objective = F.cross_entropy(logits[keep], batch.target[keep])
+                objective = loss + skip_weight * F.cross_entropy(
+                    net.skip_logits(feats)[keep], batch.target[keep])
+        with timer("backward"):
             opt.zero_grad()
             objective.backward()
+        with timer("optimizer"):
             opt.step()
-            n = int(keep.sum())
-            total += loss.item() * n
-            seen += n
-            right += int((logits[keep].argmax(1) == batch.target[keep]).sum())
-        lr = opt.param_groups[0]["lr"]
-        sched.step()
-        row = {"epoch": epoch, "lr": lr, "loss": total / max(seen, 1),
-               "accuracy": right / max(seen, 1), "team_steps": len(data.samples),
-               "decisions": data.samples.decisions(), "trajectories": data.trajectories}
-        check = epoch % int(oe["every_epochs"]) == 0
-        budget = cfg.get("time_budget_min")
-        out_of_time = (budget is not None
-                       and time.perf_counter() - began > 60.0 * float(budget))
-        if check or epoch == int(cfg["epochs"]) or out_of_time:
-            # The online expert runs every C epochs only (so a run stopped and
-            # resumed trains exactly like one that never stopped); the last
-            # epoch, and one that stops for the time budget, is validated in
-            # any case (so best.pt exists).
-            report = Report()
-            if check:
-                picks = np.random.default_rng([seed, epoch, 1]).choice(
-                    len(data.train_cases), min(int(oe["cases"]), len(data.train_cases)),
-                    replace=False)
-                report = run_check(_inference_policy(net, data.variant),
-                                   [data.train_cases[int(k)] for k in picks], oe,
-                                   data.distances, progress)
-                for traj in report.added:
-                    data.add(traj)
-                added.extend(report.added)
-            metrics = validate(_inference_policy(net, val_variant), val_cases,
-                               data.distances, progress, vcfg.get("shield", "idle"))
-            metrics["epoch"] = epoch
-            row.update(added_failed=report.failed - report.unsolved,
-                       added_deviated=report.deviated, online_unsolved=report.unsolved,
-                       val_success=metrics["success"],
-                       val_flowtime_variation=metrics["flowtime_variation"])
-            meta = _meta(cfg, summary, metrics, epoch, variant, data)
-            if _better(metrics, best):
-                best = metrics
-                save_checkpoint(files["best"], net, load_variant(variant), meta)
-            log(f"epoch {epoch}: online expert {report.to_dict()}, validation "
-                f"{metrics['success']:.3f} success, f_v {metrics['flowtime_variation']}")
-        row["epoch_s"] = round(time.perf_counter() - t0, 2)
-        row["elapsed_s"] = round(time.perf_counter() - began, 1)
-        rows.append(row)
-        save_checkpoint(files["last"], net, load_variant(variant),
-                        _meta(cfg, summary, best, epoch, variant, data))
-        save_additions(files["additions"], added)
-        _atomic_save({"model": net.state_dict(), "optimizer": opt.state_dict(),
-                      "scheduler": sched.state_dict(), "rng": _rng_state(),
-                      "epoch": epoch, "best": best, "additions": len(added)},
-                     files["state"])
-        _write_log(files["log_csv"], rows)
-        plot_log(rows, files["log_png"], f"{variant} ({preset})")
-        log(f"epoch {epoch}: loss {row['loss']:.4f}, accuracy {row['accuracy']:.3f}, "
-            f"{row['team_steps']} team steps, {row['epoch_s']} s")
-        if out_of_time and epoch < int(cfg["epochs"]):
-            status = "time_budget"
-            break
-    return {"status": status, "epoch": epoch, "best": best, "out": str(out),
-            "team_steps": len(data.samples), "trajectories": data.trajectories}
+        n = int(keep.sum())
+        total += loss.item() * n
+        seen += n
+        right += int((logits[keep].argmax(1) == batch.target[keep]).sum())
+    return total / max(seen, 1), right / max(seen, 1)
+
+
+def _check_and_validate(net, data: TrainingData, variant: str, cfg: Dict[str, Any],
+                        epoch: int, check: bool):
+    """Run the online expert (when ``check``) and the validation of ``epoch``.
+
+    Returns ``(report, metrics)``; the report's trajectories are already in ``data``.
+    """
+    oe, vcfg = cfg["online_expert"], cfg["validation"]
+    progress = bool(cfg["progress"])
+    report = Report()
+    if check:
+        picks = np.random.default_rng([int(cfg["seed"]), epoch, 1]).choice(
+            len(data.train_cases), min(int(oe["cases"]), len(data.train_cases)),
+            replace=False)
+        report = run_check(_inference_policy(net, data.variant),
+                           [data.train_cases[int(k)] for k in picks], oe,
+                           data.distances, progress)
+        for traj in report.added:
+            data.add(traj)
+    val_variant = load_variant(variant) if vcfg["strategy_switch"] else data.variant
+    metrics = validate(_inference_policy(net, val_variant),
+                       data.val_cases[:int(vcfg["cases"])], data.distances, progress,
+                       vcfg.get("shield", "idle"))
+    metrics["epoch"] = epoch
+    return report, metrics
+
+
+def _save_state(files: Dict[str, Path], net, opt, sched, epoch: int, best, added) -> None:
+    """Write what a resume needs (``state.pt`` last, so it never points past the rest)."""
+    save_additions(files["additions"], added)
+    _atomic_save({"model": net.state_dict(), "optimizer": opt.state_dict(),
+                  "scheduler": sched.state_dict(), "rng": _rng_state(),
+                  "epoch": epoch, "best": best, "additions": len(added)},
+                 files["state"])
 
 
 def dataset_loss(net, samples: SampleSet, batch_team_steps: int, skip: bool = False) -> float:

@@ -1,0 +1,120 @@
+"""Benchmark of training (speed is measured here, not in tests).
+
+Per variant (default GAT-GS, the slowest: it selects whom to ask with extra
+CNN passes), on the training split of an expert dataset:
+
+* **Observations**: building every team step's inputs from the expert
+  trajectories (:class:`gatgs_ros.training.train.TrainingData`), once per run
+  and again for each online-expert addition; team steps per second.
+* **The epoch loop** (:func:`gatgs_ros.training.train.run_epoch`, the code
+  training runs) over the first ``--batches`` minibatches of a shuffled epoch,
+  from a fresh net: decisions (agent samples that carry a loss) per second,
+  and where the time goes: ``selection`` (the counterfactual passes that
+  choose ``S_i``), ``batch`` (minibatch assembly), ``cnn``,
+  ``aggregation_mlp``, ``backward``, ``optimizer``.
+* **Online expert and validation**: seconds per case of the rollouts (and
+  the ECBS continuations of the failed ones) with the fresh net.
+
+``--threads`` (default 1) sets torch's threads, so the numbers are per core.
+Output is Markdown, ready for the README.
+
+    PYTHONPATH=. python bench/training.py --data data/default --variants gat_gs gat_g
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from gatgs_ros.training import dataset as ds  # noqa: E402
+from gatgs_ros.training.online_expert import run_check, validate  # noqa: E402
+from gatgs_ros.training.timing import StageTimer  # noqa: E402
+from gatgs_ros.training.train import (  # noqa: E402
+    TrainingData, _inference_policy, _optimiser, run_epoch, train_config,
+)
+
+STAGES = ("selection", "batch", "cnn", "aggregation_mlp", "backward", "optimizer")
+
+
+def bench_variant(name, data_dir, preset, batches, online_cases):
+    """Return one row of measurements for variant ``name``."""
+    t0 = time.perf_counter()
+    data = TrainingData(data_dir, name)
+    build_s = time.perf_counter() - t0
+    cfg = train_config(preset, {"progress": False})
+    net, opt, _ = _optimiser(data.variant, cfg)
+    bsz = int(cfg["batch_team_steps"])
+    order = np.random.default_rng(0).permutation(len(data.samples))[:batches * bsz]
+    decisions = int(data.samples.frozen()["decide"][order].sum())
+    run_epoch(net, opt, data.samples, order[:2 * bsz], cfg)  # warm-up
+    timer = StageTimer()
+    t0 = time.perf_counter()
+    run_epoch(net, opt, data.samples, order, cfg, timer)
+    loop_s = time.perf_counter() - t0
+    cases = data.train_cases[:online_cases]
+    t0 = time.perf_counter()
+    run_check(_inference_policy(net, data.variant), cases, cfg["online_expert"],
+              data.distances, False)
+    online_s = (time.perf_counter() - t0) / max(len(cases), 1)
+    val = data.val_cases[:online_cases]
+    t0 = time.perf_counter()
+    validate(_inference_policy(net, data.variant), val, data.distances, False)
+    val_s = (time.perf_counter() - t0) / max(len(val), 1)
+    return {"variant": name, "team_steps": len(data.samples),
+            "build_steps_per_s": len(data.samples) / build_s,
+            "decisions_per_s": decisions / loop_s, "loop_s": loop_s,
+            "stages": dict(timer.seconds), "online_s_per_case": online_s,
+            "validation_s_per_case": val_s,
+            "epoch_min": data.samples.decisions() / (decisions / loop_s) / 60}
+
+
+def markdown(rows, args) -> str:
+    """The README table."""
+    lines = [f"Training benchmark ({time.strftime('%Y-%m-%d')}, {platform.processor() or 'cpu'}"
+             f", {os.cpu_count()} cores, torch {torch.__version__}, {args.threads} thread(s), "
+             f"dataset {args.data}, {args.batches} minibatches of preset {args.preset})", "",
+             "| variant | team steps | observations (team steps/s) | epoch loop (decisions/s)"
+             " | epoch (min) | " + " | ".join(STAGES) + " | online expert (s/case) "
+             "| validation (s/case) |",
+             "|---" * (7 + len(STAGES)) + "|"]
+    for r in rows:
+        share = [f"{100 * r['stages'].get(s, 0.0) / r['loop_s']:.0f}%" for s in STAGES]
+        lines.append(f"| {r['variant']} | {r['team_steps']} | {r['build_steps_per_s']:.0f} | "
+                     f"{r['decisions_per_s']:.0f} | {r['epoch_min']:.1f} | "
+                     + " | ".join(share)
+                     + f" | {r['online_s_per_case']:.2f} | {r['validation_s_per_case']:.2f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """Run the benchmark and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--data", default="data/default",
+                        help="expert dataset folder (gatgs dataset --preset default)")
+    parser.add_argument("--variants", nargs="+", default=["gat_gs"])
+    parser.add_argument("--preset", default="default", help="training preset (batch size)")
+    parser.add_argument("--batches", type=int, default=100, help="minibatches timed")
+    parser.add_argument("--online-cases", type=int, default=10,
+                        help="cases of the online-expert and validation timing")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    args = parser.parse_args(argv)
+    if not (Path(args.data) / ds.CONFIG_FILE).is_file():
+        parser.error(f"{args.data} holds no dataset (gatgs dataset --out {args.data})")
+    torch.set_num_threads(args.threads)
+    rows = [bench_variant(v, args.data, args.preset, args.batches, args.online_cases)
+            for v in args.variants]
+    print(markdown(rows, args))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
