@@ -78,7 +78,7 @@ def bench_variant(name, data_dir, preset, batches, online_cases):
 
 
 def markdown(rows, args) -> str:
-    """The README table."""
+    """Return the README table of ``rows``."""
     lines = [f"Training benchmark ({time.strftime('%Y-%m-%d')}, {platform.processor() or 'cpu'}"
              f", {os.cpu_count()} cores, torch {torch.__version__}, {args.threads} thread(s), "
              f"dataset {args.data}, {args.batches} minibatches of preset {args.preset})", "",
