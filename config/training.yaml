@@ -52,6 +52,13 @@ train:
   #               applies at inference only), so the GAT learns to use
   #               neighbours even while the temporary actions rarely ask for one.
   request_sets: selection
+  # Which agents of a team step go through the net in training:
+  #   needed: those that decide and those they hear (GNN: through its relays);
+  #           the rest change no deciding agent's logits, only BatchNorm's
+  #           batch statistics, and cost about a third of the work.
+  #   all:    every agent of the team step (how the runs before this key were
+  #           trained; their training_state resumes with it).
+  batch_agents: needed
   # A policy checkpoint whose weights start the run (null: random init, as in
   # the paper).  Its architecture must be the variant's: a GAT-G checkpoint can
   # start GAT-GS, which differs only in whom agents hear.

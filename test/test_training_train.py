@@ -71,7 +71,25 @@ def test_candidate_request_sets_hear_every_quadrant_agent(data_dir):
         assert {j for j in row_sel if j >= 0} <= {j for j in row_all if j >= 0}
 
 
+@pytest.mark.parametrize("variant", ["gat_gs", "gnn"])
+def test_batches_of_the_needed_agents_give_every_deciding_agent_its_logits(data_dir, variant):
+    """Leaving out agents nobody deciding hears (GNN: over its relays) changes no logit."""
+    data = TrainingData(data_dir, variant)
+    net = build_net(data.variant.architecture(), 3, gain=8.0).eval()
+    steps = np.arange(len(data.samples))
+    full = make_batch(data.samples, steps, net)
+    lean = make_batch(data.samples, steps, net, needed_only=True)
+    with torch.no_grad():
+        want = net(full.obs, full.neighbours)[full.decide]
+        got = net(lean.obs, lean.neighbours)[lean.decide]
+    assert len(lean.obs) < len(full.obs)
+    assert torch.equal(lean.target[lean.decide], full.target[full.decide])
+    assert torch.allclose(got, want, atol=1e-5)
+
+
 def test_bad_request_sets_and_skip_loss_are_clear_errors(data_dir, tmp_path):
+    with pytest.raises(ValueError, match="batch_agents must be one of"):
+        train("gat_gs", data_dir, tmp_path / "b", "quick", {**QUICK, "batch_agents": "most"})
     with pytest.raises(ValueError, match="request_sets must be one of"):
         train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "request_sets": "all"})
     with pytest.raises(ValueError, match="skip_loss_weight needs a GAT variant"):

@@ -41,6 +41,9 @@ def register(subparsers):
     parser.add_argument("--request-sets", choices=["selection", "candidates"], default=None,
                         help="whom GAT-GS/GAT-S agents hear in training: S_i as at "
                         "inference, or every quadrant candidate (default: the preset's)")
+    parser.add_argument("--batch-agents", choices=["needed", "all"], default=None,
+                        help="agents of a team step in a minibatch: those the loss needs "
+                        "(default), or all (runs made before this option)")
     parser.add_argument("--init-from", default=None, metavar="CHECKPOINT",
                         help="start from this checkpoint's weights (same architecture; "
                         "e.g. models/gat_g.pt for gat_gs) instead of a random init")
@@ -65,6 +68,7 @@ def run(args) -> int:
     output_folder("--out", args.out)
     overrides = {"epochs": args.epochs, "threads": args.threads, "lr": args.lr,
                  "skip_loss_weight": args.skip_loss_weight, "request_sets": args.request_sets,
+                 "batch_agents": args.batch_agents,
                  "time_budget_min": args.time_budget_min, "init_from": args.init_from,
                  "progress": False if args.no_progress else None}
     if args.rollout_shield:

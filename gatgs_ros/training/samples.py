@@ -102,12 +102,7 @@ class SampleSet:
     def frozen(self) -> dict:
         """Stacked numpy arrays (rebuilt after additions)."""
         if self._frozen is None:
-            m = self.obs[0].shape[0]
-            width = max((len(x) for lists in self.lists for x in lists), default=0)
-            idx = np.full((len(self), m, max(width, 1)), -1, dtype=np.int64)
-            for n, lists in enumerate(self.lists):
-                for i, x in enumerate(lists):
-                    idx[n, i, :len(x)] = x
+            idx = _padded(self.lists, self.obs[0].shape[0])
             shape = self.obs[0].shape[1:]
             self._frozen = {
                 "obs": np.stack(self.obs), "target": np.stack(self.target),
@@ -190,6 +185,15 @@ class Batch:
     requests: int
 
 
+def _as_images(obs: np.ndarray) -> torch.Tensor:
+    """Float tensor of uint8 observations in channels-last layout.
+
+    Same values; torch's CPU max-pooling (and its backward) on these small
+    images runs several times faster in this layout (see bench/training.py).
+    """
+    return torch.from_numpy(obs).float().contiguous(memory_format=torch.channels_last)
+
+
 def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int) -> List[List[tuple]]:
     """``S_i`` for the team steps ``steps`` with the current ``net`` (eval, no grad)."""
     own_rows, cf_rows, owners = [], [], []
@@ -204,7 +208,7 @@ def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int) -> List[List[t
             cf_rows.append(f["cf_obs"][s:s + k])
     out = {}
     if owners:
-        x = torch.from_numpy(np.concatenate([np.stack(own_rows), *cf_rows])).float()
+        x = _as_images(np.concatenate([np.stack(own_rows), *cf_rows]))
         was_training = net.training
         net.eval()
         with torch.no_grad():
@@ -219,12 +223,14 @@ def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int) -> List[List[t
 
 
 def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True,
-               timer: Optional[StageTimer] = None) -> Batch:
+               timer: Optional[StageTimer] = None, needed_only: bool = False) -> Batch:
     """Minibatch of team steps ``steps``; selects ``S_i`` with ``net`` where the variant does.
 
     ``select=False`` keeps every candidate ``N'_i`` of a counterfactual variant
-    (the quadrant agents), skipping the request-reply filter.  ``timer``
-    receives the stages ``selection`` and ``batch``.
+    (the quadrant agents), skipping the request-reply filter.  Rows are the
+    ``len(steps) * M`` agents in order, or with ``needed_only`` only those the
+    loss depends on (:func:`needed_rows`).  ``timer`` receives the stages
+    ``selection`` and ``batch``.
     """
     timer = timer or StageTimer(enabled=False)
     f = samples.frozen()
@@ -235,17 +241,50 @@ def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True,
         with timer("selection"):
             sets = _counterfactual_sets(net, f, steps, m)
     with timer("batch"):
-        if not counterfactual:
-            sets = [[tuple(int(j) for j in f["lists"][n, i] if j >= 0) for i in range(m)]
-                    for n in steps]
-        width = max((len(s) for row in sets for s in row), default=0)
-        neigh = torch.full((b * m, max(width, 1)), -1, dtype=torch.long)
-        requests = 0
-        for q, row in enumerate(sets):
-            for i, s in enumerate(row):
-                if s:
-                    neigh[q * m + i, :len(s)] = torch.tensor([q * m + j for j in s])
-                    requests += len(s)
-        obs = torch.from_numpy(f["obs"][steps].reshape((b * m,) + f["obs"].shape[2:])).float()
-        return Batch(obs, neigh, torch.from_numpy(f["target"][steps].reshape(-1)),
-                     torch.from_numpy(f["decide"][steps].reshape(-1)), requests)
+        lists = f["lists"][steps] if not counterfactual else _padded(sets, m)
+        offset = (np.arange(b) * m)[:, None, None]
+        rows = np.where(lists >= 0, lists + offset, -1).reshape(b * m, lists.shape[2])
+        requests = int((rows >= 0).sum())
+        width = max(1, int((rows >= 0).sum(1).max(initial=0)))  # rows are left-aligned
+        neigh = torch.from_numpy(np.ascontiguousarray(rows[:, :width]))
+        obs = f["obs"][steps].reshape((b * m,) + f["obs"].shape[2:])
+        target = torch.from_numpy(f["target"][steps].reshape(-1))
+        decide = torch.from_numpy(f["decide"][steps].reshape(-1))
+        if needed_only:
+            keep = needed_rows(decide, neigh, _hops(net))
+            index = torch.full((b * m,), -1, dtype=torch.long)
+            index[keep] = torch.arange(len(keep))
+            kept = neigh[keep]
+            neigh = torch.where(kept >= 0, index[kept.clamp(min=0)], kept)
+            obs, target, decide = obs[keep.numpy()], target[keep], decide[keep]
+        return Batch(_as_images(obs), neigh, target, decide, requests)
+
+
+def _padded(sets: List[List[tuple]], m: int) -> np.ndarray:
+    """``[B, M, K]`` agent indexes of per-agent sets, ``-1`` padded on the right."""
+    width = max((len(x) for row in sets for x in row), default=0)
+    out = np.full((len(sets), m, max(width, 1)), -1, dtype=np.int64)
+    for n, row in enumerate(sets):
+        for i, x in enumerate(row):
+            out[n, i, :len(x)] = x
+    return out
+
+
+def _hops(net) -> int:
+    """How many exchange rounds an agent's logits depend on (GNN: its taps)."""
+    return int(net.aggregator.taps) if net.aggregator_kind == "graph_filter" else 1
+
+
+def needed_rows(decide: torch.Tensor, neighbours: torch.Tensor, hops: int) -> torch.Tensor:
+    """Rows the loss depends on: deciding agents and whom they hear, ``hops`` rounds deep.
+
+    An agent that neither decides nor is heard (directly, or through a relay
+    of the GNN's taps) adds only work; leaving it out changes no logit of a
+    deciding agent in eval mode (in train mode, BatchNorm's batch statistics
+    then cover the agents that matter).  Ascending row indexes.
+    """
+    needed = decide.clone()
+    for _ in range(hops):
+        heard = neighbours[needed]
+        needed[heard[heard >= 0]] = True
+    return needed.nonzero().flatten()

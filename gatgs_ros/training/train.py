@@ -56,6 +56,9 @@ from .timing import StageTimer
 # Whom a GAT-GS/GAT-S agent hears in training: "selection" = S_i chosen with the
 # current net, as at inference; "candidates" = every quadrant agent N'_i.
 REQUEST_SETS = ("selection", "candidates")
+# Which agents of a team step enter the minibatch: "needed" = those that decide
+# and whom they hear (samples.needed_rows), "all" = every agent.
+BATCH_AGENTS = ("needed", "all")
 LOG_FIELDS = ("epoch", "lr", "loss", "accuracy", "team_steps", "decisions",
               "trajectories", "added_failed", "added_deviated", "online_unsolved",
               "val_success", "val_flowtime_variation", "epoch_s", "elapsed_s")
@@ -283,11 +286,13 @@ def _identity_config(cfg: Dict[str, Any]) -> Dict[str, Any]:
     """Return what of the config makes a run what it is (run.json).
 
     Run length, threads, progress and the warm-start path do not (its hash goes
-    in instead); a rollout ``shield`` left at ``idle`` is left out, so runs from
-    before the key existed still resume.
+    in instead); a rollout ``shield`` left at ``idle`` and ``batch_agents`` at
+    ``all`` are left out, so runs from before those keys existed still resume.
     """
     out = {k: v for k, v in cfg.items()
            if k not in ("epochs", "threads", "time_budget_min", "progress", "init_from")}
+    if out.get("batch_agents") == "all":
+        del out["batch_agents"]
     for section in ("online_expert", "validation"):
         if isinstance(out.get(section), dict) and out[section].get("shield") == "idle":
             out[section] = {k: v for k, v in out[section].items() if k != "shield"}
@@ -379,6 +384,9 @@ def _checked_config(variant: str, preset: str, overrides) -> Dict[str, Any]:
     if cfg["request_sets"] not in REQUEST_SETS:
         raise TrainingError(f"request_sets must be one of {', '.join(REQUEST_SETS)}, "
                             f"got {cfg['request_sets']!r}")
+    if cfg["batch_agents"] not in BATCH_AGENTS:
+        raise TrainingError(f"batch_agents must be one of {', '.join(BATCH_AGENTS)}, "
+                            f"got {cfg['batch_agents']!r}")
     if float(cfg["skip_loss_weight"]) and load_variant(variant).aggregator != "gat":
         raise TrainingError(f"skip_loss_weight needs a GAT variant (the MLP of {variant} "
                             "does not take the CNN feature alone)")
@@ -444,11 +452,12 @@ def run_epoch(net, opt, samples: SampleSet, order: np.ndarray, cfg: Dict[str, An
     bsz = int(cfg["batch_team_steps"])
     skip_weight = float(cfg["skip_loss_weight"])
     select = cfg["request_sets"] == "selection"
+    needed_only = cfg["batch_agents"] == "needed"
     net.train()
     total, right, seen = 0.0, 0, 0
     for at in tqdm(range(0, len(order), bsz), desc=desc, unit="batch",
                    disable=not progress, leave=False):
-        batch = make_batch(samples, order[at:at + bsz], net, select, timer)
+        batch = make_batch(samples, order[at:at + bsz], net, select, timer, needed_only)
         keep = batch.decide
         if not bool(keep.any()):
             continue
