@@ -2,11 +2,11 @@
 # (gatgs_ros.core.shielding).  The grid_sim ROS node reads the same keys.
 
 # Episode time limit = time_limit_factor x the expert's makespan (paper 5.3).
-time_limit_factor: 3
+time_limit_factor: 3.0
 # When the expert finds no solution within its limits, the limit becomes
 # fallback_factor x the largest single-agent shortest-path length (a lower
 # bound of the makespan); the result records which limit was used.
-fallback_factor: 3
+fallback_factor: 3.0
 # Wall-clock budget of the expert solve that sets the limit, seconds
 # (null: config/expert.yaml's ecbs.time_limit_s).
 expert_time_limit_s: null

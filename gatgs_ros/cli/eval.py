@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Dict, List, Tuple
 
 from gatgs_ros.cli.main import EXIT_OK, UsageError, finite_float
-from gatgs_ros.config import load_config
+from gatgs_ros.config import deep_update, load_config
 from gatgs_ros.core.arbiter import BASELINE, SHIELDS, ShieldSettings
 from gatgs_ros.core.preferences import PREFERENCE_KINDS
 
@@ -175,7 +175,7 @@ def run(args) -> int:
         settings = ShieldSettings.from_config(sim_cfg["shielding"], overrides)
     except ValueError as err:
         raise UsageError(str(err)) from None
-    sim_cfg["shielding"] = settings.as_dict()
+    sim_cfg = deep_update(sim_cfg, {"shielding": settings.as_dict()})
 
     import torch  # noqa: PLC0415
     from tqdm import tqdm  # noqa: PLC0415

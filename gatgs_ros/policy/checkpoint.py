@@ -20,7 +20,7 @@ from typing import Any, Dict, Optional, Tuple, Union
 
 import torch
 
-from gatgs_ros.config import load_config, share_dir
+from gatgs_ros.config import load_config, share_dir, thaw
 
 from .model import PolicyNet
 from .variants import VariantConfig, load_variant
@@ -58,7 +58,7 @@ def save_checkpoint(path, net: PolicyNet, variant: Union[str, VariantConfig],
     torch.save({"format": FORMAT, "version": VERSION, "variant": v.name,
                 "architecture": v.architecture(),
                 "state_dict": {k: t.detach().cpu() for k, t in net.state_dict().items()},
-                "meta": dict(meta or {})}, path)
+                "meta": thaw(meta or {})}, path)  # plain data: weights_only loads it
     return path
 
 
