@@ -313,6 +313,14 @@ class AgentBrain:
         """
         return torch.from_numpy(self._taps[round_])
 
+    def drop_unanswered(self, answered: Mapping[int, object]) -> Tuple[int, ...]:
+        """Keep only the requests ``answered`` has a reply for; return the new ``S_i``.
+
+        A networked robot whose request failed decides without that feature.
+        """
+        self.requests = tuple(j for j in self.requests if j in answered)
+        return self.requests
+
     def receive(self, round_: int, messages: Mapping[int, object]) -> None:
         """Take the messages of round ``round_`` from the agents in ``requests``."""
         missing = [j for j in self.requests if j not in messages]
