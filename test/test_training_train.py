@@ -87,6 +87,23 @@ def test_batches_of_the_needed_agents_give_every_deciding_agent_its_logits(data_
     assert torch.allclose(got, want, atol=1e-5)
 
 
+def test_the_selection_pass_cnn_is_the_eval_cnn(data_dir):
+    """BatchNorm folded into the convolutions: the eval-mode features, trained statistics."""
+    net = build_net(load_variant("gat_gs").architecture(), 5)
+    with torch.no_grad():
+        for bn in (m for m in net.cnn.modules() if isinstance(m, torch.nn.BatchNorm2d)):
+            bn.running_mean.uniform_(-0.5, 0.5)
+            bn.running_var.uniform_(0.5, 2.0)
+            bn.weight.uniform_(0.5, 1.5)
+            bn.bias.uniform_(-0.2, 0.2)
+    obs = TrainingData(data_dir, "gat_gs").samples.frozen()["obs"][:20]
+    x = torch.from_numpy(obs.reshape((-1,) + obs.shape[2:])).float()
+    with torch.no_grad():
+        want = net.cnn.eval()(x)
+        got = net.cnn.folded_forward(x)
+    assert torch.allclose(got, want, atol=1e-5) and want.abs().max() > 0.1
+
+
 def test_bad_request_sets_and_skip_loss_are_clear_errors(data_dir, tmp_path):
     with pytest.raises(ValueError, match="batch_agents must be one of"):
         train("gat_gs", data_dir, tmp_path / "b", "quick", {**QUICK, "batch_agents": "most"})

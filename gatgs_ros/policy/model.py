@@ -41,13 +41,15 @@ from typing import Any, Dict, List, Tuple
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+from torch.nn.utils.fusion import fuse_conv_bn_weights
 
 from gatgs_ros.core.grid import NUM_ACTIONS
 
 from .observation import NUM_CHANNELS, fov_shape
 
 
-def _pool_out(size: int, kernel: int, ceil_mode: bool) -> int:
+def pool_size(size: int, kernel: int, ceil_mode: bool) -> int:
+    """Return the size ``MaxPool2d(kernel, ceil_mode=...)`` gives one axis (stride = kernel)."""
     if ceil_mode:
         out = -(-(size - kernel) // kernel) + 1
         if (out - 1) * kernel >= size:
@@ -67,7 +69,7 @@ def cnn_sizes(model: Dict[str, Any]) -> List[Tuple[int, int]]:
         h, w = (h + 2 * p - k) // s + 1, (w + 2 * p - k) // s + 1
         if h < 1 or w < 1:
             raise ValueError("the FOV is too small for the convolutions")
-        h, w = _pool_out(h, pk, ceil), _pool_out(w, pk, ceil)
+        h, w = pool_size(h, pk, ceil), pool_size(w, pk, ceil)
         if h < 1 or w < 1:
             raise ValueError("the FOV is too small for the poolings: change padding or "
                              "pool settings in config/policy.yaml")
@@ -100,6 +102,27 @@ class CNN(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Return the H-dim feature of each observation."""
         return F.relu(self.fc(self.blocks(obs).flatten(1)))
+
+    def folded_forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """Return ``forward`` in eval mode, each BatchNorm folded into its convolution.
+
+        The same function as ``self.eval()(obs)`` up to float rounding, with one
+        operation less per block and nothing copied: training's selection pass
+        runs it on every minibatch (:mod:`gatgs_ros.training.samples`).
+        """
+        x, layers, k = obs, list(self.blocks), 0
+        while k < len(layers):
+            layer = layers[k]
+            bn = layers[k + 1] if k + 1 < len(layers) else None
+            if isinstance(layer, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
+                w, b = fuse_conv_bn_weights(layer.weight, layer.bias, bn.running_mean,
+                                            bn.running_var, bn.eps, bn.weight, bn.bias)
+                x = layer._conv_forward(x, w, b)
+                k += 2
+            else:
+                x = layer(x)
+                k += 1
+        return F.relu(self.fc(x.flatten(1)))
 
 
 def _slots(own: torch.Tensor, neigh: torch.Tensor, mask: torch.Tensor):

@@ -209,11 +209,8 @@ def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int) -> List[List[t
     out = {}
     if owners:
         x = _as_images(np.concatenate([np.stack(own_rows), *cf_rows]))
-        was_training = net.training
-        net.eval()
-        with torch.no_grad():
-            actions = net.skip_logits(net.cnn(x)).argmax(1).tolist()
-        net.train(was_training)
+        with torch.inference_mode():
+            actions = net.skip_logits(net.cnn.folded_forward(x)).argmax(1).tolist()
         own, at = actions[:len(owners)], len(owners)
         for q, (n, i, k) in enumerate(owners):
             cands = [(int(j), 0, 0) for j in f["lists"][n, i, :k]]

@@ -432,7 +432,7 @@ def _optimiser(variant, cfg: Dict[str, Any], init_net=None):
     if init_net is not None:
         net.load_state_dict(init_net.state_dict())
     opt = torch.optim.Adam(net.parameters(), lr=float(cfg["lr"]),
-                           betas=tuple(float(b) for b in cfg["betas"]))
+                           betas=tuple(float(b) for b in cfg["betas"]), fused=True)
     sched = torch.optim.lr_scheduler.MultiStepLR(
         opt, [int(m) for m in cfg["lr_milestones"]], float(cfg["lr_gamma"]))
     return net, opt, sched
