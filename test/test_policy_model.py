@@ -8,16 +8,16 @@ import pytest
 import torch
 
 from gatgs_ros.policy.api import Policy
-from gatgs_ros.policy.exact import exp_det, sigmoid_det
+from gatgs_ros.policy.exact import ExactEngine, UnsupportedModelError, exp_det, sigmoid_det
 from gatgs_ros.policy.model import cnn_sizes
 from gatgs_ros.policy.variants import load_variant
 
 torch.set_num_threads(1)
 
 
-def _obs(n, seed=0):
+def _obs(n, seed=0, fov=(7, 7)):
     g = torch.Generator().manual_seed(seed)
-    return (torch.rand(n, 4, 7, 7, generator=g) < 0.3).double()
+    return (torch.rand(n, 4, *fov, generator=g) < 0.3).double()
 
 
 def _lively(variant, seed=2):
@@ -147,3 +147,49 @@ def test_deterministic_exp_and_sigmoid_are_accurate():
     z = np.linspace(-30, 30, 2001)
     assert np.allclose(sigmoid_det(z), 1 / (1 + np.exp(-z)), rtol=1e-12, atol=1e-300)
     assert exp_det(np.array([-1000.0]))[0] < math.exp(-49)
+
+
+def _blocks(net):
+    return net.cnn.blocks
+
+
+@pytest.mark.parametrize("change, name", [
+    (lambda n: _blocks(n).__setitem__(2, torch.nn.Tanh()), "cnn.blocks.2"),
+    (lambda n: setattr(_blocks(n)[0], "dilation", (2, 2)), "cnn.blocks.0"),
+    (lambda n: setattr(_blocks(n)[4], "padding_mode", "reflect"), "cnn.blocks.4"),
+    (lambda n: setattr(_blocks(n)[0], "kernel_size", (3, 1)), "cnn.blocks.0"),
+    (lambda n: setattr(_blocks(n)[1], "running_var", None), "cnn.blocks.1"),
+    (lambda n: setattr(_blocks(n)[3], "stride", 1), "cnn.blocks.3"),
+    (lambda n: setattr(_blocks(n)[7], "padding", 1), "cnn.blocks.7"),
+    (lambda n: _blocks(n).append(torch.nn.Conv2d(64, 64, 1)), "cnn.blocks.12"),
+    (lambda n: n.mlp.layers.append(torch.nn.Dropout()), "mlp.layers.2"),
+    (lambda n: setattr(n.aggregator, "W", torch.nn.Linear(64, 64)), "aggregator.W"),
+    (lambda n: setattr(n, "extra", torch.nn.Linear(2, 2)), "extra"),
+    (lambda n: setattr(n.cnn, "fc", torch.nn.Linear(32, 64)), "cnn.fc"),
+])
+def test_the_engine_refuses_a_module_or_setting_it_does_not_run(change, name):
+    """Check each unsupported block type or setting is one error naming the module."""
+    net = copy.deepcopy(Policy.untrained("gat_gs", seed=0).net)
+    change(net)
+    with pytest.raises(UnsupportedModelError, match=name.replace(".", r"\.")):
+        ExactEngine(net, load_variant("gat_gs").exact)
+
+
+@pytest.mark.parametrize("ceil_mode, sizes", [(True, [(5, 5), (3, 3), (2, 2)]),
+                                              (False, [(4, 4), (2, 2), (1, 1)])])
+def test_the_engine_follows_pool_ceil_mode(ceil_mode, sizes):
+    """Check both pooling modes on a 9x9 FOV: sizes, features and actions as the torch net."""
+    variant = load_variant("gat_gs", {"model": {"observation": {"fov": [9, 9]},
+                                                "cnn": {"pool_ceil_mode": ceil_mode}}})
+    assert cnn_sizes(variant.model) == sizes
+    p = _lively(variant)
+    assert [b.pool_ceil_mode for _, b in p.engine.convs] == [ceil_mode] * 3
+    obs = _obs(60, seed=3, fov=(9, 9))
+    with torch.no_grad():
+        net64 = copy.deepcopy(p.net).double()
+        ref_feats = net64.cnn(obs)
+        ref = net64.skip_logits(ref_feats)
+    feats = torch.from_numpy(p.embed(obs))
+    assert (feats - ref_feats).abs().max() < 1e-5 * ref_feats.abs().max()
+    logits = torch.from_numpy(p.engine.skip_logits(feats.numpy()))
+    assert torch.equal(logits.argmax(1), ref.argmax(1))

@@ -44,6 +44,15 @@ overhead is a third of torch's on the tiny arrays of one agent); the matrix
 products of a batch go through ``torch.matmul`` on the same memory (MKL, and
 torch's thread setting), small ones through numpy.  The weights are read once from the torch net.
 
+**What it runs.**  The engine is built from the net's named modules, each
+checked: the CNN must be ``Conv2d - BatchNorm2d - ReLU - MaxPool2d`` blocks
+(square kernels, no dilation or groups, zero padding; BatchNorm with running
+statistics; pooling with stride = kernel, no padding, ceil mode on or off) and
+a ``Linear`` + ReLU, the aggregator one of the three of
+:mod:`gatgs_ros.policy.model`, the MLP ``Linear`` layers with ReLU between.
+Any other module or setting is one :class:`UnsupportedModelError` naming it,
+never a silently different function.
+
 **Numerics.**  BatchNorm is folded into the convolutions (eval statistics).
 Outputs match :class:`gatgs_ros.policy.model.PolicyNet` in eval mode to ~1e-6
 relative (tested); they are not meant to be bit-equal to it.  The CNN feature
@@ -55,12 +64,18 @@ receiver recovers the same number (GNN messages likewise).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
 
-from .model import GATLayer, GraphFilter, MagatLayer, PolicyNet
+from torch import nn
+
+from gatgs_ros.core.grid import NUM_ACTIONS
+
+from .model import CNN, MLP, GATLayer, GraphFilter, MagatLayer, PolicyNet, pool_size
+from .observation import NUM_CHANNELS, fov_shape
 
 DT = np.float64
 _MARGIN = 1.0 + 2.0 ** -30  # covers the rounding of the bound computations
@@ -254,23 +269,145 @@ def _mask(mask) -> np.ndarray:
     return np.asarray(mask, dtype=bool)
 
 
-def _pool(y: np.ndarray, pk: int) -> np.ndarray:
-    """Max-pool NHWC ``y >= 0`` with kernel = stride = ``pk`` and ceil mode.
+def _pool(y: np.ndarray, pk: int, ceil_mode: bool) -> np.ndarray:
+    """Max-pool NHWC ``y >= 0`` with kernel = stride = ``pk``, as ``MaxPool2d`` does.
 
-    Values are >= 0 after the ReLU, so padding with zeros changes no maximum.
+    Ceil mode keeps a last, partial window (values are >= 0 after the ReLU, so
+    padding with zeros changes no maximum); floor mode drops it.
     """
     n, hh, ww, c = y.shape
-    ph, pw = -hh % pk, -ww % pk
-    if ph or pw:
-        padded = np.zeros((n, hh + ph, ww + pw, c), dtype=DT)
-        padded[:, :hh, :ww] = y
-        y = padded
+    if ceil_mode:
+        ph, pw = -hh % pk, -ww % pk
+        if ph or pw:
+            padded = np.zeros((n, hh + ph, ww + pw, c), dtype=DT)
+            padded[:, :hh, :ww] = y
+            y = padded
+    else:
+        y = y[:, :hh - hh % pk, :ww - ww % pk]
     out = None
     for dr in range(pk):
         for dc in range(pk):
             part = y[:, dr::pk, dc::pk]
             out = part if out is None else np.maximum(out, part)
     return out
+
+
+class UnsupportedModelError(ValueError):
+    """A net with a module or setting the exact engine does not reproduce."""
+
+
+def _square(value, name: str, what: str) -> int:
+    values = (value,) * 2 if isinstance(value, int) else tuple(value)
+    if len(values) != 2 or values[0] != values[1] or not isinstance(values[0], int):
+        raise UnsupportedModelError(f"{name}: {what} {value!r} is not square; the exact "
+                                    "engine runs square kernels, strides and paddings")
+    return values[0]
+
+
+def _expect(module, kind, name: str, role: str):
+    if type(module) is not kind:
+        raise UnsupportedModelError(f"{name} is {type(module).__name__}, not {kind.__name__}: "
+                                    f"the exact engine runs {role}")
+    return module
+
+
+@dataclass(frozen=True)
+class ConvBlock:
+    """One checked ``Conv2d - BatchNorm2d - ReLU - MaxPool2d`` block of the CNN."""
+
+    name: str
+    conv: nn.Conv2d
+    bn: nn.BatchNorm2d
+    kernel: int
+    stride: int
+    padding: int
+    pool_kernel: int
+    pool_ceil_mode: bool
+
+    def out_size(self, h: int, w: int) -> Tuple[int, int]:
+        """Return the block's output size for an ``h x w`` input."""
+        h = (h + 2 * self.padding - self.kernel) // self.stride + 1
+        w = (w + 2 * self.padding - self.kernel) // self.stride + 1
+        out = (pool_size(h, self.pool_kernel, self.pool_ceil_mode),
+               pool_size(w, self.pool_kernel, self.pool_ceil_mode))
+        if min(h, w, *out) < 1:
+            raise UnsupportedModelError(f"{self.name}: the input is too small for the "
+                                        "convolution and pooling")
+        return out
+
+
+CNN_BLOCK = (nn.Conv2d, nn.BatchNorm2d, nn.ReLU, nn.MaxPool2d)
+
+
+def conv_blocks(cnn: CNN, prefix: str = "cnn.blocks") -> List[ConvBlock]:
+    """Read the CNN's modules as checked blocks (see the module doc); raise on anything else."""
+    children = list(cnn.blocks.named_children())
+    role = "Conv2d-BatchNorm2d-ReLU-MaxPool2d blocks"
+    if not children:
+        raise UnsupportedModelError(f"{prefix} is empty: the exact engine runs {role}")
+    blocks, channels = [], NUM_CHANNELS
+    for start in range(0, len(children), len(CNN_BLOCK)):
+        group = children[start:start + len(CNN_BLOCK)]
+        if len(group) < len(CNN_BLOCK):
+            kinds = "-".join(type(m).__name__ for _, m in group)
+            raise UnsupportedModelError(f"{prefix}.{group[0][0]}: an incomplete block "
+                                        f"({kinds}); the exact engine runs {role}")
+        conv, bn, _, pool = (_expect(m, kind, f"{prefix}.{n}", role)
+                             for (n, m), kind in zip(group, CNN_BLOCK))
+        name = f"{prefix}.{group[0][0]}"
+        if conv.groups != 1 or _square(conv.dilation, name, "dilation") != 1:
+            raise UnsupportedModelError(f"{name}: grouped or dilated convolutions are not "
+                                        "supported")
+        if isinstance(conv.padding, str) or conv.padding_mode != "zeros":
+            raise UnsupportedModelError(f"{name}: padding {conv.padding!r} "
+                                        f"({conv.padding_mode}) is not supported; give "
+                                        "an integer zero padding")
+        if conv.in_channels != channels:
+            raise UnsupportedModelError(f"{name}: {conv.in_channels} input channels, but "
+                                        f"{channels} arrive")
+        bname = f"{prefix}.{group[1][0]}"
+        if bn.num_features != conv.out_channels:
+            raise UnsupportedModelError(f"{bname}: {bn.num_features} features after "
+                                        f"{conv.out_channels} channels")
+        if bn.running_mean is None or bn.running_var is None:
+            raise UnsupportedModelError(f"{bname}: no running statistics "
+                                        "(track_running_stats) to fold into the convolution")
+        pname = f"{prefix}.{group[3][0]}"
+        pk = _square(pool.kernel_size, pname, "kernel")
+        if _square(pool.stride, pname, "stride") != pk:
+            raise UnsupportedModelError(f"{pname}: stride {pool.stride} differs from the "
+                                        f"kernel {pk}; the exact engine pools stride = kernel")
+        if _square(pool.padding, pname, "padding") != 0 or \
+                _square(pool.dilation, pname, "dilation") != 1 or pool.return_indices:
+            raise UnsupportedModelError(f"{pname}: padded, dilated or index-returning "
+                                        "pooling is not supported")
+        blocks.append(ConvBlock(name, conv, bn, _square(conv.kernel_size, name, "kernel"),
+                                _square(conv.stride, name, "stride"),
+                                _square(conv.padding, name, "padding"), pk,
+                                bool(pool.ceil_mode)))
+        channels = conv.out_channels
+    return blocks
+
+
+def _linear(module, name: str, in_features: int, bias: Optional[bool] = None) -> nn.Linear:
+    lin = _expect(module, nn.Linear, name, "Linear layers there")
+    if lin.in_features != in_features:
+        raise UnsupportedModelError(f"{name}: {lin.in_features} inputs, but {in_features} "
+                                    "arrive")
+    if bias is not None and (lin.bias is not None) != bias:
+        raise UnsupportedModelError(f"{name}: the exact engine needs it "
+                                    f"{'with' if bias else 'without'} a bias")
+    return lin
+
+
+def _check_modules(net: PolicyNet, used: Sequence[str]) -> None:
+    """Raise unless every module of ``net`` is one the engine read (or a container of them)."""
+    used = set(used)
+    containers = {"", "cnn", "cnn.blocks", "aggregator", "mlp", "mlp.layers"}
+    extra = [n for n, _ in net.named_modules() if n not in used and n not in containers]
+    if extra:
+        raise UnsupportedModelError(f"the exact engine does not run module(s) "
+                                    f"{', '.join(extra)} of the net")
 
 
 class ExactEngine:
@@ -281,53 +418,97 @@ class ExactEngine:
         self.kind = net.aggregator_kind
         self.feature_bits = int(cfg["feature_bits"])
         self.clamp = float(cfg["exp_clamp"])
-        cnn = net.cnn
-        blocks = list(cnn.blocks)
-        self.convs: List[Tuple[ExactLinear, int, int, int, int]] = []
-        for i in range(0, len(blocks), 4):
-            conv, bn, pool = blocks[i], blocks[i + 1], blocks[i + 3]
-            scale = _np(bn.weight) / np.sqrt(_np(bn.running_var) + bn.eps)
-            w = _np(conv.weight) * scale[:, None, None, None]
+        for name, kind in (("cnn", CNN), ("mlp", MLP)):
+            _expect(getattr(net, name), kind, name, f"the {kind.__name__} of gatgs_ros."
+                    "policy.model")
+        used = self._build_cnn(net)
+        used += self._build_aggregator(net)
+        width = self.aggregated_features
+        self.mlp = []
+        for i, layer in enumerate(net.mlp.layers):
+            lin = _linear(layer, f"mlp.layers.{i}", width)
+            self.mlp.append(ExactLinear(lin.weight, lin.bias, cfg))
+            width = lin.out_features
+            used.append(f"mlp.layers.{i}")
+        if width != NUM_ACTIONS:
+            raise UnsupportedModelError(f"the MLP gives {width} outputs, not {NUM_ACTIONS} "
+                                        "action logits")
+        _check_modules(net, used)
+
+    def _build_cnn(self, net: PolicyNet) -> List[str]:
+        """Fold each checked block into an exact convolution; return the modules read."""
+        cnn, cfg = net.cnn, self.cfg
+        h, w = fov_shape(net.architecture["model"]["observation"]["fov"])
+        self.convs: List[Tuple[ExactLinear, ConvBlock]] = []
+        used = []
+        for block in conv_blocks(cnn):
+            conv, bn = block.conv, block.bn
+            gamma = _np(bn.weight) if bn.weight is not None else np.ones(bn.num_features)
+            beta = _np(bn.bias) if bn.bias is not None else np.zeros(bn.num_features)
+            scale = gamma / np.sqrt(_np(bn.running_var) + bn.eps)
+            wt = _np(conv.weight) * scale[:, None, None, None]
             b = _np(conv.bias) if conv.bias is not None else np.zeros_like(scale)
-            b = (b - _np(bn.running_mean)) * scale + _np(bn.bias)
+            b = (b - _np(bn.running_mean)) * scale + beta
             # patches are laid out (kh, kw, c_in): match the weight to it.  The
             # observation is binary, so the first layer's input is exact on any
             # grid 2^-q with q >= 0: no remainder term is needed.
             first = not self.convs
-            lin = ExactLinear(w.transpose(0, 2, 3, 1).reshape(w.shape[0], -1), b, cfg,
+            lin = ExactLinear(wt.transpose(0, 2, 3, 1).reshape(wt.shape[0], -1), b, cfg,
                               terms=1 if first else None)
             if first and int(lin.grid(np.ones((), dtype=DT))[0]) < 0:
                 raise ValueError("first convolution too large for exact binary inputs")
-            pk = pool.kernel_size if isinstance(pool.kernel_size, int) else pool.kernel_size[0]
-            self.convs.append((lin, conv.kernel_size[0], conv.stride[0], conv.padding[0], pk))
-        ch = blocks[-4].out_channels
-        h, w_ = cnn.sizes[-1]
-        fcw = _np(cnn.fc.weight).reshape(-1, ch, h, w_).transpose(0, 2, 3, 1)
-        self.fc = ExactLinear(fcw.reshape(fcw.shape[0], -1), cnn.fc.bias, cfg)
-        self.features = int(cnn.fc.out_features)
-        agg = net.aggregator
-        if isinstance(agg, GATLayer):
-            self.heads, self.head_features, self.slope = agg.heads, agg.head_features, agg.slope
-            self.gat_w = ExactLinear(agg.W.weight, None, cfg)
+            self.convs.append((lin, block))
+            h, w = block.out_size(h, w)
+            index = int(block.name.rsplit(".", 1)[1])
+            used += [f"cnn.blocks.{index + k}" for k in range(len(CNN_BLOCK))]
+        ch = self.convs[-1][1].conv.out_channels
+        fc = _linear(cnn.fc, "cnn.fc", ch * h * w)
+        fcw = _np(fc.weight).reshape(-1, ch, h, w).transpose(0, 2, 3, 1)
+        self.fc = ExactLinear(fcw.reshape(fcw.shape[0], -1), fc.bias, cfg)
+        self.features = int(fc.out_features)
+        return used + ["cnn.fc"]
+
+    def _build_aggregator(self, net: PolicyNet) -> List[str]:
+        """Read the aggregator the net's kind names; return the modules read."""
+        agg, cfg, h = net.aggregator, self.cfg, self.features
+        kinds = {"gat": GATLayer, "graph_filter": GraphFilter, "magat": MagatLayer}
+        if self.kind not in kinds:
+            raise UnsupportedModelError(f"unsupported aggregator kind {self.kind!r}")
+        _expect(agg, kinds[self.kind], "aggregator", f"the {self.kind} aggregator")
+        if self.kind == "gat":
             k, hf = agg.heads, agg.head_features
+            self.heads, self.head_features, self.slope = k, hf, agg.slope
+            self.gat_w = ExactLinear(_linear(agg.W, "aggregator.W", h, False).weight, None,
+                                     cfg)
+            if agg.W.out_features != k * hf or tuple(agg.a_self.shape) != (k, hf) or \
+                    tuple(agg.a_neigh.shape) != (k, hf):
+                raise UnsupportedModelError(f"aggregator: W and the attention vectors do "
+                                            f"not have {k} heads of {hf} features")
             a = np.zeros((2 * k, k * hf), dtype=DT)
             a_self, a_neigh = _np(agg.a_self), _np(agg.a_neigh)
             for head in range(k):
                 a[head, head * hf:(head + 1) * hf] = a_self[head]
                 a[k + head, head * hf:(head + 1) * hf] = a_neigh[head]
             self.gat_a = ExactLinear(a, None, cfg)
-        elif isinstance(agg, GraphFilter):
+            self.aggregated_features = k * hf
+            return ["aggregator", "aggregator.W"]
+        if self.kind == "graph_filter":
             self.taps = agg.taps
-            self.gf = ExactLinear(agg.lin.weight, agg.lin.bias, cfg)
-        elif isinstance(agg, MagatLayer):
-            self.heads, self.head_features = agg.heads, agg.head_features
-            self.mq = ExactLinear(agg.q.weight, None, cfg)
-            self.mk = ExactLinear(agg.k.weight, None, cfg)
-            self.mv = ExactLinear(agg.v.weight, None, cfg)
-            self.score_scale = 1.0 / math.sqrt(agg.head_features)
-        else:
-            raise ValueError(f"unsupported aggregator {type(agg).__name__}")
-        self.mlp = [ExactLinear(layer.weight, layer.bias, cfg) for layer in net.mlp.layers]
+            lin = _linear(agg.lin, "aggregator.lin", (agg.taps + 1) * h)
+            self.gf = ExactLinear(lin.weight, lin.bias, cfg)
+            self.aggregated_features = lin.out_features
+            return ["aggregator", "aggregator.lin"]
+        k, hf = agg.heads, agg.head_features
+        self.heads, self.head_features = k, hf
+        for name in ("q", "k", "v"):
+            lin = _linear(getattr(agg, name), f"aggregator.{name}", h, False)
+            if lin.out_features != k * hf:
+                raise UnsupportedModelError(f"aggregator.{name}: {lin.out_features} outputs, "
+                                            f"not {k} heads of {hf}")
+            setattr(self, f"m{name}", ExactLinear(lin.weight, None, cfg))
+        self.score_scale = 1.0 / math.sqrt(hf)
+        self.aggregated_features = h + k * hf
+        return ["aggregator", "aggregator.q", "aggregator.k", "aggregator.v"]
 
     # -- information extraction ------------------------------------------------
     def embed(self, obs) -> np.ndarray:
@@ -339,7 +520,8 @@ class ExactEngine:
         if n == 0:
             return np.zeros((0, self.features), dtype=DT)
         x = x.transpose(0, 2, 3, 1)  # NHWC
-        for lin, k, stride, pad, pk in self.convs:
+        for lin, block in self.convs:
+            k, stride, pad = block.kernel, block.stride, block.padding
             # one grid per sample: its whole input map (every patch of it is exact)
             parts, q_out = lin.quantize_input(x, (1, 2, 3))
             t, _, hi, wi, c = parts.shape
@@ -352,7 +534,7 @@ class ExactEngine:
                 xp, (t * n, hh, ww, k, k, c), (s0, s1 * stride, s2 * stride, s1, s2, s3),
                 writeable=False)
             y = lin.product(patches.reshape(t, n, hh, ww, k * k * c), q_out)
-            x = _pool(np.maximum(y, 0.0), pk)
+            x = _pool(np.maximum(y, 0.0), block.pool_kernel, block.pool_ceil_mode)
         feats = np.maximum(self.fc(x.reshape(n, -1)), 0.0)
         return round_to_bits(feats, self.feature_bits, -1)
 
