@@ -33,6 +33,12 @@ train:
   # torch intra-op threads per training process (1: two trainings share the
   # two cores of this machine without fighting).
   threads: 1
+  # Where the net trains: cpu, or cuda[:N] when a GPU is at hand.  The rollouts
+  # of the online expert and validation run on the CPU in any case (the
+  # simulator's exact engine), and checkpoints always load on a CPU.  Not part
+  # of a run's identity: a run can move between devices (it then continues,
+  # though not bit for bit as it would have on the first device).
+  device: cpu
   # Adam (beta1 = 0.9 is "momentum 0.9" of 5.1), learning rate halved at the
   # listed epochs.
   lr: 1.0e-4

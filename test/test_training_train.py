@@ -2,6 +2,7 @@
 checkpoints carry their metadata and fail clearly, training selection matches the planner."""
 
 import copy
+import shutil
 
 import numpy as np
 import pytest
@@ -111,6 +112,11 @@ def test_bad_request_sets_and_skip_loss_are_clear_errors(data_dir, tmp_path):
         train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "request_sets": "all"})
     with pytest.raises(ValueError, match="skip_loss_weight needs a GAT variant"):
         train("magat_b", data_dir, tmp_path / "r", "quick", {**QUICK, "skip_loss_weight": 1.0})
+    with pytest.raises(ValueError, match="device must be cpu or cuda"):
+        train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "device": "abacus"})
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="no CUDA device here"):
+            train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "device": "cuda"})
     assert not (tmp_path / "r").exists()
 
 
@@ -134,6 +140,33 @@ def test_resume_continues_exactly(data_dir, quick_run, tmp_path):
     assert a["additions"] == b["additions"] and a["epoch"] == b["epoch"] == 2
     assert (out / "log.csv").read_text().count("\n") == 3
     assert (out / "log.png").stat().st_size > 0
+
+
+def test_a_run_stopped_by_its_budget_resumes_elsewhere_bit_exactly(data_dir, quick_run,
+                                                                   tmp_path):
+    """Stop on the time budget, move the run folder, regenerate the dataset, resume there."""
+    from gatgs_ros.training import dataset as ds
+
+    out, result = quick_run
+    first = tmp_path / "machine_a" / "run"
+    stopped = train("gat_gs", data_dir, first, "quick", {**QUICK, "time_budget_min": 1e-9},
+                    log=lambda m: None)
+    assert stopped["status"] == "time_budget" and stopped["epoch"] == 1
+    moved = tmp_path / "machine_b" / "run"
+    shutil.copytree(first, moved)
+    shutil.rmtree(first)
+    data_b = tmp_path / "machine_b" / "data"
+    ds.generate(data_b, ds.dataset_config("quick", {"maps": 4, "cases_per_map": 3}),
+                workers=1, progress=False)
+    resumed = train("gat_gs", data_b, moved, "quick", QUICK, resume=True, log=lambda m: None)
+    assert resumed["status"] == "finished" and resumed["epoch"] == 2
+    a = torch.load(out / "state.pt", weights_only=False)
+    b = torch.load(moved / "state.pt", weights_only=False)
+    for key in a["model"]:
+        assert torch.equal(a["model"][key], b["model"][key]), key
+    for key in ("exp_avg", "exp_avg_sq"):
+        for k, state in a["optimizer"]["state"].items():
+            assert torch.equal(state[key], b["optimizer"]["state"][k][key])
 
 
 def _learned(net):

@@ -31,6 +31,8 @@ def register(subparsers):
                         help="total epochs (default: the preset's)")
     parser.add_argument("--threads", type=int, default=None,
                         help=f"torch threads (default {cfg['threads']})")
+    parser.add_argument("--device", default=None,
+                        help="cpu (default) or cuda[:N]: where the net trains")
     parser.add_argument("--time-budget-min", type=finite_float, default=None,
                         help="stop after the epoch that passes this many minutes")
     parser.add_argument("--lr", type=finite_float, default=None,
@@ -68,7 +70,7 @@ def run(args) -> int:
     output_folder("--out", args.out)
     overrides = {"epochs": args.epochs, "threads": args.threads, "lr": args.lr,
                  "skip_loss_weight": args.skip_loss_weight, "request_sets": args.request_sets,
-                 "batch_agents": args.batch_agents,
+                 "batch_agents": args.batch_agents, "device": args.device,
                  "time_budget_min": args.time_budget_min, "init_from": args.init_from,
                  "progress": False if args.no_progress else None}
     if args.rollout_shield:

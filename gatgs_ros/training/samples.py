@@ -184,6 +184,13 @@ class Batch:
     decide: torch.Tensor
     requests: int
 
+    def to(self, device) -> "Batch":
+        """Return the batch with its tensors on ``device``."""
+        if self.obs.device == torch.device(device):
+            return self
+        return Batch(self.obs.to(device), self.neighbours.to(device), self.target.to(device),
+                     self.decide.to(device), self.requests)
+
 
 def _as_images(obs: np.ndarray) -> torch.Tensor:
     """Float tensor of uint8 observations in channels-last layout.
@@ -210,6 +217,7 @@ def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int) -> List[List[t
     if owners:
         x = _as_images(np.concatenate([np.stack(own_rows), *cf_rows]))
         with torch.inference_mode():
+            x = x.to(next(net.parameters()).device)
             actions = net.skip_logits(net.cnn.folded_forward(x)).argmax(1).tolist()
         own, at = actions[:len(owners)], len(owners)
         for q, (n, i, k) in enumerate(owners):

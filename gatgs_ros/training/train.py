@@ -181,8 +181,8 @@ def _warm_start(path, variant: str):
 
 
 def _inference_policy(net, variant) -> Policy:
-    """Wrap a frozen copy of ``net`` as a simulator policy (the training net is untouched)."""
-    return Policy(copy.deepcopy(net).eval(), variant)
+    """Wrap a frozen CPU copy of ``net`` as a simulator policy (the training net is untouched)."""
+    return Policy(copy.deepcopy(net).cpu().eval(), variant)
 
 
 def _atomic_save(obj, path: Path) -> None:
@@ -285,12 +285,13 @@ def plot_log(rows: List[Dict[str, Any]], path: Path, title: str) -> None:
 def _identity_config(cfg: Dict[str, Any]) -> Dict[str, Any]:
     """Return what of the config makes a run what it is (run.json).
 
-    Run length, threads, progress and the warm-start path do not (its hash goes
+    Run length, threads, device, progress and the warm-start path do not (its hash goes
     in instead); a rollout ``shield`` left at ``idle`` and ``batch_agents`` at
     ``all`` are left out, so runs from before those keys existed still resume.
     """
     out = {k: v for k, v in cfg.items()
-           if k not in ("epochs", "threads", "time_budget_min", "progress", "init_from")}
+           if k not in ("epochs", "threads", "device", "time_budget_min", "progress",
+                        "init_from")}
     if out.get("batch_agents") == "all":
         del out["batch_agents"]
     for section in ("online_expert", "validation"):
@@ -313,13 +314,14 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     variant = resolve_variant(variant)
     cfg = _checked_config(variant, preset, overrides)
     torch.set_num_threads(int(cfg["threads"]))
+    device = training_device(cfg["device"])
     out = Path(out_dir)
     files = {k: out / v for k, v in cfg["files"].items()}
     init_net = _open_run(out, variant, cfg, data_dir, resume)
     progress = bool(cfg["progress"])
     data = TrainingData(data_dir, variant, progress)
     summary = ds.summarize(data_dir)
-    net, opt, sched = _optimiser(data.variant, cfg, init_net)
+    net, opt, sched = _optimiser(data.variant, cfg, init_net, device)
     epoch, best, added = 0, None, []
     if resume and files["state"].is_file():
         epoch, best, added = _restore(files, net, opt, sched)
@@ -426,11 +428,29 @@ def _open_run(out: Path, variant: str, cfg: Dict[str, Any], data_dir, resume: bo
     return init_net
 
 
-def _optimiser(variant, cfg: Dict[str, Any], init_net=None):
-    """Return the fresh ``(net, Adam, MultiStepLR)`` of a run."""
+def training_device(name: str) -> torch.device:
+    """Return the torch device ``name`` (``cpu``, ``cuda``, ``cuda:1``) if it is here."""
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise TrainingError(f"device must be cpu or cuda[:N], got {name!r}") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise TrainingError(f"device {name}: no CUDA device here (torch {torch.__version__}"
+                            f"{'' if torch.version.cuda else ', built without CUDA'})")
+    if device.type not in ("cpu", "cuda"):
+        raise TrainingError(f"device must be cpu or cuda[:N], got {name!r}")
+    return device
+
+
+def _optimiser(variant, cfg: Dict[str, Any], init_net=None, device=None):
+    """Return the fresh ``(net, Adam, MultiStepLR)`` of a run, the net on ``device``.
+
+    The weights are drawn on the CPU, so a run starts the same on any device.
+    """
     net = build_net(variant.architecture(), int(cfg["seed"]))
     if init_net is not None:
         net.load_state_dict(init_net.state_dict())
+    net.to(device or "cpu")
     opt = torch.optim.Adam(net.parameters(), lr=float(cfg["lr"]),
                            betas=tuple(float(b) for b in cfg["betas"]), fused=True)
     sched = torch.optim.lr_scheduler.MultiStepLR(
@@ -453,11 +473,13 @@ def run_epoch(net, opt, samples: SampleSet, order: np.ndarray, cfg: Dict[str, An
     skip_weight = float(cfg["skip_loss_weight"])
     select = cfg["request_sets"] == "selection"
     needed_only = cfg["batch_agents"] == "needed"
+    device = next(net.parameters()).device
     net.train()
     total, right, seen = 0.0, 0, 0
     for at in tqdm(range(0, len(order), bsz), desc=desc, unit="batch",
                    disable=not progress, leave=False):
         batch = make_batch(samples, order[at:at + bsz], net, select, timer, needed_only)
+        batch = batch.to(device)
         keep = batch.decide
         if not bool(keep.any()):
             continue
