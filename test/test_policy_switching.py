@@ -3,7 +3,7 @@
 import numpy as np
 import torch
 
-from gatgs_ros.core.grid import RIGHT, STAY, GridMap
+from gatgs_ros.core.grid import RIGHT, GridMap
 from gatgs_ros.policy.api import AgentBrain, Policy
 from gatgs_ros.policy.switching import EXPERT, LEARNED, StrategySwitch
 
@@ -73,8 +73,15 @@ def test_brain_follows_static_path_in_expert_mode():
     assert brain.think((2, 2), [(1, 0, 1)]) == ()  # fifth visit: expert, no requests
     assert brain.mode == EXPERT
     assert brain.decide({}) == RIGHT
-    nos = AgentBrain(Policy.untrained("gat_gs_nos", seed=0), gmap, (2, 8), 0)
+    # without the switch the net decides every step, however often the cell is visited
+    policy = Policy.untrained("gat_gs_nos", seed=0)
+    nos = AgentBrain(policy, gmap, (2, 8), 0)
     for _ in range(8):
         nos.think((2, 2), [])
-        assert nos.mode == LEARNED
-        assert nos.decide({}) in range(STAY + 1)
+        assert nos.mode == LEARNED and nos.deciding
+        action = nos.decide({})
+        with torch.no_grad():
+            logits = policy.net(torch.from_numpy(nos.obs[None]).float(),
+                                torch.full((1, 1), -1))
+        assert nos.logits is not None and action == int(logits.argmax())
+    assert nos.switch.switches == 0 and not nos.switch.visits.any()
