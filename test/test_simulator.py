@@ -9,7 +9,7 @@ from gatgs_ros.config import deep_update, load_config
 from gatgs_ros.core.cases import Case, generate_cases
 from gatgs_ros.core.grid import GridMap
 from gatgs_ros.core.validate import first_violation
-from gatgs_ros.policy.api import Policy
+from gatgs_ros.policy.api import AgentBrain, Policy
 from gatgs_ros.core.reference import ExpertReference, expert_reference
 from gatgs_ros.policy.simulator import simulate
 from gatgs_ros.policy.variants import load_variant
@@ -19,6 +19,46 @@ torch.set_num_threads(1)
 
 def _sim(shield):
     return deep_update(load_config("sim"), {"shielding": {"shield": shield}})
+
+
+def _bfs_distance(gmap, start, goal):
+    """Shortest 4-connected path length over free cells (a BFS of its own)."""
+    grid = gmap.grid
+    frontier, seen, steps = [tuple(start)], {tuple(start)}, 0
+    while frontier:
+        if tuple(goal) in frontier:
+            return steps
+        nxt = []
+        for r, c in frontier:
+            for cell in ((r + 1, c), (r - 1, c), (r, c + 1), (r, c - 1)):
+                if (0 <= cell[0] < grid.shape[0] and 0 <= cell[1] < grid.shape[1]
+                        and not grid[cell] and cell not in seen):
+                    seen.add(cell)
+                    nxt.append(cell)
+        frontier, steps = nxt, steps + 1
+    raise AssertionError(f"{goal} unreachable from {start}")
+
+
+def _replay_with_brains(case, policy, paths, steps):
+    """Step one AgentBrain per robot through the recorded cells; count features received."""
+    hr, hc = (f // 2 for f in policy.variant.fov)
+    brains = [AgentBrain(policy, case.gmap, g, i) for i, g in enumerate(case.goals)]
+    transfers, modes = [], []
+    for t in range(steps):
+        cells = [p[t] for p in paths]
+        requests = []
+        for i, (brain, (r, c)) in enumerate(zip(brains, cells)):
+            seen = [(j, rj - r, cj - c) for j, (rj, cj) in enumerate(cells)
+                    if j != i and abs(rj - r) <= hr and abs(cj - c) <= hc]
+            requests.append(brain.think((r, c), seen))
+        received = []
+        for brain, asked in zip(brains, requests):
+            replies = {j: brains[j].feature_array for j in asked}
+            brain.decide(replies)
+            received.append(len(replies))
+        transfers.append(received)
+        modes.append([b.mode for b in brains])
+    return transfers, modes
 
 
 def test_episode_is_valid_and_deterministic():
@@ -36,9 +76,11 @@ def test_episode_is_valid_and_deterministic():
         if goal in path:
             assert all(c == goal for c in path[path.index(goal):])
     assert len(first.modes) == first.steps == len(first.transfers)
-    assert first.comm_frequency == sum(map(sum, first.transfers))
-    assert first.comm_frequency == sum(len(r) for step in first.requests for r in step)
     assert any("expert" in step for step in first.modes)
+    # c_f counted apart: one robot per brain (as the ROS agents run), replaying the cells
+    transfers, modes = _replay_with_brains(case, policy, first.paths, first.steps)
+    assert modes == first.modes and transfers == first.transfers
+    assert first.comm_frequency == sum(map(sum, transfers)) > 0
     line = json.loads(first.to_json())
     assert line["variant"] == "gat_gs" and "requests" not in line
 
@@ -59,9 +101,15 @@ def test_time_limit_from_expert_and_fallback():
     assert expert.makespan is not None and expert.flowtime is not None
     res = simulate(case, Policy.untrained("gat_g", seed=0), expert=expert)
     assert res.time_limit == 3 * expert.makespan and res.time_limit_source == "expert"
-    res = simulate(case, Policy.untrained("gat_g", seed=0),
-                   expert=ExpertReference(None, None, "time_limit"))
-    assert res.time_limit_source == "lower_bound"
+    # without an expert solution: fallback_factor x the longest start-goal distance
+    longest = max(_bfs_distance(case.gmap, s, g) for s, g in zip(case.starts, case.goals))
+    for factor in (3.0, 1.5):
+        cfg = deep_update(load_config("sim"), {"fallback_factor": factor})
+        res = simulate(case, Policy.untrained("gat_g", seed=0), sim_config=cfg,
+                       expert=ExpertReference(None, None, "time_limit"))
+        assert res.time_limit == int(factor * longest) and res.time_limit_source == "lower_bound"
+        assert res.steps == res.time_limit or res.success
+        assert res.flowtime_variation is None and res.expert_makespan is None
 
 
 def test_trivial_case_succeeds_with_zero_cost():
