@@ -113,6 +113,33 @@ def test_within_w_of_the_optimum():
         compared += 1
         suboptimal += result.sum_of_costs > optimal.sum_of_costs
     assert compared >= 95
+    assert suboptimal >= 1, "w = 1.1 never traded optimality: is this plain CBS?"
+
+
+def test_w_above_one_expands_fewer_nodes_where_cbs_is_slow():
+    """Check ECBS at w expands fewer nodes than at w = 1 where CBS is slow, within the bound.
+
+    Slow: plain CBS needs at least 100 high-level nodes.  Fewer in total and on
+    most such cases, and on some a costlier (still bounded) solution: focal
+    search trading optimality for speed, which an optimal solver would not show.
+    """
+    assert W > 1.0
+    rows = []
+    for case in small_cases(7, 60, sizes=[6, 8], densities=[0.15, 0.2], agents=(4, 8)):
+        optimal = solve_cbs(case.gmap, case.starts, case.goals, node_limit=1000)
+        if not optimal.success or optimal.expanded < 100:
+            continue  # easy for CBS, or too slow to certify the optimum here
+        exact = solve_ecbs(case.gmap, case.starts, case.goals, w=1.0, node_limit=ECBS_NODES)
+        bounded = solve_ecbs(case.gmap, case.starts, case.goals, node_limit=ECBS_NODES)
+        assert_solution(case.gmap, case.starts, case.goals, bounded)
+        assert exact.sum_of_costs == optimal.sum_of_costs
+        assert optimal.sum_of_costs <= bounded.sum_of_costs <= W * optimal.sum_of_costs + 1e-9
+        rows.append((exact.expanded, bounded.expanded,
+                     bounded.sum_of_costs > optimal.sum_of_costs))
+    assert len(rows) >= 5
+    assert sum(b for _, b, _ in rows) < 0.75 * sum(e for e, _, _ in rows), rows
+    assert sum(b < e for e, b, _ in rows) > len(rows) / 2, rows
+    assert any(worse for _, _, worse in rows), rows
 
 
 def _joint_optimum(gmap, starts, goals):
