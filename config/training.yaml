@@ -65,6 +65,10 @@ train:
   #   all:    every agent of the team step (how the runs before this key were
   #           trained; their training_state resumes with it).
   batch_agents: needed
+  # Data augmentation: none (the paper), or symmetries: each epoch every team
+  # step is seen under one of the grid's 8 rotations/mirrors (4 for a
+  # non-square FOV), drawn from (seed, epoch), expert actions relabelled.
+  augment: none
   # A policy checkpoint whose weights start the run (null: random init, as in
   # the paper).  Its architecture must be the variant's: a GAT-G checkpoint can
   # start GAT-GS, which differs only in whom agents hear.

@@ -46,6 +46,9 @@ def register(subparsers):
     parser.add_argument("--batch-agents", choices=["needed", "all"], default=None,
                         help="agents of a team step in a minibatch: those the loss needs "
                         "(default), or all (runs made before this option)")
+    parser.add_argument("--augment", choices=["none", "symmetries"], default=None,
+                        help="train on the grid's 8 symmetries of each team step "
+                        "(default none, as the paper)")
     parser.add_argument("--init-from", default=None, metavar="CHECKPOINT",
                         help="start from this checkpoint's weights (same architecture; "
                         "e.g. models/gat_g.pt for gat_gs) instead of a random init")
@@ -71,6 +74,7 @@ def run(args) -> int:
     overrides = {"epochs": args.epochs, "threads": args.threads, "lr": args.lr,
                  "skip_loss_weight": args.skip_loss_weight, "request_sets": args.request_sets,
                  "batch_agents": args.batch_agents, "device": args.device,
+                 "augment": args.augment,
                  "time_budget_min": args.time_budget_min, "init_from": args.init_from,
                  "progress": False if args.no_progress else None}
     if args.rollout_shield:

@@ -33,6 +33,7 @@ from gatgs_ros.policy.observation import ObstacleWindows, build_observations, vi
 from gatgs_ros.policy.selection import request_set
 from gatgs_ros.policy.variants import VariantConfig, load_variant
 
+from . import symmetry
 from .timing import StageTimer
 
 COUNTERFACTUAL = "quadrant_counterfactual"
@@ -201,18 +202,22 @@ def _as_images(obs: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(obs).float().contiguous(memory_format=torch.channels_last)
 
 
-def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int) -> List[List[tuple]]:
-    """``S_i`` for the team steps ``steps`` with the current ``net`` (eval, no grad)."""
+def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int,
+                         turns: Sequence[int]) -> List[List[tuple]]:
+    """``S_i`` for the team steps ``steps`` with the current ``net`` (eval, no grad).
+
+    ``turns[q]``: the symmetry applied to team step ``steps[q]``'s pictures.
+    """
     own_rows, cf_rows, owners = [], [], []
-    for n in steps:
+    for n, turn in zip(steps, turns):
         for i in range(m):
             s = int(f["cf_start"][n, i])
             if s < 0:
                 continue
             k = int((f["lists"][n, i] >= 0).sum())
             owners.append((int(n), i, k))
-            own_rows.append(f["obs"][n, i])
-            cf_rows.append(f["cf_obs"][s:s + k])
+            own_rows.append(symmetry.transform(f["obs"][n, i], turn))
+            cf_rows.append(symmetry.transform(f["cf_obs"][s:s + k], turn))
     out = {}
     if owners:
         x = _as_images(np.concatenate([np.stack(own_rows), *cf_rows]))
@@ -228,23 +233,27 @@ def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int) -> List[List[t
 
 
 def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True,
-               timer: Optional[StageTimer] = None, needed_only: bool = False) -> Batch:
+               timer: Optional[StageTimer] = None, needed_only: bool = False,
+               turns: Optional[Sequence[int]] = None) -> Batch:
     """Minibatch of team steps ``steps``; selects ``S_i`` with ``net`` where the variant does.
 
     ``select=False`` keeps every candidate ``N'_i`` of a counterfactual variant
     (the quadrant agents), skipping the request-reply filter.  Rows are the
     ``len(steps) * M`` agents in order, or with ``needed_only`` only those the
-    loss depends on (:func:`needed_rows`).  ``timer`` receives the stages
-    ``selection`` and ``batch``.
+    loss depends on (:func:`needed_rows`).  ``turns[q]`` (default none) is the
+    grid symmetry (:mod:`gatgs_ros.training.symmetry`) applied to team step
+    ``steps[q]``: its observations turned, its expert actions relabelled.
+    ``timer`` receives the stages ``selection`` and ``batch``.
     """
     timer = timer or StageTimer(enabled=False)
     f = samples.frozen()
     m = f["obs"].shape[1]
     b = len(steps)
+    turns = np.zeros(b, dtype=np.int64) if turns is None else np.asarray(turns)
     counterfactual = samples.counterfactual and select
     if counterfactual:
         with timer("selection"):
-            sets = _counterfactual_sets(net, f, steps, m)
+            sets = _counterfactual_sets(net, f, steps, m, turns)
     with timer("batch"):
         lists = f["lists"][steps] if not counterfactual else _padded(sets, m)
         offset = (np.arange(b) * m)[:, None, None]
@@ -252,8 +261,12 @@ def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True,
         requests = int((rows >= 0).sum())
         width = max(1, int((rows >= 0).sum(1).max(initial=0)))  # rows are left-aligned
         neigh = torch.from_numpy(np.ascontiguousarray(rows[:, :width]))
-        obs = f["obs"][steps].reshape((b * m,) + f["obs"].shape[2:])
-        target = torch.from_numpy(f["target"][steps].reshape(-1))
+        obs, target = f["obs"][steps], f["target"][steps]
+        if turns.any():
+            obs = np.stack([symmetry.transform(o, k) for o, k in zip(obs, turns)])
+            target = np.stack([symmetry.action_map(int(k))[t] for t, k in zip(target, turns)])
+        obs = obs.reshape((b * m,) + obs.shape[2:])
+        target = torch.from_numpy(target.reshape(-1))
         decide = torch.from_numpy(f["decide"][steps].reshape(-1))
         if needed_only:
             keep = needed_rows(decide, neigh, _hops(net))

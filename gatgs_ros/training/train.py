@@ -46,6 +46,7 @@ from gatgs_ros.policy.model import build_net
 from gatgs_ros.policy.variants import load_variant
 
 from . import dataset as ds
+from . import symmetry
 from .online_expert import ExpertCase, Report, Trajectory, run_check, validate
 from .samples import (
     COUNTERFACTUAL, SampleSet, add_trajectory, make_batch, selection_policy,
@@ -59,6 +60,10 @@ REQUEST_SETS = ("selection", "candidates")
 # Which agents of a team step enter the minibatch: "needed" = those that decide
 # and whom they hear (samples.needed_rows), "all" = every agent.
 BATCH_AGENTS = ("needed", "all")
+AUGMENT = ("none", "symmetries")
+# Settings of keys that runs made before the key existed were trained with:
+# left out of run.json, so those runs still resume.
+LEGACY_DEFAULTS = {"batch_agents": "all", "augment": "none"}
 LOG_FIELDS = ("epoch", "lr", "loss", "accuracy", "team_steps", "decisions",
               "trajectories", "added_failed", "added_deviated", "online_unsolved",
               "val_success", "val_flowtime_variation", "epoch_s", "elapsed_s")
@@ -286,14 +291,16 @@ def _identity_config(cfg: Dict[str, Any]) -> Dict[str, Any]:
     """Return what of the config makes a run what it is (run.json).
 
     Run length, threads, device, progress and the warm-start path do not (its hash goes
-    in instead); a rollout ``shield`` left at ``idle`` and ``batch_agents`` at
-    ``all`` are left out, so runs from before those keys existed still resume.
+    in instead); a rollout ``shield`` left at ``idle`` and the keys of
+    :data:`LEGACY_DEFAULTS` at their old setting are left out, so runs from
+    before those keys existed still resume.
     """
     out = {k: v for k, v in cfg.items()
            if k not in ("epochs", "threads", "device", "time_budget_min", "progress",
                         "init_from")}
-    if out.get("batch_agents") == "all":
-        del out["batch_agents"]
+    for key, value in LEGACY_DEFAULTS.items():
+        if out.get(key) == value:
+            del out[key]
     for section in ("online_expert", "validation"):
         if isinstance(out.get(section), dict) and out[section].get("shield") == "idle":
             out[section] = {k: v for k, v in out[section].items() if k != "shield"}
@@ -335,8 +342,12 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
         t0 = time.perf_counter()
         epoch += 1
         order = np.random.default_rng([seed, epoch]).permutation(len(data.samples))
+        turns = None
+        if cfg["augment"] == "symmetries":
+            turns = np.random.default_rng([seed, epoch, 2]).choice(
+                symmetry.allowed(tuple(data.variant.fov)), len(order))
         loss, accuracy = run_epoch(net, opt, data.samples, order, cfg,
-                                   desc=f"epoch {epoch}", progress=progress)
+                                   desc=f"epoch {epoch}", progress=progress, turns=turns)
         lr = opt.param_groups[0]["lr"]
         sched.step()
         row = {"epoch": epoch, "lr": lr, "loss": loss, "accuracy": accuracy,
@@ -386,6 +397,9 @@ def _checked_config(variant: str, preset: str, overrides) -> Dict[str, Any]:
     if cfg["request_sets"] not in REQUEST_SETS:
         raise TrainingError(f"request_sets must be one of {', '.join(REQUEST_SETS)}, "
                             f"got {cfg['request_sets']!r}")
+    if cfg["augment"] not in AUGMENT:
+        raise TrainingError(f"augment must be one of {', '.join(AUGMENT)}, "
+                            f"got {cfg['augment']!r}")
     if cfg["batch_agents"] not in BATCH_AGENTS:
         raise TrainingError(f"batch_agents must be one of {', '.join(BATCH_AGENTS)}, "
                             f"got {cfg['batch_agents']!r}")
@@ -459,12 +473,14 @@ def _optimiser(variant, cfg: Dict[str, Any], init_net=None, device=None):
 
 
 def run_epoch(net, opt, samples: SampleSet, order: np.ndarray, cfg: Dict[str, Any],
-              timer: StageTimer = None, desc: str = "epoch", progress: bool = False):
+              timer: StageTimer = None, desc: str = "epoch", progress: bool = False,
+              turns: Optional[np.ndarray] = None):
     """One pass over ``samples`` in ``order`` (minibatches of team steps).
 
     Returns ``(loss, accuracy)`` over the deciding agents; the logged loss is
-    the paper's (Eq. 11), the skip term only trains.  ``timer`` receives the
-    time of every stage (the training benchmark reads it).
+    the paper's (Eq. 11), the skip term only trains.  ``turns[q]``: the grid
+    symmetry of team step ``order[q]`` (augmentation; default none).
+    ``timer`` receives the time of every stage (the training benchmark reads it).
     """
     from tqdm import tqdm  # noqa: PLC0415
 
@@ -478,7 +494,8 @@ def run_epoch(net, opt, samples: SampleSet, order: np.ndarray, cfg: Dict[str, An
     total, right, seen = 0.0, 0, 0
     for at in tqdm(range(0, len(order), bsz), desc=desc, unit="batch",
                    disable=not progress, leave=False):
-        batch = make_batch(samples, order[at:at + bsz], net, select, timer, needed_only)
+        batch = make_batch(samples, order[at:at + bsz], net, select, timer, needed_only,
+                           None if turns is None else turns[at:at + bsz])
         batch = batch.to(device)
         keep = batch.decide
         if not bool(keep.any()):
