@@ -138,6 +138,3 @@ def solve_cbs(
     except SearchTimeout:
         return result(False, "time_limit", lb=lower_bound, expanded=expanded)
     return result(False, "infeasible", lb=lower_bound, expanded=expanded)
-
-
-solve_optimal = solve_cbs

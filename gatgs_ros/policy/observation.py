@@ -53,12 +53,6 @@ def half_widths(fov: Sequence[int]) -> Tuple[int, int]:
     return rh // 2, rw // 2
 
 
-def in_fov(dr: int, dc: int, fov: Sequence[int]) -> bool:
-    """Whether the offset ``(dr, dc)`` lies inside the FOV."""
-    hr, hc = half_widths(fov)
-    return abs(dr) <= hr and abs(dc) <= hc
-
-
 def _round_div(num: int, den: int) -> int:
     """``round(num / den)`` for ``num >= 0, den > 0``, halves away from zero, exactly."""
     return (2 * num + den) // (2 * den)

@@ -37,7 +37,6 @@ import numpy as np
 from .observation import AGENTS, Neighbour, half_widths
 
 Q1, Q2, Q3, Q4 = 1, 2, 4, 8  # bit flags
-ALL_QUADRANTS = Q1 | Q2 | Q3 | Q4
 
 SELECTIONS = ("quadrant_counterfactual", "all_fov", "comm_range")
 
