@@ -257,10 +257,11 @@ class AgentBrain:
         self.obs = observation
         return observation
 
-    def plan(self) -> np.ndarray:
-        """Choose candidates; return the counterfactual observations to embed (maybe none).
+    def candidate_counterfactuals(self) -> np.ndarray:
+        """Choose the candidates of ``S_i``; return their counterfactual observations.
 
-        For the selections without counterfactuals the request set is final here.
+        The observations (maybe none) are what the counterfactual test embeds;
+        for the selections without counterfactuals the request set is final here.
         """
         v = self.variant
         self.candidates, self.requests = [], ()
@@ -282,6 +283,10 @@ class AgentBrain:
             if self.candidates:
                 return counterfactual_observations(self.obs, self.candidates, self.fov)
         return np.zeros(shape, dtype=np.uint8)
+
+    def plan(self) -> np.ndarray:
+        """Return :meth:`candidate_counterfactuals` (its old name, kept for callers)."""
+        return self.candidate_counterfactuals()
 
     # -- phase 2: the embedding and the counterfactual test ----------------------
     def set_embedding(self, feature: np.ndarray, own_action: Optional[int] = None,
@@ -326,9 +331,24 @@ class AgentBrain:
         missing = [j for j in self.requests if j not in messages]
         if missing:
             raise KeyError(f"agent {self.agent_id}: no message from {missing}")
-        self._received[round_] = [_as_feature(messages[j]) for j in self.requests]
+        self.store_messages(round_, [messages[j] for j in self.requests])
         if self.variant.aggregator == "graph_filter":
             _shift([self], round_, self.policy)
+
+    def store_messages(self, round_: int, messages: Sequence) -> None:
+        """Keep round ``round_``'s messages, one per ``requests`` entry, in that order.
+
+        Unlike :meth:`receive` this runs no graph-filter round: a caller
+        batching many brains runs it for all of them at once.
+        """
+        if len(messages) != len(self.requests):
+            raise ValueError(f"agent {self.agent_id}: {len(messages)} messages for "
+                             f"{len(self.requests)} requests")
+        self._received[round_] = [_as_feature(m) for m in messages]
+
+    def received(self, round_: int) -> List[np.ndarray]:
+        """Return the messages of round ``round_`` in ``requests`` order (none yet: empty)."""
+        return self._received.get(round_, [])
 
     def decide(self, messages: Optional[Mapping[int, object]] = None) -> int:
         """Return this step's action (``messages``: the round-0 replies, if not received yet)."""
@@ -358,7 +378,7 @@ class AgentBrain:
 
 def _embed_and_select(policy: Policy, brains: Sequence[AgentBrain]) -> None:
     """Phase 2 for any set of brains in one batch: own + counterfactual embeddings, ``S_i``."""
-    groups = [b.plan() for b in brains]
+    groups = [b.candidate_counterfactuals() for b in brains]
     rows = [b.obs[None] for b in brains] + [g for g in groups if len(g)]
     feats = policy.embed(np.concatenate(rows))
     n = len(brains)
@@ -389,10 +409,11 @@ def _embed_and_select(policy: Policy, brains: Sequence[AgentBrain]) -> None:
 def _shift(brains: Sequence[AgentBrain], round_: int, policy: Policy) -> None:
     """One graph-filter round for ``brains`` (their received round messages) in one batch."""
     h = brains[0].feature.shape[0]
-    neigh = _stack_neighbours([b._received[round_] for b in brains], h)
+    messages = [b.received(round_) for b in brains]
+    neigh = _stack_neighbours(messages, h)
     mask = np.zeros(neigh.shape[:2], dtype=bool)
-    for q, b in enumerate(brains):
-        mask[q, :len(b._received[round_])] = True
+    for q, rows in enumerate(messages):
+        mask[q, :len(rows)] = True
     shifted = policy.engine.shift(neigh, mask)
     for q, b in enumerate(brains):
         b._taps.append(shifted[q])
@@ -416,7 +437,7 @@ def _decide(policy: Policy, brains: Sequence[AgentBrain]) -> List[int]:
             logits = engine.logits(engine.graph_filter(taps))
         else:
             logits = policy.aggregate_logits_batch(
-                [b.feature for b in group], [b._received.get(0, []) for b in group])
+                [b.feature for b in group], [b.received(0) for b in group])
         for b, row, a in zip(group, logits, argmax_actions(logits)):
             b.logits, b.action = row, a
     return [b.action for b in brains]
@@ -482,7 +503,7 @@ class Planner:
             talking = [b for b in self.brains if b.requests or
                        (v.aggregator == "graph_filter")]
             for b in talking:
-                b._received[r] = [self.brains[j].message(r) for j in b.requests]
+                b.store_messages(r, [self.brains[j].message(r) for j in b.requests])
             if v.aggregator == "graph_filter" and talking:
                 _shift(talking, r, self.policy)
         proposed = _decide(self.policy, self.brains)
