@@ -50,13 +50,19 @@ fi
 [ -n "$run_dir" ] && mkdir -p "$run_dir" && : > "$run_dir/agent_pids"
 
 pids=()
+runs() {  # true while process $1 runs (an exited child not yet reaped is a zombie: no)
+  local state
+  state=$(awk '/^State:/ { print $2; exit }' "/proc/$1/status" 2>/dev/null)
+  [ -n "$state" ] && [ "$state" != Z ]
+}
 stop_all() {
   local pid
   for pid in "${pids[@]}"; do kill -TERM "$pid" 2>/dev/null; done
   for pid in "${pids[@]}"; do
-    for _ in $(seq 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+    for _ in $(seq 50); do runs "$pid" || break; sleep 0.1; done
     kill -KILL "$pid" 2>/dev/null
   done
+  wait 2>/dev/null
 }
 trap 'stop_all; exit 130' INT
 trap 'stop_all; exit 143' TERM
