@@ -2,8 +2,10 @@
 
 Every "host" is a network namespace the script makes and deletes itself; traffic
 crosses a veth pair and a bridge, never leaves those namespaces.  The tests need
-root and ``ip netns`` and skip with the reason otherwise.  Deadlines and timeouts
-in the equivalence run are generous hang guards; nothing asserts on timing.
+root and ``ip netns`` and skip with the reason otherwise (the ``netns`` fixture
+probes that once, when the first of them runs, not when the file is collected).
+Deadlines and timeouts in the equivalence run are generous hang guards; nothing
+asserts on timing.
 """
 
 import json
@@ -46,8 +48,15 @@ def _netns_unavailable():
     return None
 
 
-_REASON = _netns_unavailable()
-needs_netns = pytest.mark.skipif(_REASON is not None, reason=_REASON or "")
+@pytest.fixture(scope="module")
+def netns():
+    """Skip, with the reason, unless network namespaces can be made here."""
+    reason = _netns_unavailable()
+    if reason is not None:
+        pytest.skip(reason)
+
+
+needs_netns = pytest.mark.usefixtures("netns")
 
 
 @pytest.fixture(scope="module")
