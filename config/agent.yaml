@@ -59,6 +59,13 @@
     # overlaps with the steps before the first request.
     preconnect_visible: true
 
+    # The episode to bind to ("" = the first running episode whose case digest is
+    # this robot's case's, or the first running one for a robot given only a goal).
+    episode_id: ""
+    # The fleet's key file (the same as grid_sim's): the robot then signs what it sends
+    # and rejects what is unsigned or wrongly signed.  "" = no key.
+    fleet_key_file: ""
+
     # Queue depth of the sense/action topics.
     qos_depth: 10
     # Threads torch may use in this process (many agents share few cores).

@@ -35,7 +35,7 @@
     # How often the startup wait checks the graph, and how often the graph is scanned
     # for action topics of robots not in the case.
     graph_poll_s: 0.05
-    graph_scan_period_s: 2.0
+    graph_scan_period_s: 0.5
     # At least this long per step (0 = as fast as the robots decide); for watching.
     step_period_s: 0.0
     # Wait at most this long for the final report round (served counts of the last step).
@@ -48,8 +48,21 @@
     # marker_path_tail cells of each trajectory.
     marker_path_tail: 30
     qos_depth: 10
-    # Where to write the result JSON ("" = not written; the summary is logged).
+    # Where to write the result JSON ("" = not written; the summary is logged).  Its
+    # folder is made and checked for writing before anything starts.
     result_file: ""
+
+    # The episode id every message carries ("" = a random one); agents bind to one
+    # episode (run_episode.sh gives both sides the same fresh id).
+    episode_id: ""
+    # A file holding the fleet's shared key (>= 16 bytes): every sense, status and
+    # action, feature request and reply is then signed (HMAC-SHA256) and unsigned or
+    # wrongly signed ones are rejected.  "" = no key.  Give the agents the same file.
+    fleet_key_file: ""
+    # A robot's request counters for one step may not exceed this many per other
+    # robot (retries and exchange rounds included): beyond it the action is rejected
+    # as bad_counters.
+    max_requests_per_peer: 1000
     # Log a progress line every this many steps (0 = only start and end).
     log_progress_every: 0
     # Rejections logged in full per reason before logging only every log_every-th.

@@ -67,12 +67,11 @@ def in_process(case, model: Path, variant: str, time_limit: int, **shielding):
     ``shielding`` overrides keys of ``config/sim.yaml``'s ``shielding`` section
     (e.g. ``shield="idle"``), as grid_sim's and the agents' parameters do.
     """
-    from gatgs_ros.config import load_config
+    from gatgs_ros.config import deep_update, load_config
     from gatgs_ros.policy.api import Policy
     from gatgs_ros.policy.simulator import simulate
 
-    cfg = load_config("sim")
-    cfg["shielding"] = {**cfg["shielding"], **shielding}
+    cfg = deep_update(load_config("sim"), {"shielding": shielding})
     return simulate(case, Policy.load(model, variant), time_limit=time_limit, sim_config=cfg)
 
 

@@ -1,13 +1,13 @@
 """grid_sim's bookkeeping without ROS: ownership, rejections, deadlines, cross-check,
-and the preference orders it hands to the shield."""
+and the preference orders it hands to the shield.  Needs no ROS install."""
+
+import math
 
 import pytest
 
 from gatgs_ros.core.grid import DOWN, RIGHT, STAY
 from gatgs_ros.core.shielding import apply_actions
-
-pytest.importorskip("rclpy")
-from gatgs_ros.ros.episode import EpisodeBook  # noqa: E402
+from gatgs_ros.ros.episode import REJECT_REASONS, EpisodeBook
 
 
 def _book(n=2, limit=10, seen=None):
@@ -25,7 +25,7 @@ def _book(n=2, limit=10, seen=None):
 
 def _msg(robot, step, action=STAY, instance="a", received=(), served=(), sent=None,
          failed=0, timed_out=0, preferences=()):
-    return {"step": step, "robot_id": robot, "action": action,
+    return {"episode_id": "ep", "step": step, "robot_id": robot, "action": action,
             "preferences": list(preferences), "mode": 0,
             "received_from": list(received), "requests_sent": len(received) + failed
             if sent is None else sent, "requests_failed": failed,
@@ -68,8 +68,8 @@ def test_duplicate_stale_repeated():
     book.close_step()
     assert book.offer(_msg(0, 0, instance="a"), 0) == (False, "stale_step")
     assert book.offer(_msg(0, 0, instance="b"), 0) == (False, "stale_step")
-    assert dict(book.rejections) == {"unknown_robot": 0, "stale_step": 2, "future_step": 0,
-                                     "duplicate_id": 1, "repeated_step": 1, "bad_action": 0}
+    assert dict(book.rejections) == {**{reason: 0 for reason in REJECT_REASONS},
+                                     "stale_step": 2, "duplicate_id": 1, "repeated_step": 1}
 
 
 def test_preferences_reach_the_advance():
@@ -209,3 +209,75 @@ def test_cross_check_unverified_without_report():
     book.close_step()  # robot 1 never reports
     check = book.cross_check()
     assert check["consistent"] and check["unverified"] == [[0, 0, 1, 1]]
+
+
+@pytest.mark.parametrize("fields, reason", [
+    ({"action": 200}, "bad_action"),                              # the probe: grid_sim died
+    ({"mode": 9}, "bad_mode"),
+    ({"received_from": [0]}, "bad_ids"),                          # itself
+    ({"received_from": [7], "requests_sent": 1}, "bad_ids"),      # no robot of the case
+    ({"served_to": [99]}, "bad_ids"),
+    ({"requests_sent": 2 ** 32 - 1}, "bad_counters"),
+    ({"requests_sent": 2, "requests_failed": 1, "requests_timed_out": 2}, "bad_counters"),
+    ({"received_from": [1], "requests_sent": 0}, "bad_counters"),  # a reply never asked for
+    ({"requests_sent": 1, "requests_failed": 3, "requests_timed_out": 0}, "bad_counters"),
+    ({"decide_s": math.nan}, "bad_value"),
+    ({"decide_s": -1.0}, "bad_value"),
+    ({"decide_s": math.inf}, "bad_value"),
+    ({"instance_id": ""}, "bad_instance"),
+    ({"instance_id": "x" * 65}, "bad_instance"),
+])
+def test_a_malformed_action_is_rejected_counted_and_the_robot_stays(fields, reason):
+    """Check every field is checked: the reason is counted, nothing else is believed.
+
+    The robot counts as not having reported (it stays), its counters and the message
+    totals are untouched, it claims no robot, and the episode goes on.
+    """
+    book = _book(3)
+    bad = {**_msg(0, 0, DOWN, "intruder"), **fields}
+    assert book.offer(bad, 0) == (False, reason)
+    assert book.rejections[reason] == 1 and book.rejection_samples[0]["reason"] == reason
+    robot = book.robots[0]
+    assert robot.owner is None and robot.requests_sent == 0 and robot.transfers == 0
+    assert book.messages["feature_request"] == book.messages["feature_reply"] == 0
+    assert book.offer(_msg(1, 0, DOWN, "b"), 1)[0] and book.offer(_msg(2, 0, DOWN, "c"), 2)[0]
+    closed = book.close_step()
+    assert closed["missed"] == [0] and closed["actions"] == [STAY, DOWN, DOWN]
+    assert book.positions[0] == (0, 0) and book.step == 1
+    # The real robot 0 (another instance) is heard at the next step.
+    assert book.offer(_msg(0, 1, DOWN, "a"), 0)[0]
+
+
+def test_counters_that_add_up_are_accepted():
+    """Check the counter rules let through what a robot reports after retries and refusals.
+
+    Three peers: one answered after a retry, one refused, one never discovered
+    (failed and timed out without a request on the wire).
+    """
+    book = _book(4)
+    msg = _msg(0, 0, instance="a", received=[1], sent=3, failed=2, timed_out=1, served=[2])
+    assert book.offer(msg, 0) == (True, "accepted")
+    assert book.messages["feature_reply"] == 2  # the reply and the refusal
+
+
+def test_refused_messages_are_counted_by_reason():
+    """Check the node's own refusals (episode, signature, before step 0) count as actions."""
+    book = _book()
+    for reason in ("other_episode", "unsigned", "bad_signature", "not_started"):
+        assert book.refuse(reason, _msg(0, 0), 0) == (False, reason)
+        assert book.rejections[reason] == 1
+    assert book.messages["action"] == 4 and book.waiting_for() == {0, 1}
+
+
+def test_the_rejections_robots_report_are_kept():
+    """Check the count a robot reports of what it rejected itself reaches the book."""
+    book = _book()
+    assert book.offer({**_msg(0, 0, instance="a"), "rejected": 5}, 0)[0]
+    assert book.robots[0].reported_rejected == 5 and book.robots[1].reported_rejected == 0
+
+
+def test_a_long_instance_id_is_kept_short_in_the_samples():
+    """Check a sample of a rejected message keeps at most 64 characters of its instance."""
+    book = _book()
+    book.offer({**_msg(0, 0), "instance_id": "y" * 1000, "mode": 5}, 0)
+    assert book.rejection_samples[0]["instance_id"] == "y" * 64

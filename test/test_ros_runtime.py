@@ -271,6 +271,7 @@ class FakeRobot:
         from gatgs_ros.ros import protocol
 
         self.robot = robot
+        self.episode = ""
         self.RobotAction = RobotAction
         self.node = rclpy.create_node("fake", context=context)
         qos = protocol.step_qos(10)
@@ -294,11 +295,12 @@ class FakeRobot:
         self.GetFeatures = GetFeatures
 
     def _action(self, step, robot, instance, served=()):
-        return self.RobotAction(step=step, robot_id=robot, action=4, mode=0,
-                                served_to=list(served), instance_id=instance)
+        return self.RobotAction(episode_id=self.episode, step=step, robot_id=robot, action=4,
+                                mode=0, served_to=list(served), instance_id=instance)
 
     def _sense(self, msg):
         step = int(msg.step)
+        self.episode = msg.episode_id  # it reads the episode id, as anyone on the domain can
         self.own.publish(self._action(step, self.robot, "fake-robot",
                                       served=[0] if step > 0 else []))
         if msg.final or step < 2:
@@ -310,7 +312,7 @@ class FakeRobot:
         if self.client.service_is_ready() and len(self.refusals) < 3:
             # Step - 2 is surely past for robot 0 (step - 1 closed with its action).
             fut = self.client.call_async(self.GetFeatures.Request(
-                step=step - 2, requester_id=self.robot))
+                episode_id=self.episode, step=step - 2, requester_id=self.robot))
             fut.add_done_callback(lambda f: self.refusals.append(f.result()))
 
 

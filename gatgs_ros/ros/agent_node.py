@@ -17,6 +17,17 @@ Nothing here blocks the executor: the sense callback is a coroutine that awaits
 the replies, and the service callback awaits this robot's own embedding of the
 requested step (a future resolved when that step's sense arrives) or refuses a
 past step.  ``robot_ids`` hosts several robots on one executor in one process.
+
+**What a robot believes.**  It binds to one episode: the one named by its
+``episode_id`` parameter, else the first running episode on the domain whose case
+digest is its own case's (:func:`gatgs_ros.ros.protocol.case_digest`), and takes
+only that episode's map (by digest), senses, feature requests and replies.  Every
+message is checked at the boundary (:mod:`gatgs_ros.ros.protocol`); with a fleet key
+(``fleet_key_file``) every one must also carry a good signature, and the robot signs
+what it sends.  A rejected message is counted by reason (the total goes out with
+each action) and otherwise ignored.  The robot acts on the next step at once and on
+a jump ahead only once the step after it confirms it (:class:`~.protocol.StepGate`).
+Its obstacle channel is the FOV window of its own sensor message.
 """
 
 from __future__ import annotations
@@ -26,7 +37,8 @@ import os
 import sys
 import time
 import uuid
-from typing import Dict, List, Optional, Tuple
+from collections import Counter
+from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 from gatgs_msgs.msg import EpisodeStatus, RobotAction, RobotSense
@@ -36,7 +48,7 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.task import Future
 
-from gatgs_ros.config import load_config, load_node_config, share_dir
+from gatgs_ros.config import load_config, load_node_config
 from gatgs_ros.core.arbiter import ShieldSettings
 from gatgs_ros.core.grid import STAY
 from gatgs_ros.core.preferences import PreferenceRule
@@ -49,7 +61,9 @@ from .params import UnknownParameterError, check_overrides, declare_config
 EXPERT = "expert"  # gatgs_ros.policy.switching.EXPERT, without importing torch here
 
 LIST_TYPES = {"robot_ids": int, "fov": int, "goal": int}
-TERMINAL = (EpisodeStatus.STATE_SUCCESS, EpisodeStatus.STATE_FAILED)
+TERMINAL = protocol.TERMINAL_STATES
+# Rejections logged in full per reason, then every LOG_EVERY-th; maps kept by digest.
+LOG_REJECTIONS, LOG_EVERY, KEEP_MAPS = 3, 100, 4
 
 
 def preference_rule(settings: dict) -> PreferenceRule:
@@ -98,8 +112,9 @@ def resolve_model(settings: dict):
         return Policy.untrained(variant, int(settings["untrained_seed"]),
                                 float(settings["untrained_gain"])), "untrained"
     if not model:
-        models = load_config("policy")["eval"]["models_dir"]
-        model = str(share_dir() / models / f"{variant.weights}.pt")
+        from gatgs_ros.policy.checkpoint import shipped_model_path
+
+        model = str(shipped_model_path(variant.weights))
     if not os.path.isfile(model):
         raise NodeExit(EXIT_BAD_INPUT, f"model file not found: {model} (model:=untrained "
                        "runs random weights for a smoke test)")
@@ -187,18 +202,87 @@ class ProcessShared:
         return found
 
 
+class VettedFuture(Future):
+    """A service call's future that only a reply passing ``accept(reply)`` completes.
+
+    A service name can have several servers (a second node posing as the robot);
+    each answers a request and rclpy completes the future with the first answer,
+    dropping the rest.  This future ignores answers ``accept`` refuses, so the
+    genuine server's answer still counts when an impostor's came first.
+    """
+
+    def __init__(self, accept: Callable[[object], bool]):
+        super().__init__()
+        self._accept = accept
+
+    def set_result(self, result) -> None:
+        """Complete with ``result`` if it is acceptable, else keep waiting."""
+        if result is None or self._accept(result):
+            super().set_result(result)
+
+
+def vetted_call(client, request, accept: Callable[[object], bool]) -> Future:
+    """Send ``request`` and return a :class:`VettedFuture` of its first acceptable reply.
+
+    rclpy keeps a call's future in the client's private ``_pending_requests``; it
+    is swapped for the vetted one right after sending (nothing can answer in
+    between: this runs on the executor's thread).  Without that attribute the
+    plain future is returned and a refused reply simply fails the request.
+    """
+    fut = client.call_async(request)
+    pending = getattr(client, "_pending_requests", None)
+    lock = getattr(client, "_lock", None)
+    if not isinstance(pending, dict) or lock is None:
+        return fut
+    vetted = VettedFuture(accept)
+    with lock:
+        for seq, known in pending.items():
+            if known is fut:
+                pending[seq] = vetted
+                break
+        else:
+            return fut
+    vetted.add_done_callback(client.remove_pending_request)
+    return vetted
+
+
+class SensorWindow:
+    """The obstacle channel of a robot's observation: its sensor's current FOV window.
+
+    Given to :class:`~gatgs_ros.policy.api.AgentBrain` as its ``windows``, so the
+    observation's obstacles are what the robot's sensor message says, not a
+    window of the static map.
+    """
+
+    def __init__(self):
+        self.cell: Optional[Tuple[int, int]] = None
+        self.window: Optional[np.ndarray] = None
+
+    def update(self, cell: Tuple[int, int], window: np.ndarray) -> None:
+        """Take the reading of a sense message: the robot's cell and its FOV window."""
+        self.cell, self.window = (int(cell[0]), int(cell[1])), window
+
+    def __call__(self, rows, cols) -> np.ndarray:
+        """Return ``[1, r_h, r_w]``: the window, for the robot's own cell only."""
+        if len(rows) != 1 or (int(rows[0]), int(cols[0])) != self.cell:
+            raise ValueError(f"the sensor window is of cell {self.cell}, not of "
+                             f"{list(zip(rows, cols))}")
+        return self.window[None]
+
+
 class RobotAgent(Node):
     """One robot: senses, thinks, exchanges features, decides (see the module doc)."""
 
     def __init__(self, robot_id: int, settings: dict, policy, goal: Optional[tuple],
                  shared: Optional[ProcessShared] = None,
-                 rule: Optional[PreferenceRule] = None):
+                 rule: Optional[PreferenceRule] = None,
+                 key: Optional[protocol.FleetKey] = None,
+                 case_digest: Optional[str] = None):
         super().__init__("agent", namespace=protocol.robot_namespace(robot_id),
                          start_parameter_services=bool(settings["parameter_services"]),
-                         parameter_overrides=list(protocol.LEAN_NODE_OVERRIDES))
+                         parameter_overrides=protocol.lean_node_overrides())
         try:  # a params file may target this node (/robot_<id>/agent) alone
-            check_overrides(self, settings, "agent",
-                            [p.name for p in protocol.LEAN_NODE_OVERRIDES])
+            check_overrides(self, settings, "agent", protocol.LEAN_NODE_OVERRIDE_NAMES)
         except UnknownParameterError as err:
             raise NodeExit(EXIT_BAD_INPUT, str(err))
         if settings["parameter_services"]:  # only visible (and worth the events) then
@@ -208,6 +292,9 @@ class RobotAgent(Node):
         self.policy = policy
         self.goal = goal
         self.rule = rule if rule is not None else preference_rule(settings)
+        self.key = key
+        self.case_digest = case_digest
+        self.wanted_episode = str(settings["episode_id"])
         self.instance_id = uuid.uuid4().hex[:12]
         self.exit_code = EXIT_OK
         self.stop_requested = False
@@ -216,6 +303,14 @@ class RobotAgent(Node):
         self.poll_s = float(settings["service_poll_s"])
         self.brain = None
         self.step = -1
+        self.gate = protocol.StepGate()
+        self.episode: Optional[str] = None      # the bound episode id
+        self.episode_status: Optional[EpisodeStatus] = None
+        self.num_agents: Optional[int] = None
+        self.rejected: Counter = Counter()
+        self._held_logged = False
+        self._maps: Dict[str, np.ndarray] = {}                # digest -> grid
+        self._sensor = SensorWindow()
         self._pending_sense: Optional[RobotSense] = None
         self._values: Dict[Tuple[int, int], list] = {}      # (step, round) -> features
         self._waiters: Dict[Tuple[int, int], List[Future]] = {}
@@ -232,7 +327,7 @@ class RobotAgent(Node):
         self.create_subscription(RobotSense, "sense", self._on_sense, qos,
                                  callback_group=self.group, event_callbacks=protocol.lean_sub())
         self.create_subscription(OccupancyGrid, protocol.MAP_TOPIC, self._on_map,
-                                 protocol.latched_qos(), callback_group=self.group,
+                                 protocol.latched_qos(KEEP_MAPS), callback_group=self.group,
                                  event_callbacks=protocol.lean_sub())
         self.create_subscription(EpisodeStatus, protocol.STATUS_TOPIC, self._on_status,
                                  protocol.latched_qos(), callback_group=self.group,
@@ -244,7 +339,9 @@ class RobotAgent(Node):
         self.get_logger().info(
             f"agent robot_id={self.robot_id} started (variant {policy.variant.name}, "
             f"goal {goal}, preferences {self.rule.kind} T={self.rule.temperature} "
-            f"seed {self.rule.seed} w={self.rule.distance_weight}, instance {self.instance_id})")
+            f"seed {self.rule.seed} w={self.rule.distance_weight}, "
+            f"fleet key {'on' if key is not None else 'off'}, episode "
+            f"{self.wanted_episode or 'the first of its case'}, instance {self.instance_id})")
 
     # -- lifecycle -----------------------------------------------------------
 
@@ -253,56 +350,156 @@ class RobotAgent(Node):
         self.exit_code = EXIT_BAD_INPUT
         self.stop_requested = True
 
+    def _reject(self, reason: str, what: str) -> None:
+        """Count a message this robot does not believe (``what`` says which) and log it."""
+        self.rejected[reason] += 1
+        seen = self.rejected[reason]
+        if seen <= LOG_REJECTIONS or seen % LOG_EVERY == 0:
+            self.get_logger().warning(f"rejected ({reason}, #{seen}): {what} "
+                                      f"(robot at step {self.step})")
+
+    def _signature_problem(self, kind: str, msg) -> Optional[str]:
+        return None if self.key is None else self.key.check(kind, msg, msg.signature)
+
+    def _binds(self, msg: EpisodeStatus) -> bool:
+        """Whether an unbound robot takes this (checked) status's episode as its own."""
+        if self.wanted_episode:
+            return msg.episode_id == self.wanted_episode
+        return self.case_digest is None or msg.case_digest == self.case_digest
+
     def _on_status(self, msg: EpisodeStatus) -> None:
-        if msg.num_agents and self.robot_id >= msg.num_agents:
-            self._fatal(f"robot id {self.robot_id} is not in the case "
-                        f"({msg.num_agents} robots: 0..{msg.num_agents - 1})")
+        problem = self._signature_problem("status", msg) or protocol.check_status(msg)
+        if problem is not None:
+            self._reject(problem, f"episode status of episode {msg.episode_id!r:.80}")
             return
+        if self.episode is None:
+            if not self._binds(msg):
+                self._reject("other_episode", f"status of episode {msg.episode_id} "
+                             "(not this robot's case)")
+                return
+            if msg.state in TERMINAL:
+                if self.settings["exit_on_episode_end"]:
+                    self.get_logger().info(f"episode {msg.episode_id} of this case is "
+                                           f"already over: {msg.message}")
+                    self.stop_requested = True
+                return
+            self._bind(msg)
+            return
+        bound = self.episode_status
+        if (msg.episode_id, msg.started_s) != (bound.episode_id, bound.started_s):
+            self._reject("other_episode", f"status of episode {msg.episode_id} "
+                         f"(bound to {self.episode})")
+            return
+        self.episode_status = msg
         if msg.state in TERMINAL and self.settings["exit_on_episode_end"]:
             self.get_logger().info(f"episode over at step {msg.step}: {msg.message}")
             self.stop_requested = True
 
+    def _bind(self, msg: EpisodeStatus) -> None:
+        if msg.num_agents and self.robot_id >= msg.num_agents:
+            self._fatal(f"robot id {self.robot_id} is not in the case "
+                        f"({msg.num_agents} robots: 0..{msg.num_agents - 1})")
+            return
+        fov = tuple(self.policy.variant.fov)
+        if (msg.fov_height, msg.fov_width) != fov:
+            self._fatal(f"the sensor FOV {msg.fov_height}x{msg.fov_width} does not match "
+                        f"the model's {fov[0]}x{fov[1]}")
+            return
+        self.episode, self.episode_status = msg.episode_id, msg
+        self.num_agents = int(msg.num_agents)
+        self.get_logger().info(f"bound to episode {self.episode} ({msg.num_agents} robots)")
+        self._maybe_start()
+
     def _on_map(self, msg: OccupancyGrid) -> None:
+        if self.brain is not None:
+            return
+        try:
+            grid = protocol.occupancy_to_grid(msg)
+        except ValueError as err:
+            self._reject("bad_map", str(err))
+            return
+        digest = protocol.map_digest(grid)
+        self._maps[digest] = grid
+        while len(self._maps) > KEEP_MAPS:
+            del self._maps[next(iter(self._maps))]
+        self._maybe_start()
+
+    def _maybe_start(self) -> None:
+        """Build the brain once bound and the episode's map is here; take a held sense."""
         from gatgs_ros.core.grid import GridMap
         from gatgs_ros.policy.api import AgentBrain
 
-        if self.brain is not None:
+        if self.brain is not None or self.episode is None:
             return
-        gmap = GridMap(protocol.occupancy_to_grid(msg))
+        grid = self._maps.get(self.episode_status.map_digest)
+        if grid is None:
+            return
+        self._maps.clear()
+        gmap = GridMap(grid)
         if self.goal is None or not gmap.is_free(self.goal):
             self._fatal(f"goal {self.goal} of robot {self.robot_id} is not a free cell of "
                         f"the {gmap.height}x{gmap.width} map")
             return
-        self.brain = AgentBrain(self.policy, gmap, self.goal, self.robot_id)
+        self.brain = AgentBrain(self.policy, gmap, self.goal, self.robot_id,
+                                windows=self._sensor)
         if self._pending_sense is not None:
             msg, self._pending_sense = self._pending_sense, None
             self.executor.create_task(self._on_sense, msg)
 
     # -- the step --------------------------------------------------------------
 
+    def _sense_problem(self, msg: RobotSense) -> Optional[str]:
+        """Return why this (bound, mapped) robot rejects a sense, or ``None``."""
+        if msg.episode_id != self.episode:
+            return "other_episode"
+        return protocol.check_sense(msg, self.robot_id, self.brain.fov,
+                                    self.brain.gmap.grid.shape, self.num_agents)
+
     async def _on_sense(self, msg: RobotSense) -> None:
         began = time.perf_counter()
         step = int(msg.step)
-        if msg.final:
-            await self._publish(step, STAY, (), RobotAction.MODE_LEARNED, [], 0, 0, 0, began,
-                                float(msg.deadline_s))
+        problem = self._signature_problem("sense", msg)
+        if problem is None and self.episode is not None and msg.episode_id != self.episode:
+            problem = "other_episode"
+        if problem is not None:
+            self._reject(problem, f"sense for step {step} of episode {msg.episode_id!r:.80}")
             return
         if self.brain is None:
             if self._pending_sense is None:
-                self.get_logger().info(f"sense for step {step} before /map: waiting for it")
+                self.get_logger().info(f"sense for step {step} before this robot's episode "
+                                       "and map: waiting for them")
             self._pending_sense = msg
             return
-        if step <= self.step:
+        problem = self._sense_problem(msg)
+        if problem is not None:
+            self._reject(problem, f"sense for step {step}")
             return
-        if (msg.fov_height, msg.fov_width) != tuple(self.brain.fov):
-            self._fatal(f"the sensor FOV {msg.fov_height}x{msg.fov_width} does not match "
-                        f"the model's {self.brain.fov[0]}x{self.brain.fov[1]}")
+        if msg.final:
+            if step != self.gate.last + 1:
+                self._reject("stale_step" if step <= self.gate.last else "future_step",
+                             f"final report round at step {step}")
+                return
+            await self._publish(step, STAY, (), RobotAction.MODE_LEARNED, [], 0, 0, 0, began,
+                                float(msg.deadline_s))
             return
+        verdict = self.gate.admit(step)
+        if verdict == "stale":
+            return
+        if verdict == "held":
+            if not self._held_logged:
+                self._held_logged = True
+                self.get_logger().info(f"sense for step {step}, ahead of step "
+                                       f"{self.gate.last + 1}: acting once the next step "
+                                       "confirms it")
+            return
+        self.gate.enter(step)
         self._enter_step(step)
         neighbours = protocol.sense_neighbours(msg)
         brain = self.brain
+        self._sensor.update((msg.row, msg.col), protocol.sense_window(msg))
         requests = brain.think((msg.row, msg.col), neighbours)
         self._offer((step, 0), brain.feature_array)
+        width = len(self._values[(step, 0)])
         # The GNN baseline relays: every agent takes part in every round.
         relays = brain.variant.aggregator == "graph_filter"
         received, sent, failed, timed_out = [], 0, 0, 0
@@ -310,15 +507,14 @@ class RobotAgent(Node):
             replies = {}
             if requests:
                 replies, n_sent, n_failed, n_timed_out = \
-                    await self._exchange(step, round_, requests)
+                    await self._exchange(step, round_, requests, width)
                 if self.step != step:  # superseded: the simulator moved on without us
                     return
                 sent, failed, timed_out = sent + n_sent, failed + n_failed, \
                     timed_out + n_timed_out
                 if len(replies) < len(requests):
                     # Decide without the missing ones (the API takes one reply per request).
-                    requests = tuple(j for j in requests if j in replies)
-                    brain.requests = requests
+                    requests = brain.drop_unanswered(replies)
                 received.extend(requests)
             if requests or relays:
                 brain.receive(round_, replies)
@@ -358,12 +554,15 @@ class RobotAgent(Node):
         give_up = time.monotonic() + deadline_s
         while self._action_pub.get_subscription_count() == 0 and time.monotonic() < give_up:
             await self._poll_wait()
-        msg = RobotAction(step=step, robot_id=self.robot_id, action=int(action),
-                          preferences=[int(a) for a in preferences], mode=mode,
-                          received_from=[int(j) for j in received], requests_sent=sent,
-                          requests_failed=failed, requests_timed_out=timed_out,
+        msg = RobotAction(episode_id=self.episode, step=step, robot_id=self.robot_id,
+                          action=int(action), preferences=[int(a) for a in preferences],
+                          mode=mode, received_from=[int(j) for j in received],
+                          requests_sent=sent, requests_failed=failed,
+                          requests_timed_out=timed_out,
                           served_to=self._served.pop(step - 1, []),
-                          decide_s=time.perf_counter() - began, instance_id=self.instance_id)
+                          decide_s=time.perf_counter() - began, instance_id=self.instance_id,
+                          rejected=min(sum(self.rejected.values()), 2 ** 32 - 1))
+        protocol.sign_message(msg, "action", self.key)
         self._action_pub.publish(msg)
 
     # -- requesting ------------------------------------------------------------
@@ -377,14 +576,34 @@ class RobotAgent(Node):
         self._polls.at(time.monotonic() + self.poll_s, lambda: self._resolve(fut, None))
         await fut
 
-    async def _exchange(self, step: int, round_: int, peers) -> Tuple[dict, int, int, int]:
+    def _reply_acceptor(self, peer: int, step: int, round_: int, width: int):
+        """Return ``accept(reply)`` for the replies of ``peer`` to this step's request."""
+        def accept(reply) -> bool:
+            problem = self._signature_problem("reply", reply)
+            if problem is None and reply.episode_id != self.episode:
+                problem = "other_episode"
+            if problem is None:
+                problem = protocol.check_reply(reply, peer, self.robot_id, step, round_,
+                                               width)
+            if problem is not None:
+                self._reject(problem, f"feature reply from robot {peer} for step {step} "
+                             f"round {round_}")
+                return False
+            return True
+        return accept
+
+    async def _exchange(self, step: int, round_: int, peers,
+                        width: int) -> Tuple[dict, int, int, int]:
         """Ask every peer for its round value: (replies, sent, failed, timed out).
 
+        Each value is ``width`` floats.
         A request unanswered after ``feature_retry_s`` is sent again (a reply can be
         lost while a new client and the server are still discovering each other;
         the server counts a requester once per step and round), until
         ``feature_timeout_s``.  A peer whose service is not discovered in time
         counts as failed and timed out; a refusal (``ok=false``) as failed only.
+        A reply that fails the checks (another episode, a bad signature, not an
+        answer to this request) is rejected, and the request waits on for a good one.
         ``sent`` counts requests on the wire, retries included.
         """
         now = time.monotonic()
@@ -393,8 +612,10 @@ class RobotAgent(Node):
         while not all(c.service_is_ready() for c in clients.values()) \
                 and time.monotonic() < deadline:
             await self._poll_wait()
-        request = GetFeatures.Request(step=step, requester_id=self.robot_id,
-                                      exchange_round=round_)
+        request = GetFeatures.Request(episode_id=self.episode, step=step,
+                                      requester_id=self.robot_id, exchange_round=round_)
+        protocol.sign_message(request, "request", self.key)
+        accept = {j: self._reply_acceptor(j, step, round_, width) for j in clients}
         pending = {j: [] for j, c in clients.items() if c.service_is_ready()}
         unsent = len(peers) - len(pending)
         replies, failed, timed_out, sent = {}, unsent, unsent, 0
@@ -403,7 +624,7 @@ class RobotAgent(Node):
             now = time.monotonic()
             for j, futures in pending.items():
                 if now >= resend_at[j] and not any(f.done() for f in futures):
-                    futures.append(clients[j].call_async(request))
+                    futures.append(vetted_call(clients[j], request, accept[j]))
                     resend_at[j] = now + self.retry_s
                     sent += 1
             wake = Future()
@@ -448,10 +669,35 @@ class RobotAgent(Node):
         for fut in self._waiters.pop(key, []):
             self._resolve(fut, values)
 
+    def _request_problem(self, request) -> Optional[str]:
+        problem = self._signature_problem("request", request)
+        if problem is None and self.episode is not None \
+                and request.episode_id != self.episode:
+            problem = "other_episode"
+        return problem or protocol.check_request(request, self.robot_id,
+                                                 self.policy.variant.rounds, self.num_agents)
+
+    def _refuse(self, response, why: str):
+        response.ok = False
+        response.message = why
+        protocol.sign_message(response, "reply", self.key)
+        return response
+
     async def _serve(self, request, response):
         step, round_ = int(request.step), int(request.exchange_round)
         response.step = step
         response.robot_id = self.robot_id
+        response.requester_id = int(request.requester_id)
+        response.exchange_round = round_
+        response.episode_id = self.episode or ""
+        problem = self._request_problem(request)
+        if problem is not None:
+            self._reject(problem, f"feature request of robot {request.requester_id} for "
+                         f"step {step} round {round_}")
+            return self._refuse(response, f"refused: {problem}")
+        if self.brain is not None and step > self.step + 1:
+            return self._refuse(response, f"step {step} is ahead of robot {self.robot_id} "
+                                f"(at step {self.step})")
         key = (step, round_)
         value = self._values.get(key)
         # Not there yet (the map or this step's sense has not arrived, or a later
@@ -464,13 +710,17 @@ class RobotAgent(Node):
                                       lambda: self._resolve(fut, None))
             value = await fut
             Alarms.drop(alarm)
+        response.episode_id = self.episode or ""
         if value is None:
-            response.ok = False
-            response.message = f"no value for step {step} round {round_} " \
-                f"(robot {self.robot_id} is at step {self.step})"
-            return response
+            return self._refuse(response, f"no value for step {step} round {round_} "
+                                f"(robot {self.robot_id} is at step {self.step})")
+        if request.episode_id != self.episode:  # bound while the request waited
+            self._reject("other_episode", f"feature request of robot "
+                         f"{request.requester_id} for step {step}")
+            return self._refuse(response, "refused: other_episode")
         response.ok = True
         response.features = value
+        protocol.sign_message(response, "reply", self.key)
         requester = int(request.requester_id)
         if (step, round_, requester) not in self._served_keys:  # a retry counts once
             self._served_keys.add((step, round_, requester))
@@ -489,12 +739,13 @@ def _robot_ids(settings: dict) -> List[int]:
     return ids
 
 
-def _goals(settings: dict, ids: List[int]) -> Dict[int, Optional[tuple]]:
+def _goals(settings: dict, ids: List[int]) -> Tuple[Dict[int, Optional[tuple]], Optional[str]]:
+    """Return each robot's goal and the case's digest (``None`` for a goal given alone)."""
     if settings["goal"]:
         if len(ids) != 1 or len(settings["goal"]) != 2:
             raise NodeExit(EXIT_BAD_INPUT, "goal:=[row, col] is for one robot; several "
                            "robots read their goals from the case")
-        return {ids[0]: tuple(int(x) for x in settings["goal"])}
+        return {ids[0]: tuple(int(x) for x in settings["goal"])}, None
     source = {k: settings[k] for k in ("preset", "seed", "case_index", "agents")}
     source.update(map_file=settings["map"], scen_file=settings["scen"])
     try:
@@ -507,7 +758,7 @@ def _goals(settings: dict, ids: List[int]) -> Dict[int, Optional[tuple]]:
         if goals[i] is None:
             raise NodeExit(EXIT_BAD_INPUT, f"robot id {i} is not in the case "
                            f"{describe(**source)} ({case.num_agents} robots)")
-    return goals
+    return goals, protocol.case_digest(case.gmap.grid, case.starts, case.goals)
 
 
 def build_agents() -> List[RobotAgent]:
@@ -526,14 +777,23 @@ def build_agents() -> List[RobotAgent]:
         probe.destroy_node()
     rule = preference_rule(settings)
     ids = _robot_ids(settings)
-    goals = _goals(settings, ids)
+    if settings["episode_id"]:
+        bad = protocol.check_token(settings["episode_id"], "episode_id")
+        if bad is not None:
+            raise NodeExit(EXIT_BAD_INPUT, bad)
+    try:
+        key = protocol.load_fleet_key(settings["fleet_key_file"])
+    except protocol.FleetKeyError as err:
+        raise NodeExit(EXIT_BAD_INPUT, str(err))
+    goals, digest = _goals(settings, ids)
     policy, source = resolve_model(settings)
     if source == "untrained":
         print(f"[WARN] robots {ids}: UNTRAINED model (random weights, seed "
               f"{settings['untrained_seed']}, gain {settings['untrained_gain']})",
               file=sys.stderr)
     shared = ProcessShared()
-    return [RobotAgent(i, settings, policy, goals[i], shared, rule) for i in ids]
+    return [RobotAgent(i, settings, policy, goals[i], shared, rule, key, digest)
+            for i in ids]
 
 
 def main(args=None) -> int:

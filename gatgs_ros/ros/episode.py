@@ -8,11 +8,16 @@ The node feeds it what arrives (:meth:`EpisodeBook.offer`) and asks it what to d
   owner is *lost* (it missed a deadline and has said nothing since): then the
   new instance takes over, which is how a restarted agent rejoins.
 * **Rejections** (each counted by reason, the first few kept with details):
-  ``unknown_robot`` (id not in the case), ``stale_step`` (a step already
-  closed), ``future_step``, ``duplicate_id`` (second instance), ``repeated_step``
-  (the owner reporting the same step twice), ``bad_action`` (an action outside
-  0..4, or non-empty ``preferences`` that are no order of the five actions; the
-  robot then counts as not having reported).
+  ``unknown_robot`` (id not in the case, or the topic of another robot),
+  ``stale_step`` (a step already closed), ``future_step``, ``duplicate_id``
+  (second instance), ``repeated_step`` (the owner reporting the same step
+  twice), and a malformed message (:func:`~.protocol.check_action`:
+  ``bad_action``, ``bad_mode``, ``bad_ids``, ``bad_counters``, ``bad_value``,
+  ``bad_instance``), checked before anything else of it is believed: it claims
+  no robot and the robot counts as not having reported.  The node refuses some
+  messages before they reach :meth:`EpisodeBook.offer` and counts them here too
+  (:meth:`EpisodeBook.refuse`): ``not_started`` (before step 0: no robot has been
+  asked yet), ``other_episode``, ``unsigned`` and ``bad_signature``.
 * **Preferences.**  Each accepted report's full action order goes to ``advance``
   beside the actions (``None`` for a robot that sent none, did not report or was
   forced to stay: the PIBT shield then lets it take only its action).
@@ -32,13 +37,14 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Callable, Dict, List, Optional, Sequence, Set, Tuple
 
-from gatgs_ros.core.grid import NUM_ACTIONS, STAY, Cell
-from gatgs_ros.core.preferences import check_preferences
+from gatgs_ros.core.grid import STAY, Cell
 
-from .protocol import MESSAGE_KINDS
+from .protocol import MESSAGE_KINDS, check_action
 
 REJECT_REASONS = ("unknown_robot", "stale_step", "future_step", "duplicate_id",
-                  "repeated_step", "bad_action")
+                  "repeated_step", "bad_action", "bad_mode", "bad_ids", "bad_counters",
+                  "bad_value", "bad_instance", "not_started", "other_episode", "unsigned",
+                  "bad_signature")
 Preferences = Optional[Tuple[int, ...]]
 
 
@@ -60,6 +66,8 @@ class RobotRecord:
     # The step of each entry of ``modes`` (a robot absent for a while has gaps).
     mode_steps: List[int] = field(default_factory=list)
     decide_s: List[float] = field(default_factory=list)
+    # What the robot last said it rejected itself (RobotAction.rejected).
+    reported_rejected: int = 0
 
 
 class EpisodeBook:
@@ -68,17 +76,19 @@ class EpisodeBook:
     ``advance(positions, actions, preferences) -> new positions`` is the world's
     step (the shield, :class:`gatgs_ros.core.arbiter.Arbiter`, then the moves),
     given by the caller so the node and the in-process simulator share it;
-    ``preferences[i]`` is robot ``i``'s reported order or ``None``.
+    ``preferences[i]`` is robot ``i``'s reported order or ``None``.  A robot's
+    counters may not exceed ``max_requests_per_peer`` times the other robots.
     """
 
     def __init__(self, starts: Sequence[Cell], goals: Sequence[Cell], time_limit: int,
                  advance: Callable[[List[Cell], List[int], List[Preferences]], List[Cell]],
-                 keep_rejections: int = 20):
+                 keep_rejections: int = 20, max_requests_per_peer: int = 1000):
         self.goals = [tuple(map(int, g)) for g in goals]
         self.positions = [tuple(map(int, s)) for s in starts]
         self.trajectories = [[p] for p in self.positions]
         self.num_robots = len(self.positions)
         self.time_limit = int(time_limit)
+        self.max_requests = int(max_requests_per_peer) * max(1, self.num_robots - 1)
         self._advance = advance
         self.step = 0
         self.final_round = False
@@ -129,8 +139,13 @@ class EpisodeBook:
             self.rejection_samples.append({
                 "reason": reason, "sim_step": self.step, "topic_robot": topic_robot,
                 "robot_id": msg["robot_id"], "step": msg["step"],
-                "instance_id": msg["instance_id"]})
+                "instance_id": str(msg["instance_id"])[:64]})
         return False, reason
+
+    def refuse(self, reason: str, msg: dict, topic_robot: Optional[int]) -> Tuple[bool, str]:
+        """Count an action message the node rejected before offering it (``reason``)."""
+        self.count("action")
+        return self._reject(reason, msg, topic_robot)
 
     def offer(self, msg: dict, topic_robot: Optional[int] = None) -> Tuple[bool, str]:
         """Take one action message (a :func:`~.protocol.action_summary` dict).
@@ -142,6 +157,9 @@ class EpisodeBook:
         rid = msg["robot_id"]
         if topic_robot is None or rid != topic_robot or not 0 <= rid < self.num_robots:
             return self._reject("unknown_robot", msg, topic_robot)
+        malformed = check_action(msg, self.num_robots, self.max_requests)
+        if malformed is not None:
+            return self._reject(malformed, msg, topic_robot)
         robot = self.robots[rid]
         instance = msg["instance_id"]
         step = msg["step"]
@@ -161,9 +179,8 @@ class EpisodeBook:
         if rid in self.actions:
             return self._reject("repeated_step", msg, topic_robot)
         action = int(msg["action"])
-        order = tuple(int(a) for a in msg.get("preferences", ()))
-        if not 0 <= action < NUM_ACTIONS or (order and check_preferences(order) is not None):
-            return self._reject("bad_action", msg, topic_robot)
+        order = tuple(int(a) for a in msg["preferences"])
+        robot.reported_rejected = int(msg.get("rejected", 0))
         self.actions[rid] = action if not self.final_round else STAY
         if order and not self.final_round:
             self.preferences[rid] = order

@@ -13,17 +13,26 @@ for the last step, and writes the result JSON (with the ``shield`` settings).  T
 bookkeeping (who may speak, rejections, counts, cross-check) is
 :class:`~gatgs_ros.ros.episode.EpisodeBook`; this node only moves messages.
 
+Every status and sense carries the episode id (``episode_id``; "" = a random one)
+and, with a fleet key (``fleet_key_file``), a signature; an action of another
+episode, or unsigned or wrongly signed with a key set, is rejected and counted.
+A second grid_sim running an episode on the same domain is reported by both; the
+one that started later stops with exit code 2.
+
 Exit codes: 0 every robot reached its goal, 1 a failed episode (time limit, the
 robots never showed up, or a signal stopped it mid-way: the partial result is
-still written), 2 bad input.  A signal before step 0 is a clean stop (0).
+still written), 2 bad input or another episode on the domain that started first.
+A signal before step 0 is a clean stop (0).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import re
 import statistics
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import List, Optional
@@ -52,41 +61,101 @@ from .params import UnknownParameterError, check_overrides, declare_config
 ACTION_TOPIC_RE = re.compile(r"^/robot_(\d+)/action$")
 
 
-def percentile(values: List[float], q: float) -> Optional[float]:
-    """Return the ``q``-quantile (0..1) by nearest rank, ``None`` for no values."""
-    if not values:
-        return None
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, max(0, int(round(q * (len(ordered) - 1)))))]
-
-
 class GridSimNode(Node):
-    """The shared world (see the module doc)."""
+    """The shared world (see the module doc).
+
+    Start-up runs in steps: :meth:`_read_parameters`, :meth:`_load_world` (the
+    case, the sensor, the shield), :meth:`_open_endpoints`, the map and a first
+    status, then the expert reference (an ECBS solve, up to
+    ``config/sim.yaml``'s ``expert_time_limit_s``) in a worker thread while the
+    node already spins: it hears a second grid_sim, signals and strangers
+    meanwhile.  :meth:`_check_startup` waits for it, then for every robot.
+    """
 
     def __init__(self):
         defaults = load_node_config("grid_sim")
         super().__init__("grid_sim",
                          start_parameter_services=bool(defaults["parameter_services"]),
-                         parameter_overrides=list(protocol.LEAN_NODE_OVERRIDES))
+                         parameter_overrides=protocol.lean_node_overrides())
+        self.began = time.perf_counter()
+        self.started_s = time.time()
+        self.exit_code = EXIT_OK
+        self.stop_requested = False
+        self.cfg = self._read_parameters(defaults)
+        self._load_world()
+        self._open_endpoints()
+        self.step_wall: List[float] = []
+        self.sim_busy: List[float] = []  # per step: this node's own work, seconds
+        self._step_began = 0.0
+        self._busy = 0.0
+        self._init_s = None
+        self._startup_s = None
+        self.result = None
+        self._finished_at = None
+        self._linger_timer = None
+        self._next_timer = None
+        self._others = {}     # (started_s, episode_id) of other grid_sims -> what we did
+        self._strangers = {}  # topic -> {"topic", "publishers", "first_seen_step"}
+        self._logged = {}
+        self._state = "preparing"
+        self._publish_map()
+        self._publish_status(EpisodeStatus.STATE_WAITING, "preparing the episode")
+        self.expert = None
+        self.limit_source = None
+        self._reference_error = None
+        self._reference = threading.Thread(target=self._solve_reference, daemon=True,
+                                           name="expert_reference")
+        self._reference.start()
+        self._startup_timer = self.create_timer(float(self.cfg["graph_poll_s"]),
+                                                self._check_startup)
+        self.get_logger().info(
+            f"grid_sim started: {self.case_name}, {self.case.gmap.height}x"
+            f"{self.case.gmap.width}, {self.book.num_robots} robots, "
+            f"FOV {self.fov[0]}x{self.fov[1]}, shield {self.shielding.shield}, episode "
+            f"{self.episode_id}, fleet key {'on' if self.key is not None else 'off'}")
+
+    # -- start-up, in steps --------------------------------------------------------
+
+    def _read_parameters(self, defaults) -> dict:
+        """Declare and check the parameters; raise :class:`NodeExit` on bad ones."""
         try:
-            check_overrides(self, defaults, "grid_sim",
-                            [p.name for p in protocol.LEAN_NODE_OVERRIDES])
+            check_overrides(self, defaults, "grid_sim", protocol.LEAN_NODE_OVERRIDE_NAMES)
         except UnknownParameterError as err:
             raise NodeExit(EXIT_BAD_INPUT, str(err))
         try:
             cfg = declare_config(self, defaults, {"fov": int})
         except Exception as err:  # noqa: BLE001 - any bad override is one clear line
             raise NodeExit(EXIT_BAD_INPUT, f"bad parameter: {err}")
-        self.cfg = cfg
-        sim_cfg = load_config("sim")
+        if cfg["episode_id"]:
+            bad = protocol.check_token(cfg["episode_id"], "episode_id")
+            if bad is not None:
+                raise NodeExit(EXIT_BAD_INPUT, bad)
+        self.episode_id = cfg["episode_id"] or protocol.new_episode_id()
         try:
-            self.shielding = ShieldSettings.from_config(sim_cfg["shielding"],
+            self.key = protocol.load_fleet_key(cfg["fleet_key_file"])
+        except protocol.FleetKeyError as err:
+            raise NodeExit(EXIT_BAD_INPUT, str(err))
+        if cfg["result_file"]:
+            folder = Path(cfg["result_file"]).resolve().parent
+            try:
+                folder.mkdir(parents=True, exist_ok=True)
+            except OSError as err:
+                raise NodeExit(EXIT_BAD_INPUT, f"cannot create the result's folder {folder}: "
+                               f"{err.strerror or err}")
+            if Path(cfg["result_file"]).is_dir() or not os.access(folder, os.W_OK):
+                raise NodeExit(EXIT_BAD_INPUT, f"cannot write the result file "
+                               f"{cfg['result_file']}")
+        return cfg
+
+    def _load_world(self) -> None:
+        """Load the case, the sensor and the shield; raise :class:`NodeExit` on bad ones."""
+        cfg = self.cfg
+        self.sim_cfg = load_config("sim")
+        try:
+            self.shielding = ShieldSettings.from_config(self.sim_cfg["shielding"],
                                                         {"shield": cfg["shield"] or None})
         except ValueError as err:
             raise NodeExit(EXIT_BAD_INPUT, f"bad shield: {err}")
-        self.exit_code = EXIT_OK
-        self.stop_requested = False
-        self.began = time.perf_counter()
         source = dict(map_file=cfg["map"], scen_file=cfg["scen"], agents=cfg["agents"],
                       preset=cfg["preset"], seed=cfg["seed"], case_index=cfg["case_index"])
         self.case_name = describe(**source)
@@ -102,17 +171,20 @@ class GridSimNode(Node):
         except (ValueError, IndexError) as err:
             raise NodeExit(EXIT_BAD_INPUT, f"bad fov {fov}: {err}")
         self.windows = ObstacleWindows(self.case.gmap, self.fov)
-        distances = DistanceCache(self.case.gmap)
-        self.arbiter = Arbiter(self.shielding, self.case.gmap, self.case.goals, distances)
-        self.expert = None
-        if cfg["time_limit"] > 0:
-            limit, self.limit_source = int(cfg["time_limit"]), "given"
-        else:
-            self.expert = expert_reference(self.case, distances)
-            limit, self.limit_source = episode_time_limit(self.case, self.expert, distances,
-                                                          sim_cfg)
-        self.book = EpisodeBook(self.case.starts, self.case.goals, limit, self._advance,
-                                int(cfg["keep_rejections"]))
+        self.distances = DistanceCache(self.case.gmap)
+        self.arbiter = Arbiter(self.shielding, self.case.gmap, self.case.goals,
+                               self.distances)
+        self.map_digest = protocol.map_digest(self.case.gmap.grid)
+        self.case_digest = protocol.case_digest(self.case.gmap.grid, self.case.starts,
+                                                self.case.goals)
+        # The time limit comes with the reference (given, or solved in _solve_reference).
+        self.book = EpisodeBook(self.case.starts, self.case.goals, 0, self._advance,
+                                int(cfg["keep_rejections"]),
+                                int(cfg["max_requests_per_peer"]))
+
+    def _open_endpoints(self) -> None:
+        """Create the publishers, subscriptions and timers of the episode."""
+        cfg = self.cfg
         n = self.case.num_agents
         qos = protocol.step_qos(int(cfg["qos_depth"]))
         self.deadline_s = float(cfg["step_deadline_s"])
@@ -120,6 +192,9 @@ class GridSimNode(Node):
                                              protocol.latched_qos())
         self.status_pub = self.create_publisher(EpisodeStatus, protocol.STATUS_TOPIC,
                                                 protocol.latched_qos())
+        # Other grid_sims' statuses (latched: each one's last) tell of a second episode.
+        self.create_subscription(EpisodeStatus, protocol.STATUS_TOPIC, self._on_status,
+                                 protocol.latched_qos(8))
         self.clock_pub = self.create_publisher(Clock, protocol.CLOCK_TOPIC, 10)
         self.marker_pub = self.create_publisher(MarkerArray, protocol.MARKERS_TOPIC, 1)
         self.sense_pubs = [self.create_publisher(RobotSense, protocol.sense_topic(i), qos,
@@ -131,34 +206,27 @@ class GridSimNode(Node):
                                      event_callbacks=protocol.lean_sub())
             for i in range(n)]
         self._stranger_subs = {}
-        self._logged = {}
-        self.step_wall: List[float] = []
-        self.sim_busy: List[float] = []  # per step: this node's own work, seconds
-        self._step_began = 0.0
-        self._busy = 0.0
-        self._startup_s = None
-        self.result = None
-        self._finished_at = None
-        self._state = "startup"
-        self._publish_map()
-        self._publish_status(EpisodeStatus.STATE_WAITING, "waiting for robots")
-        poll = float(cfg["graph_poll_s"])
-        self._startup_timer = self.create_timer(poll, self._check_startup)
         # One-shot deadlines (reset when a step begins, cancelled when it ends): the
         # step deadline and the shorter one of the final report round.
         self._deadline_timer = self.create_timer(self.deadline_s, self._on_deadline,
                                                  autostart=False)
         self._report_timer = self.create_timer(float(cfg["final_report_timeout_s"]),
                                                self._on_deadline, autostart=False)
-        self._next_timer = None
         self._scan_timer = self.create_timer(float(cfg["graph_scan_period_s"]),
                                              self._scan_graph)
-        self._linger_timer = None
-        self._init_s = time.perf_counter() - self.began
-        self.get_logger().info(
-            f"grid_sim started: {self.case_name}, {self.case.gmap.height}x"
-            f"{self.case.gmap.width}, {n} robots, time limit {limit} ({self.limit_source}), "
-            f"FOV {self.fov[0]}x{self.fov[1]}, shield {self.shielding.shield}")
+
+    def _solve_reference(self) -> None:
+        """Find the time limit (the worker thread): given, or from the expert's makespan."""
+        try:
+            if self.cfg["time_limit"] > 0:
+                self.book.time_limit, self.limit_source = int(self.cfg["time_limit"]), "given"
+                return
+            self.expert = expert_reference(self.case, self.distances)
+            limit, self.limit_source = episode_time_limit(self.case, self.expert,
+                                                          self.distances, self.sim_cfg)
+            self.book.time_limit = int(limit)
+        except Exception as err:  # noqa: BLE001 - raised again on the node's thread
+            self._reference_error = err
 
     # -- world -----------------------------------------------------------------
 
@@ -177,10 +245,14 @@ class GridSimNode(Node):
         self.book.count("map")
 
     def _publish_status(self, state: int, message: str) -> None:
-        self.status_pub.publish(EpisodeStatus(
-            state=state, step=self.book.step, time_limit=self.book.time_limit,
-            num_agents=self.book.num_robots, agents_at_goal=sum(self.book.at_goal()),
-            message=message))
+        msg = EpisodeStatus(
+            episode_id=self.episode_id, case_digest=self.case_digest,
+            map_digest=self.map_digest, started_s=self.started_s,
+            fov_height=self.fov[0], fov_width=self.fov[1], state=state, step=self.book.step,
+            time_limit=self.book.time_limit, num_agents=self.book.num_robots,
+            agents_at_goal=sum(self.book.at_goal()), message=message)
+        protocol.sign_message(msg, "status", self.key)
+        self.status_pub.publish(msg)
         self.book.count("episode_status")
 
     def _publish_world(self) -> None:
@@ -199,7 +271,24 @@ class GridSimNode(Node):
                 if self.action_subs[i].get_publisher_count() == 0
                 or self.sense_pubs[i].get_subscription_count() == 0]
 
+    def _reference_ready(self) -> bool:
+        """Whether the time limit is known; logs it and opens the wait for the robots."""
+        if self._state != "preparing":
+            return True
+        if self._reference.is_alive():
+            return False
+        if self._reference_error is not None:
+            raise self._reference_error
+        self._init_s = time.perf_counter() - self.began
+        self._state = "startup"
+        self.get_logger().info(f"time limit {self.book.time_limit} ({self.limit_source}) "
+                               f"after {self._init_s:.1f} s: waiting for the robots")
+        self._publish_status(EpisodeStatus.STATE_WAITING, "waiting for robots")
+        return True
+
     def _check_startup(self) -> None:
+        if self._state == "done" or not self._reference_ready():
+            return
         missing = self._missing()
         waited = time.perf_counter() - self.began - self._init_s
         if not missing:
@@ -230,20 +319,37 @@ class GridSimNode(Node):
         deadline = float(self.cfg["final_report_timeout_s"]) if book.final_round \
             else self.deadline_s
         for i, pub in enumerate(self.sense_pubs):
-            msg = RobotSense()
+            msg = RobotSense(episode_id=self.episode_id)
             protocol.fill_sense(msg, book.step, i, book.positions[i], windows[i], seen[i],
                                 deadline, book.final_round)
+            protocol.sign_message(msg, "sense", self.key)
             pub.publish(msg)
         book.count("sense", book.num_robots)
         timer.reset()
         self._busy = time.perf_counter() - self._step_began
+
+    def _refusal(self, msg: RobotAction, summary: dict) -> Optional[str]:
+        """Return why this node refuses an action before the book sees it, or ``None``."""
+        if self.key is not None:
+            problem = self.key.check("action", msg, msg.signature)
+            if problem is not None:
+                return problem
+        if summary["episode_id"] != self.episode_id:
+            return "other_episode"
+        if self._state in ("preparing", "startup"):
+            return "not_started"
+        return None
 
     def _on_action(self, msg: RobotAction, topic_robot: Optional[int]) -> None:
         summary = protocol.action_summary(msg)
         robot = self.book.robots[topic_robot] if topic_robot is not None \
             and topic_robot < self.book.num_robots else None
         rejoins = len(robot.rejoins) if robot is not None else 0
-        ok, reason = self.book.offer(summary, topic_robot)
+        refused = self._refusal(msg, summary)
+        if refused is not None:
+            ok, reason = self.book.refuse(refused, summary, topic_robot)
+        else:
+            ok, reason = self.book.offer(summary, topic_robot)
         if not ok:
             self._log_rejection(reason, summary, topic_robot)
         if robot is not None and len(robot.rejoins) > rejoins:
@@ -261,8 +367,8 @@ class GridSimNode(Node):
                 else protocol.action_topic(topic_robot)
             self.get_logger().warning(
                 f"rejected ({reason}, #{seen}): action of robot {summary['robot_id']} for "
-                f"step {summary['step']} on {where} from instance "
-                f"{summary['instance_id']!r} (sim step {self.book.step})")
+                f"step {summary['step']} of episode {summary['episode_id']!r:.40} on {where} "
+                f"from instance {summary['instance_id']!r:.40} (sim step {self.book.step})")
 
     def _on_deadline(self) -> None:
         self._deadline_timer.cancel()
@@ -313,6 +419,13 @@ class GridSimNode(Node):
     # -- strangers ---------------------------------------------------------------
 
     def _scan_graph(self) -> None:
+        """Subscribe to the action topic of every robot not in the case, and record it.
+
+        A topic is recorded (with its publishers' nodes) when its first publisher is
+        seen, so a stranger counts even when its one message went out before this
+        subscription could hear it; every message heard later is rejected as
+        ``unknown_robot``.
+        """
         for name, _ in self.get_topic_names_and_types():
             match = ACTION_TOPIC_RE.match(name)
             if not match or name in self._stranger_subs:
@@ -320,11 +433,56 @@ class GridSimNode(Node):
             rid = int(match.group(1))
             if rid < self.book.num_robots:
                 continue
-            self.get_logger().warning(f"{name}: a robot that is not in the case; its "
-                                      "messages are rejected")
+            publishers = sorted({f"{p.node_namespace.rstrip('/')}/{p.node_name}"
+                                 for p in self.get_publishers_info_by_topic(name)})
+            self._strangers[name] = {"topic": name, "publishers": publishers,
+                                     "first_seen_step": self.book.step}
+            self.get_logger().warning(f"{name}: a robot that is not in the case (published "
+                                      f"by {', '.join(publishers) or 'a node gone since'}); "
+                                      "its messages are rejected")
             self._stranger_subs[name] = self.create_subscription(
                 RobotAction, name, lambda msg: self._on_action(msg, None),
                 protocol.step_qos(int(self.cfg["qos_depth"])))
+
+    # -- a second grid_sim -------------------------------------------------------
+
+    def _on_status(self, msg: EpisodeStatus) -> None:
+        """Tell of another grid_sim running an episode on this domain; stop if started later.
+
+        Its latched status reaches this node's subscription (and this one's reaches
+        it), so both see each other.  An ended episode is no conflict.  With a
+        fleet key, a status not signed with it may be a forgery: it is reported but
+        stops nothing.
+        """
+        other = (float(msg.started_s), str(msg.episode_id))
+        if other == (self.started_s, self.episode_id) or msg.state in \
+                protocol.TERMINAL_STATES or other in self._others:
+            return
+        trusted = self.key is None or self.key.check("status", msg, msg.signature) is None
+        later = (self.started_s, self.episode_id) > other
+        self._others[other] = {"episode_id": other[1], "started_s": other[0],
+                               "signed": self.key is not None and trusted,
+                               "this_one_stopped": later and trusted}
+        domain = os.environ.get("ROS_DOMAIN_ID", "0")
+        if not trusted:
+            self.get_logger().warning(
+                f"a status of another episode ({other[1]!r:.40}) not signed with this "
+                f"fleet's key is on ROS_DOMAIN_ID={domain}: its messages are rejected")
+        elif later:
+            self.get_logger().fatal(
+                f"another grid_sim runs episode {other[1]} on ROS_DOMAIN_ID={domain} "
+                f"(started {self.started_s - other[0]:.1f} s before this one): this one "
+                "stops; give each episode a domain of its own")
+            self._publish_status(EpisodeStatus.STATE_FAILED,
+                                 f"stopped: episode {other[1]} runs on this domain")
+            self._state = "done"
+            self.exit_code = EXIT_BAD_INPUT
+            self.stop_requested = True
+        else:
+            self.get_logger().warning(
+                f"another grid_sim (episode {other[1]}, started {other[0] - self.started_s:.1f}"
+                f" s after this one) is on ROS_DOMAIN_ID={domain}: it stops; its robots' "
+                "messages are rejected (other_episode)")
 
     # -- the end ---------------------------------------------------------------
 
@@ -340,7 +498,7 @@ class GridSimNode(Node):
 
         Stopped before step 0 (still waiting for robots) it exits 0 and writes nothing.
         """
-        if self._state not in ("done", "startup"):
+        if self._state not in ("done", "startup", "preparing"):
             self._finish(EpisodeStatus.STATE_FAILED, f"interrupted at step {self.book.step}",
                          publish=False)
 
@@ -352,8 +510,13 @@ class GridSimNode(Node):
                                    startup_missing)
         path = self.cfg["result_file"]
         if path:
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
-            Path(path).write_text(json.dumps(self.result, indent=1) + "\n")
+            try:
+                Path(path).parent.mkdir(parents=True, exist_ok=True)
+                Path(path).write_text(json.dumps(self.result, indent=1) + "\n")
+            except OSError as err:
+                self.get_logger().error(f"cannot write the result file {path}: "
+                                        f"{err.strerror or err}")
+                path = ""
         r = self.result
         self.get_logger().info(
             f"episode {'SUCCESS' if r['success'] else 'FAILED'} ({message}): "
@@ -388,7 +551,9 @@ class GridSimNode(Node):
         total = sum(walls)
         cross = book.cross_check()
         return {
-            "case": self.case_name, "map_size": [self.case.gmap.height, self.case.gmap.width],
+            "case": self.case_name, "episode_id": self.episode_id,
+            "case_digest": self.case_digest, "fleet_key": self.key is not None,
+            "map_size": [self.case.gmap.height, self.case.gmap.width],
             "num_agents": book.num_robots, "success": success, "message": message,
             "shield": self.shielding.as_dict(),
             "steps": book.step, "time_limit": book.time_limit,
@@ -407,6 +572,9 @@ class GridSimNode(Node):
             "rejected": {"by_reason": dict(book.rejections),
                          "samples": list(book.rejection_samples)},
             "lost_robots": book.lost_robots(),
+            "strangers": sorted(self._strangers.values(), key=lambda x: x["topic"]),
+            "other_episodes": [v for _, v in sorted(self._others.items())],
+            "rejected_by_robots": [r.reported_rejected for r in book.robots],
             "startup_missing": startup_missing or [],
             "shielded_moves": book.shielded_moves,
             "expert_steps_per_agent": [sum(1 for m in r.modes if m == RobotAction.MODE_EXPERT)
@@ -419,7 +587,7 @@ class GridSimNode(Node):
                      "episode_s": total,
                      "steps_per_s": (len(walls) / total) if total > 0 else None,
                      "step_median_s": statistics.median(walls) if walls else None,
-                     "step_p95_s": percentile(walls, 0.95),
+                     "step_p95_s": metrics.percentile(walls, 0.95),
                      "sim_busy_median_s": statistics.median(self.sim_busy or [0.0]),
                      "decide_median_s": statistics.median(
                          [d for r in book.robots for d in r.decide_s] or [0.0])},

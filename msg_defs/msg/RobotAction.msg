@@ -1,5 +1,7 @@
 # A robot's decision for one step and what it spent on communication.
 # Published by each agent on /robot_<id>/action (reliable).
+# The episode the robot is bound to (grid_sim's EpisodeStatus.episode_id).
+string episode_id
 uint32 step
 uint32 robot_id
 # 0 up, 1 down, 2 left, 3 right, 4 stay (gatgs_ros.core.grid): the robot's own
@@ -28,3 +30,8 @@ uint32[] served_to
 float32 decide_s
 # Identifies one agent process instance, so a second node claiming the id is caught.
 string instance_id
+# Messages this robot has rejected so far in the episode (senses, statuses, feature
+# requests and replies that failed its checks), as the robot counts them.
+uint32 rejected
+# HMAC-SHA256 over the fields above with the fleet key (empty without one).
+uint8[] signature

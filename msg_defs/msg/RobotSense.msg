@@ -1,12 +1,14 @@
 # What one robot's sensor reports at the start of a step: nothing beyond its FOV.
 # Published by grid_sim on /robot_<id>/sense (reliable).  Cells are (row, col), row 0
 # at the top, as in gatgs_ros.core.grid.
+# The episode (EpisodeStatus.episode_id).
+string episode_id
 uint32 step
 uint32 robot_id
 int32 row
 int32 col
 # The field of view, fov_height x fov_width, row-major, centred on the robot:
-# 0 free, 1 obstacle or off the map.
+# 0 free, 1 obstacle or off the map.  The robot's obstacle channel is this window.
 uint16 fov_height
 uint16 fov_width
 uint8[] fov_obstacles
@@ -20,3 +22,5 @@ float64 deadline_s
 # True on the round after the episode ended: the robot decides nothing and only
 # reports what it served for the previous step (the counts cross-check).
 bool final
+# HMAC-SHA256 over the fields above with the fleet key (empty without one).
+uint8[] signature
