@@ -7,11 +7,19 @@
 #                  [--distance-weight W]
 #                  [--deadline SEC] [--time-limit STEPS] [--step-period SEC]
 #                  [--run-dir DIR] [--result FILE] [--timeout SEC] [--json]
+#                  [--fleet-key FILE]
 #                  [--sim-param KEY:=VALUE]... [--agent-param KEY:=VALUE]...
 #                  [--sim-netns NS] [--agent-netns NS[,NS...]]
 #
-# Uses a fresh ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless they
-# are set.  Without --model it uses the shipped model of the variant
+# Uses ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST unless set, and unless ROS_DOMAIN_ID is
+# set a free domain id: one of 1..100 that no other run_episode.sh holds (a lock file
+# per id under $GATGS_LOCK_DIR, default ${TMPDIR:-/tmp}/gatgs_ros_domains, held until
+# the last process of the run has exited).  The episode gets a fresh random id that
+# grid_sim and every agent are given, so the agents bind to this episode only; a
+# second grid_sim on the same domain is reported, and the later one exits 2.
+# --fleet-key FILE: the fleet's shared key (>= 16 bytes, e.g. from
+# `head -c 32 /dev/urandom | base64 > FILE`): every message is then signed and
+# unsigned ones rejected (see the README).  Without --model it uses the shipped model of the variant
 # (models/<variant>.pt); when none is shipped it says so and runs an untrained model.
 # --per-process: robots per agent process; auto (default) = about two processes per
 # CPU core, which measured fastest (one process per robot costs ~250 MB each and
@@ -31,38 +39,41 @@ set -uo pipefail
 
 usage() { awk 'NR > 1 && !/^#/ { exit } NR > 1 { sub(/^# ?/, ""); print }' "$0"; exit 2; }
 die() { echo "run_episode.sh: $*" >&2; exit 2; }
+need() { [ $# -ge 2 ] || die "$1 needs a value (--help lists the options)"; }
 
 here=$(cd "$(dirname "$0")" && pwd)
 preset="" seed=0 case_index=0 map="" scen="" agents=0 variant=gat_gs model=""
 per_process=auto deadline="" time_limit="" step_period="" run_dir="" result=""
 timeout=0 json=0 sim_netns="" agent_netns="" shield="" preferences="" temperature="" distance_weight=""
+fleet_key=""
 sim_args=() agent_args=()
 while [ $# -gt 0 ]; do
   case "$1" in
-    --preset) preset=$2; shift 2 ;;
-    --seed) seed=$2; shift 2 ;;
-    --case-index) case_index=$2; shift 2 ;;
-    --map) map=$2; shift 2 ;;
-    --scen) scen=$2; shift 2 ;;
-    --agents) agents=$2; shift 2 ;;
-    --variant) variant=$2; shift 2 ;;
-    --model) model=$2; shift 2 ;;
-    --per-process) per_process=$2; shift 2 ;;
-    --shield) shield=$2; shift 2 ;;
-    --preferences) preferences=$2; shift 2 ;;
-    --temperature) temperature=$2; shift 2 ;;
-    --distance-weight) distance_weight=$2; shift 2 ;;
-    --deadline) deadline=$2; shift 2 ;;
-    --time-limit) time_limit=$2; shift 2 ;;
-    --step-period) step_period=$2; shift 2 ;;
-    --run-dir) run_dir=$2; shift 2 ;;
-    --result) result=$2; shift 2 ;;
-    --timeout) timeout=$2; shift 2 ;;
+    --preset) need "$@"; preset=$2; shift 2 ;;
+    --seed) need "$@"; seed=$2; shift 2 ;;
+    --case-index) need "$@"; case_index=$2; shift 2 ;;
+    --map) need "$@"; map=$2; shift 2 ;;
+    --scen) need "$@"; scen=$2; shift 2 ;;
+    --agents) need "$@"; agents=$2; shift 2 ;;
+    --variant) need "$@"; variant=$2; shift 2 ;;
+    --model) need "$@"; model=$2; shift 2 ;;
+    --per-process) need "$@"; per_process=$2; shift 2 ;;
+    --shield) need "$@"; shield=$2; shift 2 ;;
+    --preferences) need "$@"; preferences=$2; shift 2 ;;
+    --temperature) need "$@"; temperature=$2; shift 2 ;;
+    --distance-weight) need "$@"; distance_weight=$2; shift 2 ;;
+    --deadline) need "$@"; deadline=$2; shift 2 ;;
+    --time-limit) need "$@"; time_limit=$2; shift 2 ;;
+    --step-period) need "$@"; step_period=$2; shift 2 ;;
+    --run-dir) need "$@"; run_dir=$2; shift 2 ;;
+    --result) need "$@"; result=$2; shift 2 ;;
+    --timeout) need "$@"; timeout=$2; shift 2 ;;
     --json) json=1; shift ;;
-    --sim-param) sim_args+=(-p "$2"); shift 2 ;;
-    --agent-param) agent_args+=(-p "$2"); shift 2 ;;
-    --sim-netns) sim_netns=$2; shift 2 ;;
-    --agent-netns) agent_netns=$2; shift 2 ;;
+    --fleet-key) need "$@"; fleet_key=$2; shift 2 ;;
+    --sim-param) need "$@"; sim_args+=(-p "$2"); shift 2 ;;
+    --agent-param) need "$@"; agent_args+=(-p "$2"); shift 2 ;;
+    --sim-netns) need "$@"; sim_netns=$2; shift 2 ;;
+    --agent-netns) need "$@"; agent_netns=$2; shift 2 ;;
     -h|--help) usage ;;
     *) die "unknown option $1 (--help lists them)" ;;
   esac
@@ -70,6 +81,9 @@ done
 
 # Refuse bad input here, before anything starts.
 [[ $agents =~ ^[0-9]+$ ]] || die "--agents must be an integer >= 0 (0 = all), not '$agents'"
+[[ $seed =~ ^[0-9]+$ ]] || die "--seed must be an integer >= 0, not '$seed'"
+[[ $case_index =~ ^[0-9]+$ ]] || die "--case-index must be an integer >= 0, not '$case_index'"
+[[ $timeout =~ ^[0-9]+$ ]] || die "--timeout must be a whole number of seconds >= 0 (0 = none), not '$timeout'"
 [ -z "$deadline" ] || { [[ $deadline =~ ^([0-9]+\.?[0-9]*|\.[0-9]+)$ ]] && [[ $deadline =~ [1-9] ]]; } \
   || die "--deadline must be a number of seconds > 0, not '$deadline'"
 [ -z "$time_limit" ] || [[ $time_limit =~ ^(0|[1-9][0-9]*)$ ]] \
@@ -86,14 +100,37 @@ fi
 for f in "$map" "$scen"; do
   [ -z "$f" ] || [ ! -f "$f" ] || [ -r "$f" ] || die "cannot read $f (permission denied)"
 done
+if [ -n "$fleet_key" ]; then
+  [ -f "$fleet_key" ] && [ -r "$fleet_key" ] || die "cannot read the fleet key file $fleet_key"
+  [ "$(tr -d ' \t\n\r' < "$fleet_key" | wc -c)" -ge 16 ] \
+    || die "the fleet key file $fleet_key holds fewer than 16 bytes"
+  fleet_key=$(realpath "$fleet_key")
+fi
 
 if ! command -v grid_sim >/dev/null 2>&1; then
   # shellcheck source=env.sh
   source "$here/env.sh"
 fi
 command -v grid_sim >/dev/null 2>&1 || die "grid_sim not found: run make setup"
-export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( (RANDOM % 100) + 1 ))}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+if [ -z "${ROS_DOMAIN_ID:-}" ]; then
+  # A free domain: the first id from a random start whose lock no other run holds.
+  # The lock's descriptor is inherited by every process started below, so the id
+  # stays taken until the last of them has exited, even if this script is killed.
+  lock_dir=${GATGS_LOCK_DIR:-${TMPDIR:-/tmp}/gatgs_ros_domains}
+  mkdir -p "$lock_dir" 2>/dev/null && chmod 1777 "$lock_dir" 2>/dev/null
+  first=$(( $(od -An -N2 -tu2 /dev/urandom) % 100 ))
+  for ((k = 0; k < 100; k++)); do
+    id=$(( (first + k) % 100 + 1 ))
+    lock=$lock_dir/domain_$id.lock
+    [ -e "$lock" ] || { : > "$lock" && chmod 666 "$lock"; } 2>/dev/null
+    { exec {domain_fd}< "$lock"; } 2>/dev/null || continue
+    if flock -n "$domain_fd"; then export ROS_DOMAIN_ID=$id; break; fi
+    exec {domain_fd}<&-
+  done
+  [ -n "${ROS_DOMAIN_ID:-}" ] || die "no free ROS domain id in 1..100 (locks in $lock_dir)"
+fi
+episode_id=$(od -An -N8 -tx1 /dev/urandom | tr -d ' \n')
 
 # The case, in the parameter names both nodes share.
 if [ -n "$preset" ]; then
@@ -146,12 +183,17 @@ mkdir -p "$run_dir" 2>/dev/null || die "cannot create the run folder $run_dir"
 result=${result:-$run_dir/result.json}
 rm -f "$result"
 
-sim_params=("${case_args[@]}" -p "result_file:=$result")
+sim_params=("${case_args[@]}" -p "result_file:=$result" -p "episode_id:=$episode_id")
 [ -n "$deadline" ] && sim_params+=(-p "step_deadline_s:=$deadline")
 [ -n "$time_limit" ] && sim_params+=(-p "time_limit:=$time_limit")
 [ -n "$step_period" ] && sim_params+=(-p "step_period_s:=$step_period")
 [ -n "$shield" ] && sim_params+=(-p "shield:=$shield")
-agent_params=("${case_args[@]}" -p "variant:=$variant" -p "model:=$model")
+agent_params=("${case_args[@]}" -p "variant:=$variant" -p "model:=$model"
+              -p "episode_id:=$episode_id")
+if [ -n "$fleet_key" ]; then
+  sim_params+=(-p "fleet_key_file:=$fleet_key")
+  agent_params+=(-p "fleet_key_file:=$fleet_key")
+fi
 [ -n "$preferences" ] && agent_params+=(-p "preferences:=$preferences")
 [ -n "$temperature" ] && agent_params+=(-p "temperature:=$temperature")
 [ -n "$distance_weight" ] && agent_params+=(-p "distance_weight:=$distance_weight")
@@ -167,15 +209,25 @@ in_ns() { if [ -n "$1" ]; then echo ip netns exec "$1"; fi; }
 
 set -m  # every background job in its own process group, so cleanup reaches all
 sim_pid="" spawn_pids=()
+group_runs() {  # true while a process of group $1 runs (an unreaped zombie does not)
+  local pid state
+  for pid in $(pgrep -g "$1" 2>/dev/null); do
+    state=$(awk '/^State:/ { print $2; exit }' "/proc/$pid/status" 2>/dev/null)
+    [ -z "$state" ] || [ "$state" = Z ] || return 0
+  done
+  return 1
+}
 cleanup() {
   local pgid
   trap - EXIT INT TERM
-  for pgid in "${spawn_pids[@]}" $sim_pid; do kill -TERM -- "-$pgid" 2>/dev/null; done
-  for pgid in "${spawn_pids[@]}" $sim_pid; do
-    for _ in $(seq 50); do kill -0 -- "-$pgid" 2>/dev/null || break; sleep 0.1; done
-    kill -KILL -- "-$pgid" 2>/dev/null
-  done
-  wait 2>/dev/null
+  {
+    for pgid in "${spawn_pids[@]}" $sim_pid; do kill -TERM -- "-$pgid"; done
+    for pgid in "${spawn_pids[@]}" $sim_pid; do
+      for _ in $(seq 50); do group_runs "$pgid" || break; sleep 0.1; done
+      kill -KILL -- "-$pgid"
+    done
+    wait
+  } 2>/dev/null
 }
 trap cleanup EXIT
 trap 'echo "run_episode.sh: interrupted" >&2; exit 130' INT
@@ -183,7 +235,7 @@ trap 'exit 143' TERM
 
 echo "run_episode.sh: $n robots, variant $variant, model $model," \
      "shield ${shield:-of config/sim.yaml}, ROS_DOMAIN_ID=$ROS_DOMAIN_ID," \
-     "logs in $run_dir" >&2
+     "episode $episode_id, fleet key ${fleet_key:-none}, logs in $run_dir" >&2
 # shellcheck disable=SC2046  # in_ns prints a word list on purpose
 $(in_ns "$sim_netns") grid_sim --ros-args "${sim_params[@]}" "${sim_args[@]}" \
   > "$run_dir/grid_sim.log" 2>&1 &
@@ -203,33 +255,40 @@ for ((h = 0; h < k; h++)); do
 done
 echo "$sim_pid" > "$run_dir/grid_sim.pid"
 
+# The first [FATAL] line of the given logs, without the logger's prefix ("" if none).
+first_fatal() {
+  grep -h -m1 "FATAL" "$@" 2>/dev/null | head -n1 \
+    | sed -E 's/^\[FATAL\] (\[[0-9.]+\] \[[^]]*\]: )?//'
+}
+
 began=$SECONDS
-code=""
+code="" why=""
 running=("${spawn_pids[@]}")
 while [ -z "$code" ] && kill -0 "$sim_pid" 2>/dev/null; do
   still=()
   for pid in "${running[@]}"; do
     if kill -0 "$pid" 2>/dev/null; then still+=("$pid"); continue; fi
     wait "$pid"; agents_code=$?
-    if [ "$agents_code" -eq 2 ]; then
-      echo "run_episode.sh: an agent refused its parameters:" >&2
-      grep -h -m1 -E "FATAL|Error|error" "$run_dir"/agents_*.log "$run_dir"/*/agents_*.log \
-        >&2 2>/dev/null
+    if [ "$agents_code" -eq 2 ] && [ -z "$code" ]; then
+      logs=("$run_dir"/agents_*.log "$run_dir"/*/agents_*.log)
+      fatal=$(first_fatal "${logs[@]}")
+      why="an agent refused its parameters: ${fatal:-exit code 2, no [FATAL] line (see $run_dir)}"
       code=2
     fi
   done
   running=("${still[@]}")
   if [ -z "$code" ] && [ "$timeout" -gt 0 ] && [ $((SECONDS - began)) -ge "$timeout" ]; then
-    echo "run_episode.sh: no result after $timeout s: giving up" >&2
+    why="no result after $timeout s: giving up"
     code=1
   fi
   [ -n "$code" ] || sleep 0.2
 done
 if [ -z "$code" ]; then
   wait "$sim_pid"; code=$?
-fi
-if [ "$code" -eq 2 ] && grep -q FATAL "$run_dir/grid_sim.log"; then
-  grep -h -m1 FATAL "$run_dir/grid_sim.log" >&2
+  if [ "$code" -eq 2 ]; then
+    fatal=$(first_fatal "$run_dir/grid_sim.log")
+    why="grid_sim stopped: ${fatal:-exit code 2, no [FATAL] line (see $run_dir/grid_sim.log)}"
+  fi
 fi
 
 if [ -f "$result" ]; then
@@ -259,7 +318,8 @@ if w["steps_per_s"]:
 print(f"  result: {sys.argv[1]}")
 EOF
   fi
-else
-  echo "run_episode.sh: no result (grid_sim exit $code); see $run_dir/grid_sim.log" >&2
+elif [ -z "$why" ]; then
+  why="no result (grid_sim exit $code); see $run_dir/grid_sim.log"
 fi
+[ -z "$why" ] || echo "run_episode.sh: $why" >&2
 exit "$code"

@@ -410,14 +410,28 @@ def test_startup_timeout_fails_the_episode_and_names_the_missing(tmp_path):
 
 
 @pytest.mark.timeout(200)
-def test_run_episode_script_reports_an_agent_refusing_its_parameters(cases, tmp_path):
-    """Check run_episode.sh stops at once with exit 2 and the agent's FATAL line."""
+@pytest.mark.parametrize("option, value, line", [
+    ("--model", "missing.pt", "an agent refused its parameters: model file not found"),
+    ("--agent-param", "feature_timout_s:=1.0",
+     "an agent refused its parameters: unknown parameter of agent: 'feature_timout_s'"),
+    ("--sim-param", "shield:=coin", "grid_sim stopped: bad shield: shield must be one of"),
+])
+def test_run_episode_script_reports_a_node_refusing_its_parameters(cases, tmp_path, option,
+                                                                   value, line):
+    """Check run_episode.sh stops at once with exit 2 and the node's FATAL line, once.
+
+    Three agent processes each log the same FATAL line; the script says it in one
+    line of its own (it used to print one per process, and "no result" after it).
+    """
     run_dir = tmp_path / "run"
+    value = str(tmp_path / value) if option == "--model" else value
     cmd = ["bash", str(REPO / "scripts" / "run_episode.sh"), "--map",
            str(cases["small"][0]["map"]), "--scen", str(cases["small"][0]["scen"]),
-           "--model", str(tmp_path / "missing.pt"), "--per-process", "5",
+           "--model", "untrained", option, value, "--per-process", "2",
            "--time-limit", "10", "--run-dir", str(run_dir)]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=HANG_GUARD_S)
     assert done.returncode == 2, done.stdout + done.stderr
-    assert "model file not found" in done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert lines[-1].startswith(f"run_episode.sh: {line}"), done.stderr
+    assert len(lines) == 2 and "FATAL" not in done.stderr, done.stderr  # its banner + that
     assert not [p for p in pids_of_run(run_dir) if alive(p)]

@@ -6,6 +6,8 @@ arguments, never spliced into ``python -c`` source, so a quote in a path is no
 SyntaxError and a crafted path runs no code.
 """
 
+import fcntl
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -16,9 +18,9 @@ REPO = Path(__file__).resolve().parent.parent
 SCRIPT = REPO / "scripts" / "run_episode.sh"
 
 
-def _run(*args, cwd=None):
+def _run(*args, cwd=None, env=None):
     return subprocess.run(["bash", str(SCRIPT), *map(str, args)], timeout=60,
-                          capture_output=True, text=True, cwd=cwd)
+                          capture_output=True, text=True, cwd=cwd, env=env)
 
 
 def _assert_refused(done, run_dir: Path, *words):
@@ -92,6 +94,11 @@ def test_a_crafted_path_runs_no_code(case_dir, tmp_path):
     ("--per-process", "0", ["--per-process", ">= 1"]),
     ("--per-process", "many", ["--per-process"]),
     ("--agents", "1); print('INJECTED')#", ["--agents"]),
+    ("--seed", "-1", ["--seed", ">= 0"]),
+    ("--seed", "x", ["--seed"]),
+    ("--case-index", "1.5", ["--case-index", ">= 0"]),
+    ("--timeout", "soon", ["--timeout"]),
+    ("--timeout", "-3", ["--timeout", ">= 0"]),
 ])
 def test_bad_numbers_are_refused(tmp_path, option, value, words):
     """Probes 2 and 3: a deadline, time limit, per-process count out of range."""
@@ -122,3 +129,88 @@ def test_bad_case_files_are_refused_in_one_line(case_dir, tmp_path):
     not_a_map = case_dir / "case_0000.scen"
     done = _run("--map", not_a_map, "--scen", not_a_map, "--run-dir", run_dir)
     _assert_refused(done, run_dir, str(not_a_map))
+
+
+def test_an_option_without_its_value_is_refused(tmp_path):
+    """Probe: an option given last without its value is one line, not 'unbound variable'."""
+    run_dir = tmp_path / "run"
+    done = _run("--preset", "20x20_10", "--run-dir", run_dir, "--seed")
+    _assert_refused(done, run_dir, "--seed needs a value")
+
+
+def test_a_bad_fleet_key_file_is_refused(tmp_path):
+    """Check --fleet-key names a missing or too short key file before anything starts."""
+    run_dir = tmp_path / "run"
+    missing = tmp_path / "no_key"
+    done = _run("--preset", "20x20_10", "--fleet-key", missing, "--run-dir", run_dir)
+    _assert_refused(done, run_dir, "cannot read the fleet key file", str(missing))
+    short = tmp_path / "short_key"
+    short.write_text("tiny\n")
+    done = _run("--preset", "20x20_10", "--fleet-key", short, "--run-dir", run_dir)
+    _assert_refused(done, run_dir, "fewer than 16 bytes")
+
+
+def _hold_locks(lock_dir: Path, ids):
+    """Take the domain locks of ``ids`` as another run_episode.sh would; return the files."""
+    lock_dir.mkdir(parents=True, exist_ok=True)
+    held = []
+    for i in ids:
+        handle = open(lock_dir / f"domain_{i}.lock", "a+")
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held.append(handle)
+    return held
+
+
+def _stub_nodes(folder: Path) -> Path:
+    """Write grid_sim and agent stand-ins: grid_sim says its domain in a FATAL line."""
+    folder.mkdir()
+    (folder / "grid_sim").write_text(
+        "#!/bin/sh\necho \"[FATAL] stub grid_sim on domain $ROS_DOMAIN_ID\"\nexit 2\n")
+    (folder / "agent").write_text("#!/bin/sh\nexec sleep 30\n")
+    for name in ("grid_sim", "agent"):
+        (folder / name).chmod(0o755)
+    return folder
+
+
+def _env_without_domain(tmp_path: Path, lock_dir: Path, stubs: Path = None) -> dict:
+    env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
+    env["GATGS_LOCK_DIR"] = str(lock_dir)
+    if stubs is not None:
+        env["PATH"] = f"{stubs}{os.pathsep}{env['PATH']}"
+    return env
+
+
+def test_the_domain_is_one_no_other_run_holds(tmp_path):
+    """Check run_episode.sh takes the one domain id whose lock is free (not $RANDOM).
+
+    Every other id's lock is held here, as 99 runs would hold them; the stand-in
+    grid_sim reports the domain it was given (and the script its one FATAL line).
+    """
+    lock_dir = tmp_path / "locks"
+    held = _hold_locks(lock_dir, [i for i in range(1, 101) if i != 37])
+    try:
+        stubs = _stub_nodes(tmp_path / "bin")
+        done = _run("--preset", "20x20_10", "--model", "untrained", "--run-dir",
+                    tmp_path / "run", env=_env_without_domain(tmp_path, lock_dir, stubs))
+        assert done.returncode == 2, done.stderr
+        last = done.stderr.strip().splitlines()[-1]
+        assert last == "run_episode.sh: grid_sim stopped: stub grid_sim on domain 37", \
+            done.stderr
+        assert done.stderr.count("stub grid_sim") == 1
+    finally:
+        for handle in held:
+            handle.close()
+
+
+def test_no_free_domain_is_one_line(tmp_path):
+    """Check that with every domain id taken the script says so and starts nothing."""
+    lock_dir = tmp_path / "locks"
+    held = _hold_locks(lock_dir, range(1, 101))
+    try:
+        run_dir = tmp_path / "run"
+        done = _run("--preset", "20x20_10", "--run-dir", run_dir,
+                    env=_env_without_domain(tmp_path, lock_dir))
+        _assert_refused(done, run_dir, "no free ROS domain id", str(lock_dir))
+    finally:
+        for handle in held:
+            handle.close()
