@@ -169,6 +169,26 @@ def test_a_run_stopped_by_its_budget_resumes_elsewhere_bit_exactly(data_dir, qui
             assert torch.equal(state[key], b["optimizer"]["state"][k][key])
 
 
+def test_a_run_from_before_newer_keys_resumes_with_their_old_settings(data_dir, tmp_path):
+    """A run.json without the keys added since is read with the settings it was made with."""
+    import json
+
+    from gatgs_ros.training.train import LEGACY_DEFAULTS
+
+    out = tmp_path / "old"
+    train("gat_gs", data_dir, out, "quick", {**QUICK, "epochs": 1, **LEGACY_DEFAULTS},
+          log=lambda m: None)
+    ident = json.loads((out / "run.json").read_text())
+    for key in LEGACY_DEFAULTS:
+        del ident["config"][key]
+    (out / "run.json").write_text(json.dumps(ident))
+    with pytest.raises(ValueError, match="config.batch_agents differ"):
+        train("gat_gs", data_dir, out, "quick", QUICK, resume=True, log=lambda m: None)
+    done = train("gat_gs", data_dir, out, "quick", {**QUICK, "batch_agents": "all"},
+                 resume=True, log=lambda m: None)
+    assert done["epoch"] == 2
+
+
 def _learned(net):
     """The trained parameters (BatchNorm running statistics move without a gradient)."""
     return {k: t for k, t in net.state_dict().items()

@@ -3,10 +3,11 @@
 For each time step of an expert trajectory (a *team step*), every agent gets
 what :class:`gatgs_ros.policy.api.Planner` would give it in that state, built
 by the very same code: :meth:`AgentBrain.begin_step` (static A* path),
-:func:`visible_neighbours`, :func:`build_observations`, :meth:`AgentBrain.plan`
-(quadrant candidates ``N'_i`` and their counterfactual observations
-``o_{i,-j}`` for GAT-GS/GAT-S; the final request set for GAT-G, GNN and
-MAGAT-B).  Strategy switching is off (training imitates the learned policy).
+:func:`visible_neighbours`, :func:`build_observations`,
+:meth:`AgentBrain.candidate_counterfactuals` (quadrant candidates ``N'_i``
+and their counterfactual observations ``o_{i,-j}`` for GAT-GS/GAT-S; the
+final request set for GAT-G, GNN and MAGAT-B).  Strategy switching is off
+(training imitates the learned policy).
 
 What depends on the *current* model, the request-reply set ``S_i`` of
 GAT-GS/GAT-S, is computed per minibatch (:func:`make_batch`): CNN + MLP with
@@ -148,7 +149,7 @@ class TeamStepBuilder:
         lists, blocks = [], []
         for b, s, o in zip(self.brains, seen, obs):
             b.observe(s, o)
-            block = b.plan()
+            block = b.candidate_counterfactuals()
             if v.selection == COUNTERFACTUAL:
                 lists.append(tuple(int(n[0]) for n in b.candidates))
             else:

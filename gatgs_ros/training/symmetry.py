@@ -30,7 +30,7 @@ def transform(images: np.ndarray, k: int) -> np.ndarray:
 
 
 def allowed(shape: Tuple[int, int]) -> Tuple[int, ...]:
-    """The symmetries that keep a ``rows x columns`` picture's shape."""
+    """Return the symmetries that keep a ``rows x columns`` picture's shape."""
     if shape[0] == shape[1]:
         return tuple(range(COUNT))
     return tuple(k for k in range(COUNT) if transform(np.zeros(shape), k).shape == shape)

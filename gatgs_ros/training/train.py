@@ -62,8 +62,9 @@ REQUEST_SETS = ("selection", "candidates")
 BATCH_AGENTS = ("needed", "all")
 AUGMENT = ("none", "symmetries")
 # Settings of keys that runs made before the key existed were trained with:
-# left out of run.json, so those runs still resume.
-LEGACY_DEFAULTS = {"batch_agents": "all", "augment": "none"}
+# a run.json without the key is read with this value, so those runs resume.
+LEGACY_DEFAULTS = {"batch_agents": "all", "augment": "none", "request_sets": "selection",
+                   "skip_loss_weight": 0.0}
 LOG_FIELDS = ("epoch", "lr", "loss", "accuracy", "team_steps", "decisions",
               "trajectories", "added_failed", "added_deviated", "online_unsolved",
               "val_success", "val_flowtime_variation", "epoch_s", "elapsed_s")
@@ -291,16 +292,13 @@ def _identity_config(cfg: Dict[str, Any]) -> Dict[str, Any]:
     """Return what of the config makes a run what it is (run.json).
 
     Run length, threads, device, progress and the warm-start path do not (its hash goes
-    in instead); a rollout ``shield`` left at ``idle`` and the keys of
-    :data:`LEGACY_DEFAULTS` at their old setting are left out, so runs from
-    before those keys existed still resume.
+    in instead); a rollout ``shield`` left at ``idle`` is left out, so runs
+    from before that key existed still resume (as do runs without the keys
+    of :data:`LEGACY_DEFAULTS`, see :func:`_open_run`).
     """
     out = {k: v for k, v in cfg.items()
            if k not in ("epochs", "threads", "device", "time_budget_min", "progress",
                         "init_from")}
-    for key, value in LEGACY_DEFAULTS.items():
-        if out.get(key) == value:
-            del out[key]
     for section in ("online_expert", "validation"):
         if isinstance(out.get(section), dict) and out[section].get("shield") == "idle":
             out[section] = {k: v for k, v in out[section].items() if k != "shield"}
@@ -394,15 +392,11 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
 def _checked_config(variant: str, preset: str, overrides) -> Dict[str, Any]:
     """Resolve the run's config and reject combinations that cannot train."""
     cfg = train_config(preset, overrides)
-    if cfg["request_sets"] not in REQUEST_SETS:
-        raise TrainingError(f"request_sets must be one of {', '.join(REQUEST_SETS)}, "
-                            f"got {cfg['request_sets']!r}")
-    if cfg["augment"] not in AUGMENT:
-        raise TrainingError(f"augment must be one of {', '.join(AUGMENT)}, "
-                            f"got {cfg['augment']!r}")
-    if cfg["batch_agents"] not in BATCH_AGENTS:
-        raise TrainingError(f"batch_agents must be one of {', '.join(BATCH_AGENTS)}, "
-                            f"got {cfg['batch_agents']!r}")
+    for key, choices in (("request_sets", REQUEST_SETS), ("augment", AUGMENT),
+                         ("batch_agents", BATCH_AGENTS)):
+        if cfg[key] not in choices:
+            raise TrainingError(f"{key} must be one of {', '.join(choices)}, "
+                                f"got {cfg[key]!r}")
     if float(cfg["skip_loss_weight"]) and load_variant(variant).aggregator != "gat":
         raise TrainingError(f"skip_loss_weight needs a GAT variant (the MLP of {variant} "
                             "does not take the CNN feature alone)")
@@ -430,10 +424,12 @@ def _open_run(out: Path, variant: str, cfg: Dict[str, Any], data_dir, resume: bo
         if not resume:
             raise TrainingError(f"{out} already holds a run; pass --resume to continue it "
                                 "or choose another --out")
+        if isinstance(old.get("config"), dict):
+            old["config"] = {**LEGACY_DEFAULTS, **old["config"]}
         if old != identity:
-            diff = [k for k in identity if old.get(k) != identity[k]]
-            raise TrainingError(f"{out} holds another training ({', '.join(diff)} "
-                                "differ); resume with the same command")
+            differ = ", ".join(_differ(old, identity))
+            raise TrainingError(f"{out} holds another training ({differ} differ); "
+                                "resume with the same command")
     elif resume:
         raise TrainingError(f"nothing to resume in {out} (no {run_file.name}); "
                             "leave out --resume to start a run there")
@@ -454,6 +450,18 @@ def training_device(name: str) -> torch.device:
     if device.type not in ("cpu", "cuda"):
         raise TrainingError(f"device must be cpu or cuda[:N], got {name!r}")
     return device
+
+
+def _differ(old: Dict[str, Any], new: Dict[str, Any], prefix: str = "") -> List[str]:
+    """Dotted names of the keys whose values differ between two run identities."""
+    out = []
+    for key in sorted(set(old) | set(new)):
+        a, b = old.get(key), new.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _differ(a, b, f"{prefix}{key}.")
+        elif a != b:
+            out.append(prefix + key)
+    return out
 
 
 def _optimiser(variant, cfg: Dict[str, Any], init_net=None, device=None):
