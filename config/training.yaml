@@ -39,6 +39,10 @@ train:
   # of a run's identity: a run can move between devices (it then continues,
   # though not bit for bit as it would have on the first device).
   device: cpu
+  # Processes that build the training samples (observations) from the expert
+  # trajectories when a run starts, map by map (null: one per CPU core; 1: in
+  # the training process).  The samples do not depend on it.
+  workers: null
   # Adam (beta1 = 0.9 is "momentum 0.9" of 5.1), learning rate halved at the
   # listed epochs.
   lr: 1.0e-4

@@ -108,7 +108,8 @@ NULL_TYPES: Dict[str, Dict[str, type]] = {
     "bench": {"expert_time_limit_s": float},
     "sim": {"expert_time_limit_s": float},
     "training": {"dataset.workers": int, "dataset.expert_node_limit": int,
-                 "train.init_from": str, "train.time_budget_min": float},
+                 "train.init_from": str, "train.time_budget_min": float,
+                 "train.workers": int},
 }
 
 

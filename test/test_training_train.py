@@ -105,6 +105,16 @@ def test_the_selection_pass_cnn_is_the_eval_cnn(data_dir):
     assert torch.allclose(got, want, atol=1e-5) and want.abs().max() > 0.1
 
 
+def test_samples_built_in_worker_processes_are_the_same_in_the_same_order(data_dir):
+    one = TrainingData(data_dir, "gat_gs", workers=1)
+    two = TrainingData(data_dir, "gat_gs", workers=2)
+    a, b = one.samples.frozen(), two.samples.frozen()
+    assert a.keys() == b.keys() and len(one.samples) == len(two.samples) > 0
+    for key in a:
+        assert np.array_equal(a[key], b[key]), key
+    assert one.trajectories == two.trajectories == len(one.train_cases)
+
+
 def test_bad_request_sets_and_skip_loss_are_clear_errors(data_dir, tmp_path):
     with pytest.raises(ValueError, match="batch_agents must be one of"):
         train("gat_gs", data_dir, tmp_path / "b", "quick", {**QUICK, "batch_agents": "most"})

@@ -28,9 +28,11 @@ import copy
 import csv
 import hashlib
 import json
+import multiprocessing
 import os
 import random
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Dict, List, Optional
 
@@ -98,9 +100,13 @@ def resolve_variant(name: str) -> str:
 # -- data -------------------------------------------------------------------------
 
 class TrainingData:
-    """Training trajectories (dataset + online-expert additions) as samples of one variant."""
+    """Training trajectories (dataset + online-expert additions) as samples of one variant.
 
-    def __init__(self, data_dir, variant: str, progress: bool = False):
+    ``workers`` > 1 builds the dataset's samples map by map in that many
+    processes (the result is the same, in the same order).
+    """
+
+    def __init__(self, data_dir, variant: str, progress: bool = False, workers: int = 1):
         self.variant = training_variant(variant)
         self.policy = selection_policy(self.variant)
         self.samples = SampleSet(self.variant.selection == COUNTERFACTUAL)
@@ -111,11 +117,12 @@ class TrainingData:
         self.trajectories = 0
         from tqdm import tqdm  # noqa: PLC0415
 
-        shards = list(ds.iter_shards(data_dir))
-        for shard in tqdm(shards, desc="samples", unit="map", disable=not progress):
+        jobs = []
+        for shard in ds.iter_shards(data_dir):
             if shard.split not in ("train", "validation"):
                 continue
             self.gmaps[shard.index] = shard.gmap
+            trajectories = []
             for k in shard.solved():
                 ec = ExpertCase(shard.index, shard.case(k), shard.expert_paths(k),
                                 shard.expert_actions(k))
@@ -123,10 +130,26 @@ class TrainingData:
                     self.val_cases.append(ec)
                     continue
                 self.train_cases.append(ec)
-                self.add(Trajectory(shard.index, shard.goals[k], ec.paths, ec.actions,
-                                    "expert"))
+                trajectories.append(Trajectory(shard.index, shard.goals[k], ec.paths,
+                                               ec.actions, "expert"))
+            if trajectories:
+                jobs.append((variant, shard.gmap, trajectories))
         if not self.train_cases:
             raise TrainingError(f"{data_dir} has no solved training case")
+        bar = tqdm(total=len(jobs), desc="samples", unit="map", disable=not progress)
+        if workers > 1 and len(jobs) > 1:
+            spawn = multiprocessing.get_context("spawn")  # no fork of a process holding torch
+            with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=spawn) as pool:
+                for (_, _, trajectories), samples in zip(jobs, pool.map(_map_samples, jobs)):
+                    self.samples.extend(samples)
+                    self.trajectories += len(trajectories)
+                    bar.update()
+        else:
+            for _, _, trajectories in jobs:
+                for traj in trajectories:
+                    self.add(traj)
+                bar.update()
+        bar.close()
 
     def distance_cache(self, key: int) -> DistanceCache:
         """Return the BFS cache of map ``key`` (shared by samples and rollouts)."""
@@ -140,6 +163,18 @@ class TrainingData:
                        traj.goals.tolist(), traj.paths, traj.actions,
                        self.distance_cache(traj.map_key))
         self.trajectories += 1
+
+
+def _map_samples(job) -> SampleSet:
+    """Samples of one map's expert trajectories (a worker of :class:`TrainingData`)."""
+    variant, gmap, trajectories = job
+    v = training_variant(variant)
+    samples = SampleSet(v.selection == COUNTERFACTUAL)
+    policy, distances = selection_policy(v), DistanceCache(gmap)
+    for traj in trajectories:
+        add_trajectory(samples, policy, gmap, traj.goals.tolist(), traj.paths, traj.actions,
+                       distances)
+    return samples
 
 
 def save_additions(path: Path, added: List[Trajectory]) -> None:
@@ -291,14 +326,15 @@ def plot_log(rows: List[Dict[str, Any]], path: Path, title: str) -> None:
 def _identity_config(cfg: Dict[str, Any]) -> Dict[str, Any]:
     """Return what of the config makes a run what it is (run.json).
 
-    Run length, threads, device, progress and the warm-start path do not (its hash goes
-    in instead); a rollout ``shield`` left at ``idle`` is left out, so runs
+    Run length, threads, workers, device, progress and the warm-start path do
+    not (its hash goes in instead); a rollout ``shield`` left at ``idle`` is
+    left out, so runs
     from before that key existed still resume (as do runs without the keys
     of :data:`LEGACY_DEFAULTS`, see :func:`_open_run`).
     """
     out = {k: v for k, v in cfg.items()
-           if k not in ("epochs", "threads", "device", "time_budget_min", "progress",
-                        "init_from")}
+           if k not in ("epochs", "threads", "workers", "device", "time_budget_min",
+                        "progress", "init_from")}
     for section in ("online_expert", "validation"):
         if isinstance(out.get(section), dict) and out[section].get("shield") == "idle":
             out[section] = {k: v for k, v in out[section].items() if k != "shield"}
@@ -324,7 +360,7 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     files = {k: out / v for k, v in cfg["files"].items()}
     init_net = _open_run(out, variant, cfg, data_dir, resume)
     progress = bool(cfg["progress"])
-    data = TrainingData(data_dir, variant, progress)
+    data = TrainingData(data_dir, variant, progress, int(cfg["workers"] or os.cpu_count() or 1))
     summary = ds.summarize(data_dir)
     net, opt, sched = _optimiser(data.variant, cfg, init_net, device)
     epoch, best, added = 0, None, []
