@@ -12,6 +12,14 @@ out of every variant's aggregates alike.  ``--out`` writes one JSON line per
 case and variant: case, variant, success, makespan, flowtime, comm count,
 paths, modes, transfers, and the expert reference.
 
+Paired comparison (the ablation of section 5.4): ``--paired-against VARIANT``
+prints, for every other variant, its success against that one's on the same
+cases (difference with Newcombe's paired interval, exact McNemar p) and the
+mean paired ``f_v`` difference on the cases both solve, with a verdict on
+"VARIANT is better" (see :mod:`gatgs_ros.evaluation.paired`).
+``--summary-out`` writes the table (with Wilson intervals) and those
+comparisons as one JSON object.
+
 Shield: ``--shield idle|pibt`` (default ``config/sim.yaml``'s ``pibt``, CS-PIBT;
 ``idle`` is the paper's), ``--preferences sorted|sampled`` and ``--temperature T``
 for how the learned logits become PIBT's preference orders.  The variant ``pibt``
@@ -26,6 +34,7 @@ smoke tests.
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Dict, List, Tuple
@@ -65,6 +74,12 @@ def register(subparsers):
                         help="pibt: weight of the goal-distance prior on the logits "
                         "(default sim.yaml's)")
     parser.add_argument("--out", default=None, help="write per-case JSON lines here")
+    parser.add_argument("--paired-against", default=None, metavar="VARIANT",
+                        help="compare every other variant with VARIANT on the same cases "
+                        "(success difference with Newcombe's interval, exact McNemar p, "
+                        "paired f_v difference)")
+    parser.add_argument("--summary-out", default=None, metavar="PATH",
+                        help="write the table and the paired comparisons as one JSON object")
     parser.add_argument("--limit", type=int, default=None, help="evaluate the first N cases")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -168,6 +183,11 @@ def run(args) -> int:
         raise UsageError(f"--cases: no .map/.scen pairs in {folder}")
     pairs = pairs[:args.limit] if args.limit else pairs
     variants = _variants(args.variants)
+    if args.paired_against is not None and args.paired_against not in variants:
+        raise UsageError(f"--paired-against {args.paired_against}: not one of the variants "
+                         f"evaluated ({', '.join(variants)})")
+    if args.paired_against is not None and len(variants) < 2:
+        raise UsageError("--paired-against needs at least one other variant")
     sim_cfg = load_config("sim")
     overrides = {"shield": args.shield, "preferences": args.preferences,
                  "temperature": args.temperature, "distance_weight": args.distance_weight}
@@ -186,6 +206,7 @@ def run(args) -> int:
     from gatgs_ros.core.reference import expert_reference  # noqa: PLC0415
     from gatgs_ros.evaluation.aggregation import summarize  # noqa: PLC0415
     from gatgs_ros.evaluation.bench import bench_config  # noqa: PLC0415
+    from gatgs_ros.evaluation.paired import compare_all  # noqa: PLC0415
     from gatgs_ros.evaluation.rollouts import roll_out  # noqa: PLC0415
 
     threads = sim_cfg.get("torch_threads")
@@ -193,6 +214,8 @@ def run(args) -> int:
         torch.set_num_threads(int(threads))
     policies = _policies(args, variants)
     out = None
+    if args.summary_out:
+        _writable(args.summary_out, "--summary-out")
     if args.out:
         try:
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)
@@ -236,13 +259,60 @@ def run(args) -> int:
              if BASELINE in variants and settings.shield != "pibt" else ""))
     print(f"{'variant':<12} {'cases':>5} {'success':>8} {'f_v':>8} {'makespan':>9} "
           f"{'comm/ep':>9} {'wall s':>7}")
-    confidence = float(bench_config()["confidence"])
-    for v in variants:
-        # the aggregates of gatgs bench, over the cases the expert solved
-        s = summarize("", v, [r for r in records[v] if r["expert_makespan"] is not None],
-                      confidence)
+    config = bench_config()
+    confidence = float(config["confidence"])
+    # the aggregates of gatgs bench, over the cases the expert solved
+    scored = {v: [r for r in records[v] if r["expert_makespan"] is not None] for v in variants}
+    summaries = {v: summarize("", v, scored[v], confidence) for v in variants}
+    for v, s in summaries.items():
         print(f"{v:<12} {s.cases:>5} {s.success_rate:>8.3f} {s.fv_mean:>8.4f} "
               f"{s.makespan_mean:>9.1f} {s.cf_mean:>9.1f} {s.wall_mean_s:>7.2f}")
+    paired = []
+    if args.paired_against is not None:
+        # paired by position (case i of every variant is the same case), whatever the names
+        numbered = {v: [dict(r, position=i) for i, r in enumerate(records[v])
+                        if r["expert_makespan"] is not None] for v in variants}
+        paired = compare_all(numbered, args.paired_against, confidence, key="position")
+        print(f"paired against {args.paired_against} on the same cases "
+              f"({round(100 * confidence)}% intervals; verdict on '{args.paired_against} "
+              "solves more'):")
+        for comparison in paired:
+            print("  " + comparison.line(config["labels"]))
     if args.out:
         print(f"wrote {sum(len(r) for r in records.values())} records to {args.out}")
+    if args.summary_out:
+        _write_summary(args, folder, len(pairs), unsolved, settings, confidence, summaries,
+                       paired)
+        print(f"wrote the summary to {args.summary_out}")
     return EXIT_OK
+
+
+def _writable(path: str, flag: str) -> None:
+    """Refuse, before any episode runs, a path that cannot be written."""
+    try:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a"):
+            pass
+    except OSError as err:
+        raise UsageError(f"{flag}: cannot write {path}: {err.strerror}") from None
+
+
+def _write_summary(args, folder, cases, unsolved, settings, confidence, summaries, paired):
+    """Write ``--summary-out``: the run's settings, the table, the paired comparisons."""
+    def clean(value):
+        # JSON has no NaN: undefined means (no success) become null
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        if isinstance(value, dict):
+            return {k: clean(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v) for v in value]
+        return value
+
+    doc = {"cases_folder": str(folder), "cases": cases, "expert_unsolved": unsolved,
+           "shield": settings.as_dict(), "confidence": confidence,
+           "models": "untrained" if args.untrained else (args.model or "shipped"),
+           "variants": [dict(s.as_dict(), variant=v) for v, s in summaries.items()],
+           "paired_against": args.paired_against,
+           "paired": [p.as_dict() for p in paired]}
+    Path(args.summary_out).write_text(json.dumps(clean(doc), indent=1) + "\n")
