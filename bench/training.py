@@ -36,6 +36,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from gatgs_ros.training import dataset as ds  # noqa: E402
+from gatgs_ros.training import symmetry  # noqa: E402
 from gatgs_ros.training.online_expert import run_check, validate  # noqa: E402
 from gatgs_ros.training.timing import StageTimer  # noqa: E402
 from gatgs_ros.training.train import (  # noqa: E402
@@ -45,20 +46,23 @@ from gatgs_ros.training.train import (  # noqa: E402
 STAGES = ("selection", "batch", "cnn", "aggregation_mlp", "backward", "optimizer")
 
 
-def bench_variant(name, data_dir, preset, batches, online_cases):
+def bench_variant(name, data_dir, preset, batches, online_cases, overrides):
     """Return one row of measurements for variant ``name``."""
     t0 = time.perf_counter()
     data = TrainingData(data_dir, name)
     build_s = time.perf_counter() - t0
-    cfg = train_config(preset, {"progress": False})
+    cfg = train_config(preset, {"progress": False, **overrides})
     net, opt, _ = _optimiser(data.variant, cfg)
     bsz = int(cfg["batch_team_steps"])
     order = np.random.default_rng(0).permutation(len(data.samples))[:batches * bsz]
+    turns = None
+    if cfg.get("augment") == "symmetries":
+        turns = np.random.default_rng(1).choice(symmetry.allowed(data.variant.fov), len(order))
     decisions = int(data.samples.frozen()["decide"][order].sum())
     run_epoch(net, opt, data.samples, order[:2 * bsz], cfg)  # warm-up
     timer = StageTimer()
     t0 = time.perf_counter()
-    run_epoch(net, opt, data.samples, order, cfg, timer)
+    run_epoch(net, opt, data.samples, order, cfg, timer, turns=turns)
     loop_s = time.perf_counter() - t0
     cases = data.train_cases[:online_cases]
     t0 = time.perf_counter()
@@ -69,7 +73,8 @@ def bench_variant(name, data_dir, preset, batches, online_cases):
     t0 = time.perf_counter()
     validate(_inference_policy(net, data.variant), val, data.distances, False)
     val_s = (time.perf_counter() - t0) / max(len(val), 1)
-    return {"variant": name, "team_steps": len(data.samples),
+    return {"variant": name, "settings": f"{cfg['batch_agents']}, {cfg['augment']}",
+            "team_steps": len(data.samples),
             "build_steps_per_s": len(data.samples) / build_s,
             "decisions_per_s": decisions / loop_s, "loop_s": loop_s,
             "stages": dict(timer.seconds), "online_s_per_case": online_s,
@@ -82,13 +87,15 @@ def markdown(rows, args) -> str:
     lines = [f"Training benchmark ({time.strftime('%Y-%m-%d')}, {platform.processor() or 'cpu'}"
              f", {os.cpu_count()} cores, torch {torch.__version__}, {args.threads} thread(s), "
              f"dataset {args.data}, {args.batches} minibatches of preset {args.preset})", "",
-             "| variant | team steps | observations (team steps/s) | epoch loop (decisions/s)"
+             "| variant | batch agents, augment | team steps | observations (team steps/s) "
+             "| epoch loop (decisions/s)"
              " | epoch (min) | " + " | ".join(STAGES) + " | online expert (s/case) "
              "| validation (s/case) |",
-             "|---" * (7 + len(STAGES)) + "|"]
+             "|---" * (8 + len(STAGES)) + "|"]
     for r in rows:
         share = [f"{100 * r['stages'].get(s, 0.0) / r['loop_s']:.0f}%" for s in STAGES]
-        lines.append(f"| {r['variant']} | {r['team_steps']} | {r['build_steps_per_s']:.0f} | "
+        lines.append(f"| {r['variant']} | {r['settings']} | {r['team_steps']} | "
+                     f"{r['build_steps_per_s']:.0f} | "
                      f"{r['decisions_per_s']:.0f} | {r['epoch_min']:.1f} | "
                      + " | ".join(share)
                      + f" | {r['online_s_per_case']:.2f} | {r['validation_s_per_case']:.2f} |")
@@ -106,12 +113,18 @@ def main(argv=None) -> int:
     parser.add_argument("--online-cases", type=int, default=10,
                         help="cases of the online-expert and validation timing")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--batch-agents", choices=["needed", "all"], default=None,
+                        help="training's batch_agents (default: config/training.yaml's)")
+    parser.add_argument("--augment", choices=["none", "symmetries"], default=None,
+                        help="training's augment (default: config/training.yaml's)")
     args = parser.parse_args(argv)
+    overrides = {k: v for k, v in (("batch_agents", args.batch_agents),
+                                   ("augment", args.augment)) if v is not None}
     if not (Path(args.data) / ds.CONFIG_FILE).is_file():
         parser.error(f"{args.data} holds no dataset (gatgs dataset --out {args.data})")
     torch.set_num_threads(args.threads)
-    rows = [bench_variant(v, args.data, args.preset, args.batches, args.online_cases)
-            for v in args.variants]
+    rows = [bench_variant(v, args.data, args.preset, args.batches, args.online_cases,
+                          overrides) for v in args.variants]
     print(markdown(rows, args))
     return 0
 

@@ -31,6 +31,9 @@ def register(subparsers):
                         help="total epochs (default: the preset's)")
     parser.add_argument("--threads", type=int, default=None,
                         help=f"torch threads (default {cfg['threads']})")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="processes that build the samples when the run starts "
+                        "(default: one per core)")
     parser.add_argument("--device", default=None,
                         help="cpu (default) or cuda[:N]: where the net trains")
     parser.add_argument("--time-budget-min", type=finite_float, default=None,
@@ -65,6 +68,7 @@ def run(args) -> int:
     from gatgs_ros.training.train import TrainingError, train  # noqa: PLC0415
 
     for flag, value in (("--epochs", args.epochs), ("--threads", args.threads),
+                        ("--workers", args.workers),
                         ("--time-budget-min", args.time_budget_min), ("--lr", args.lr)):
         if value is not None and value <= 0:
             raise UsageError(f"{flag} must be positive, got {value}")
@@ -74,6 +78,7 @@ def run(args) -> int:
     overrides = {"epochs": args.epochs, "threads": args.threads, "lr": args.lr,
                  "skip_loss_weight": args.skip_loss_weight, "request_sets": args.request_sets,
                  "batch_agents": args.batch_agents, "device": args.device,
+                 "workers": args.workers,
                  "augment": args.augment,
                  "time_budget_min": args.time_budget_min, "init_from": args.init_from,
                  "progress": False if args.no_progress else None}
