@@ -166,7 +166,7 @@ class TrainingData:
 
 
 def _map_samples(job) -> SampleSet:
-    """Samples of one map's expert trajectories (a worker of :class:`TrainingData`)."""
+    """Build the samples of one map's expert trajectories (a worker of TrainingData)."""
     variant, gmap, trajectories = job
     v = training_variant(variant)
     samples = SampleSet(v.selection == COUNTERFACTUAL)
