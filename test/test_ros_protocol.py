@@ -188,41 +188,62 @@ def test_key_files(tmp_path):
 
 
 def test_the_step_gate_acts_on_the_next_step_and_holds_a_jump():
-    """Check a made-up future step is held, the real next step still acted on.
+    """Check made-up future steps are held, the real next step still acted on.
 
-    The probe: a spoofed future RobotSense made the robot skip the real step.
-    A robot that really fell behind acts on the step after the jump.
+    The probe: a spoofed future RobotSense made the robot skip the real step.  A
+    spoofer following the real senses sends one three steps ahead after each; its
+    spoofs may even reach the robot before the real sense they copy.
     """
     gate = StepGate()
+    gate.witness(0)
     assert gate.admit(0) == "act"
     gate.enter(0)
-    assert gate.admit(50) == "held"       # spoofed
-    assert gate.admit(1) == "act"         # the real step is not skipped
+    assert gate.admit(3, "spoof of 0") == "held"
+    assert gate.witness(1) is None                   # the status of step 1: in step
+    assert gate.admit(4, "spoof of 1") == "held"     # came before the real sense of 1
+    assert gate.admit(1, "real 1") == "act"          # the real step is not skipped
     gate.enter(1)
     assert gate.admit(1) == "stale" and gate.admit(0) == "stale"
-    assert gate.admit(51) == "held"       # a spoofer one step on: 50 was forgotten at 1
-    assert gate.admit(2) == "act"
+    assert gate.witness(2) is None and gate.admit(2) == "act"
     gate.enter(2)
-    assert gate.admit(9) == "held"        # the robot was cut off: steps 3..8 lost
-    assert gate.admit(60) == "held"       # a spoof in between does not hide the jump
-    assert gate.admit(10) == "act"        # 10 follows the held 9: the simulator is there
-    gate.enter(10)
-    assert gate.admit(11) == "act"
-    gate.enter(11)
-    # The limit: two made-up consecutive steps in a row look like a real jump (only a
-    # fleet key stops that).
-    assert gate.admit(70) == "held" and gate.admit(71) == "act"
+    # The status of step 3 before the real sense of 3: the held spoof of 3 is not due,
+    # as the robot is in step; the real sense of 3 is acted on when it comes.
+    assert gate.witness(3) is None
+    assert gate.admit(3, "real 3") == "act"
 
 
-def test_a_restarted_robot_acts_once_the_jump_is_confirmed():
-    """Check a fresh robot joining at step 37 acts on 38, and the hold list is bounded."""
+def test_a_robot_that_fell_behind_rejoins_at_the_announced_step():
+    """Check a jump is taken once the status announces the step: cut off, or restarted."""
+    gate = StepGate()
+    for step in range(3):
+        gate.witness(step)
+        assert gate.admit(step) == "act"
+        gate.enter(step)
+    assert gate.admit(9, "real 9") == "held"         # steps 3..8 were lost
+    assert gate.admit(60, "spoof") == "held"
+    assert gate.witness(9) == "real 9"               # the simulator is at 9: act on it
+    assert gate.admit(9) == "act"
+    gate.enter(9)
+    assert gate.witness(10) is None                  # 60 is not reached
+    assert gate.admit(10) == "act"
+    fresh = StepGate()                               # a restart while the episode runs
+    assert fresh.admit(37, "s37") == "held"
+    assert fresh.witness(37) == "s37"
+    fresh = StepGate()
+    fresh.witness(37)                                # the latched status came first
+    assert fresh.admit(37) == "act" and fresh.admit(90) == "held"
+
+
+def test_the_step_gate_keeps_the_nearest_held_steps():
+    """Check a flood of far-future steps cannot push out a near one, and the latest wins."""
     gate = StepGate(keep=4)
-    assert gate.admit(37) == "held"
-    assert gate.admit(38) == "act"
-    for step in (100, 200, 300, 400, 500):
-        assert gate.admit(step) == "held"
-    assert gate.admit(101) == "held"      # 100 fell out of the bounded list (then 101 joined)
-    assert gate.admit(502) == "held" and gate.admit(501) == "act"
+    assert gate.admit(5, "first 5") == "held"
+    for step in range(100, 120):
+        assert gate.admit(step, "far") == "held"
+    assert gate.admit(5, "second 5") == "held"
+    assert gate.admit(6, "6") == "held"
+    assert gate.witness(6) == "6"                    # the latest reached; 5 is dropped
+    assert gate.witness(7) is None
 
 
 def test_digests_and_ids():

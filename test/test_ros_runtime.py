@@ -273,7 +273,9 @@ class FakeRobot:
         self.robot = robot
         self.episode = ""
         self.RobotAction = RobotAction
-        self.node = rclpy.create_node("fake", context=context)
+        # It poses as robot `robot`'s agent node: grid_sim waits for that node's endpoints.
+        self.node = rclpy.create_node("agent", namespace=protocol.robot_namespace(robot),
+                                      context=context)
         qos = protocol.step_qos(10)
         self.own = self.node.create_publisher(RobotAction, protocol.action_topic(robot), qos)
         self.into_0 = self.node.create_publisher(RobotAction, protocol.action_topic(0), qos)

@@ -62,8 +62,9 @@ EXPERT = "expert"  # gatgs_ros.policy.switching.EXPERT, without importing torch 
 
 LIST_TYPES = {"robot_ids": int, "fov": int, "goal": int}
 TERMINAL = protocol.TERMINAL_STATES
-# Rejections logged in full per reason, then every LOG_EVERY-th; maps kept by digest.
-LOG_REJECTIONS, LOG_EVERY, KEEP_MAPS = 3, 100, 4
+# Rejections logged in full per reason, then every LOG_EVERY-th; maps kept by digest;
+# senses kept while the robot waits for its episode and map.
+LOG_REJECTIONS, LOG_EVERY, KEEP_MAPS, KEEP_PENDING = 3, 100, 4, 8
 
 
 def preference_rule(settings: dict) -> PreferenceRule:
@@ -309,9 +310,12 @@ class RobotAgent(Node):
         self.num_agents: Optional[int] = None
         self.rejected: Counter = Counter()
         self._held_logged = False
+        self._sim_matched = False
         self._maps: Dict[str, np.ndarray] = {}                # digest -> grid
         self._sensor = SensorWindow()
-        self._pending_sense: Optional[RobotSense] = None
+        # Senses that came before the episode and its map: the last KEEP_PENDING, replayed
+        # in step order (one latest sense would let a made-up future one hide the real).
+        self._pending_senses: List[RobotSense] = []
         self._values: Dict[Tuple[int, int], list] = {}      # (step, round) -> features
         self._waiters: Dict[Tuple[int, int], List[Future]] = {}
         self._served: Dict[int, List[int]] = {}             # step -> requesters served
@@ -391,6 +395,7 @@ class RobotAgent(Node):
                          f"(bound to {self.episode})")
             return
         self.episode_status = msg
+        self._witness(msg.step)
         if msg.state in TERMINAL and self.settings["exit_on_episode_end"]:
             self.get_logger().info(f"episode over at step {msg.step}: {msg.message}")
             self.stop_requested = True
@@ -409,6 +414,13 @@ class RobotAgent(Node):
         self.num_agents = int(msg.num_agents)
         self.get_logger().info(f"bound to episode {self.episode} ({msg.num_agents} robots)")
         self._maybe_start()
+        self._witness(msg.step)
+
+    def _witness(self, step: int) -> None:
+        """Tell the gate the step the episode's status announces; act on a held sense due."""
+        due = self.gate.witness(step)
+        if due is not None and self.brain is not None:
+            self.executor.create_task(self._on_sense, due)
 
     def _on_map(self, msg: OccupancyGrid) -> None:
         if self.brain is not None:
@@ -442,8 +454,8 @@ class RobotAgent(Node):
             return
         self.brain = AgentBrain(self.policy, gmap, self.goal, self.robot_id,
                                 windows=self._sensor)
-        if self._pending_sense is not None:
-            msg, self._pending_sense = self._pending_sense, None
+        pending, self._pending_senses = self._pending_senses, []
+        for msg in sorted(pending, key=lambda m: int(m.step)):
             self.executor.create_task(self._on_sense, msg)
 
     # -- the step --------------------------------------------------------------
@@ -465,10 +477,10 @@ class RobotAgent(Node):
             self._reject(problem, f"sense for step {step} of episode {msg.episode_id!r:.80}")
             return
         if self.brain is None:
-            if self._pending_sense is None:
+            if not self._pending_senses:
                 self.get_logger().info(f"sense for step {step} before this robot's episode "
                                        "and map: waiting for them")
-            self._pending_sense = msg
+            self._pending_senses = (self._pending_senses + [msg])[-KEEP_PENDING:]
             return
         problem = self._sense_problem(msg)
         if problem is not None:
@@ -482,15 +494,15 @@ class RobotAgent(Node):
             await self._publish(step, STAY, (), RobotAction.MODE_LEARNED, [], 0, 0, 0, began,
                                 float(msg.deadline_s))
             return
-        verdict = self.gate.admit(step)
+        verdict = self.gate.admit(step, msg)
         if verdict == "stale":
             return
         if verdict == "held":
             if not self._held_logged:
                 self._held_logged = True
                 self.get_logger().info(f"sense for step {step}, ahead of step "
-                                       f"{self.gate.last + 1}: acting once the next step "
-                                       "confirms it")
+                                       f"{self.gate.last + 1}: acting on it once the "
+                                       "episode's status says the simulator is there")
             return
         self.gate.enter(step)
         self._enter_step(step)
@@ -549,11 +561,18 @@ class RobotAgent(Node):
         grid_sim starts when *it* sees every robot's action publisher, which does not
         mean the publisher has discovered grid_sim's subscription yet; a reliable,
         volatile message published before that would be lost.  So wait for the match
-        (polling, at most until the step's deadline) before the first publish.
+        (polling, at most until the step's deadline) before the first publish: the
+        graph lists a subscription of ``/grid_sim`` and the publisher has matched as
+        many subscriptions as the graph lists (another node listening in does not
+        count for grid_sim's).
         """
         give_up = time.monotonic() + deadline_s
-        while self._action_pub.get_subscription_count() == 0 and time.monotonic() < give_up:
-            await self._poll_wait()
+        while not self._sim_matched and time.monotonic() < give_up:
+            readers = self.get_subscriptions_info_by_topic(self._action_pub.topic_name)
+            self._sim_matched = any(r.node_name == "grid_sim" for r in readers) and \
+                self._action_pub.get_subscription_count() >= len(readers)
+            if not self._sim_matched:
+                await self._poll_wait()
         msg = RobotAction(episode_id=self.episode, step=step, robot_id=self.robot_id,
                           action=int(action), preferences=[int(a) for a in preferences],
                           mode=mode, received_from=[int(j) for j in received],
@@ -714,10 +733,13 @@ class RobotAgent(Node):
         if value is None:
             return self._refuse(response, f"no value for step {step} round {round_} "
                                 f"(robot {self.robot_id} is at step {self.step})")
-        if request.episode_id != self.episode:  # bound while the request waited
-            self._reject("other_episode", f"feature request of robot "
-                         f"{request.requester_id} for step {step}")
-            return self._refuse(response, "refused: other_episode")
+        # The robot bound its episode while the request waited: check it again, so a
+        # requester it would have refused never ends up in its served_to report.
+        problem = self._request_problem(request)
+        if problem is not None:
+            self._reject(problem, f"feature request of robot {request.requester_id} for "
+                         f"step {step} round {round_}")
+            return self._refuse(response, f"refused: {problem}")
         response.ok = True
         response.features = value
         protocol.sign_message(response, "reply", self.key)

@@ -266,10 +266,28 @@ class GridSimNode(Node):
 
     # -- startup ---------------------------------------------------------------
 
+    def _connected(self, i: int) -> bool:
+        """Whether robot ``i``'s own agent node is matched on its action and sense topics.
+
+        Matched endpoints of any other node (someone listening to or writing on the
+        robot's topics) do not count: step 0 waits for ``/robot_<i>/agent`` itself,
+        and for every endpoint the graph lists to be matched by DDS too.
+        """
+        action, sense = self.action_subs[i], self.sense_pubs[i]
+        if action.get_publisher_count() == 0 or sense.get_subscription_count() == 0:
+            return False
+        ns = protocol.robot_namespace(i)
+        writers = self.get_publishers_info_by_topic(protocol.action_topic(i))
+        readers = self.get_subscriptions_info_by_topic(protocol.sense_topic(i))
+
+        def own(endpoints):
+            return any(e.node_namespace == ns and e.node_name == "agent" for e in endpoints)
+
+        return own(writers) and own(readers) and action.get_publisher_count() >= \
+            len(writers) and sense.get_subscription_count() >= len(readers)
+
     def _missing(self) -> List[int]:
-        return [i for i in range(self.book.num_robots)
-                if self.action_subs[i].get_publisher_count() == 0
-                or self.sense_pubs[i].get_subscription_count() == 0]
+        return [i for i in range(self.book.num_robots) if not self._connected(i)]
 
     def _reference_ready(self) -> bool:
         """Whether the time limit is known; logs it and opens the wait for the robots."""

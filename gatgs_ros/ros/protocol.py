@@ -415,40 +415,61 @@ def check_status(msg) -> Optional[str]:
 
 
 class StepGate:
-    """Which sense a robot acts on: the next step at once, a jump only once confirmed.
+    """Which sense a robot acts on: the next step at once, a jump only once announced.
 
-    Lock-step senses come one step at a time.  A robot acts at once on the step
+    Lock-step senses come one step at a time: a robot acts at once on the step
     after the last one it entered.  A sense further ahead (the robot was cut off,
-    or restarted mid-episode, or someone sent a made-up future step) is held: the
-    robot acts on a step that follows a held one, i.e. once the simulator has shown
-    it is really there.  Entering a step forgets every held one, so a robot that
-    keeps getting its real next step never takes a jump, however many made-up
-    future steps come between (one a step, as a spoofer following the real ones
-    would send); a robot that really fell behind rejoins one step later.  What
-    it cannot tell apart without a fleet key: a made-up *next* step, or two
-    made-up consecutive steps sent between two real ones.
+    restarted mid-episode, or someone sent a made-up future step) is held until
+    the episode's status (:meth:`witness`, grid_sim's ``/episode_status``, sent
+    at the start of every step) says the simulator has gone past the robot's next
+    step (the robot fell behind) and reached the held one; then the robot acts on
+    the latest held sense of a step reached.  A robot in step announces its own
+    next step and so takes no jump at all.  Made-up future
+    senses therefore never make a robot skip its real next step, however many
+    come and in whatever order they arrive; a robot that really fell behind
+    rejoins as soon as the status of the step arrives.  What it cannot tell apart
+    without a fleet key: a made-up sense of the *next* step, or a made-up status.
+    At most ``keep`` held steps are kept (the nearest ones).
     """
 
     def __init__(self, keep: int = 16):
         self.last = -1
-        self._held: List[int] = []
+        self.announced = -1
+        self._held: Dict[int, Any] = {}
         self._keep = int(keep)
 
-    def admit(self, step: int) -> str:
-        """Return ``"act"``, ``"held"`` (a jump ahead) or ``"stale"`` for a sense of ``step``."""
+    def admit(self, step: int, payload: Any = None) -> str:
+        """Return ``"act"``, ``"held"`` (a jump ahead, ``payload`` kept) or ``"stale"``."""
         step = int(step)
         if step <= self.last:
             return "stale"
-        if step == self.last + 1 or step - 1 in self._held:
+        if step == self.last + 1 or step <= self.announced:
             return "act"
-        if step not in self._held:
-            self._held = (self._held + [step])[-self._keep:]
+        self._held[step] = payload  # a later sense of the same step replaces it
+        for far in sorted(self._held)[self._keep:]:
+            del self._held[far]
         return "held"
 
+    def witness(self, step: int) -> Any:
+        """Take the simulator's announced step; return the held payload now due, or ``None``.
+
+        Only a robot that fell behind (the announced step is past its next one)
+        has one due: the latest held step the simulator has reached; the held
+        steps before it are dropped.
+        """
+        self.announced = max(self.announced, int(step))
+        due = [s for s in self._held if s <= self.announced]
+        if not due or self.announced <= self.last + 1:
+            return None
+        payload = self._held[max(due)]
+        for s in due:
+            del self._held[s]
+        return payload
+
     def enter(self, step: int) -> None:
-        """Record that the robot acts on ``step`` now; every held step is forgotten."""
+        """Record that the robot acts on ``step`` now; held steps up to it are dropped."""
         self.last = int(step)
-        self._held = []
+        self._held = {s: p for s, p in self._held.items() if s > self.last}
 
 
 # -- message contents ----------------------------------------------------------------
