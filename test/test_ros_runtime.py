@@ -368,9 +368,11 @@ def _run_alone(exe, params, timeout=120):
 
 @pytest.mark.timeout(300)
 def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
-    """Check a missing model, FOV mismatch, unknown robot id, bad case, shield or
-    preference rule exit 2."""
+    """Check a missing model, FOV mismatch, unknown robot id, bad case, shield, preference
+    rule, fleet key file, episode id or result folder exit 2 with one FATAL line."""
     base = {"preset": "20x20_10", "robot_id": 0}
+    short_key = tmp_path / "short.key"
+    short_key.write_text("tiny\n")
     runs = [
         ("agent", {**base, "model": tmp_path / "missing.pt"}, "model file not found"),
         ("agent", {**base, "model": model, "fov": "[5, 5]"}, "does not fit"),
@@ -389,6 +391,14 @@ def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
          "seed must be an integer >= 0"),
         ("agent", {**base, "model": model, "distance_weight": -2.0},
          "distance_weight must be a finite number >= 0"),
+        ("agent", {**base, "model": model, "fleet_key_file": tmp_path / "no.key"},
+         "cannot read the fleet key file"),
+        ("grid_sim", {"preset": "20x20_10", "fleet_key_file": short_key},
+         "a fleet key needs at least 16 bytes"),
+        ("grid_sim", {"preset": "20x20_10", "episode_id": "'a b'"}, "episode_id must be"),
+        ("agent", {**base, "model": model, "episode_id": "'x/y'"}, "episode_id must be"),
+        ("grid_sim", {"preset": "20x20_10", "result_file": short_key / "r.json"},
+         "cannot create the result's folder"),
     ]
     for exe, params, needle in runs:
         code, out = _run_alone(exe, params)
