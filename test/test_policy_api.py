@@ -115,14 +115,3 @@ def test_missing_reply_is_an_error():
         brain.store_messages(0, [])
     brain.store_messages(0, [np.ones(64, dtype=np.float32)])
     assert len(brain.received(0)) == 1 and brain.received(1) == []
-
-
-def test_candidate_counterfactuals_keeps_its_old_name():
-    """Check ``plan`` (the old name) still returns the candidates' counterfactual observations."""
-    gmap = GridMap(np.zeros((8, 8), dtype=np.uint8))
-    brain = AgentBrain(Policy.untrained("gat_gs"), gmap, (0, 7), 0)
-    brain.begin_step((3, 3))
-    brain.observe([(4, -1, 1), (5, 2, -2)])
-    new = brain.candidate_counterfactuals()
-    assert len(new) == len(brain.candidates) > 0
-    assert np.array_equal(brain.plan(), new)

@@ -284,10 +284,6 @@ class AgentBrain:
                 return counterfactual_observations(self.obs, self.candidates, self.fov)
         return np.zeros(shape, dtype=np.uint8)
 
-    def plan(self) -> np.ndarray:
-        """Return :meth:`candidate_counterfactuals` (its old name, kept for callers)."""
-        return self.candidate_counterfactuals()
-
     # -- phase 2: the embedding and the counterfactual test ----------------------
     def set_embedding(self, feature: np.ndarray, own_action: Optional[int] = None,
                       counterfactual_actions: Sequence[int] = ()) -> Tuple[int, ...]:
