@@ -41,7 +41,8 @@ train:
   device: cpu
   # Processes that build the training samples (observations) from the expert
   # trajectories when a run starts, map by map (null: one per CPU core; 1: in
-  # the training process).  The samples do not depend on it.
+  # the training process; datasets under 20k team steps always use 1).  The
+  # samples do not depend on it.
   workers: null
   # Adam (beta1 = 0.9 is "momentum 0.9" of 5.1), learning rate halved at the
   # listed epochs.

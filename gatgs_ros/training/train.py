@@ -165,6 +165,18 @@ class TrainingData:
         self.trajectories += 1
 
 
+# Below this many expert team steps one process builds the samples faster than
+# starting workers (each imports torch, a few seconds).
+POOL_MIN_TEAM_STEPS = 20000
+
+
+def _sample_workers(cfg: Dict[str, Any], summary: Dict[str, Any]) -> int:
+    """Processes to build the samples with: ``workers`` (null: every core), 1 for small data."""
+    if int(summary.get("train", {}).get("team_steps", 0)) < POOL_MIN_TEAM_STEPS:
+        return 1
+    return int(cfg["workers"] or os.cpu_count() or 1)
+
+
 def _map_samples(job) -> SampleSet:
     """Build the samples of one map's expert trajectories (a worker of TrainingData)."""
     variant, gmap, trajectories = job
@@ -360,8 +372,8 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     files = {k: out / v for k, v in cfg["files"].items()}
     init_net = _open_run(out, variant, cfg, data_dir, resume)
     progress = bool(cfg["progress"])
-    data = TrainingData(data_dir, variant, progress, int(cfg["workers"] or os.cpu_count() or 1))
     summary = ds.summarize(data_dir)
+    data = TrainingData(data_dir, variant, progress, _sample_workers(cfg, summary))
     net, opt, sched = _optimiser(data.variant, cfg, init_net, device)
     epoch, best, added = 0, None, []
     if resume and files["state"].is_file():
