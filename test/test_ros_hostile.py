@@ -112,17 +112,36 @@ class Intruder:
 
     def follow_senses(self, callback):
         """Call ``callback(robot, msg)`` for every sense grid_sim sends."""
-        for k in range(self.n):
-            self.node.create_subscription(
-                self.RobotSense, self.protocol.sense_topic(k),
-                lambda msg, k=k: callback(k, msg), self.qos, callback_group=self.group)
+        self.sense_subs = [self.node.create_subscription(
+            self.RobotSense, self.protocol.sense_topic(k), lambda msg, k=k: callback(k, msg),
+            self.qos, callback_group=self.group) for k in range(self.n)]
 
     def follow_actions(self, callback):
         """Call ``callback(robot, msg)`` for every action a robot publishes."""
+        self.following_actions = True
         for k in range(self.n):
             self.node.create_subscription(
                 self.RobotAction, self.protocol.action_topic(k),
                 lambda msg, k=k: callback(k, msg), self.qos, callback_group=self.group)
+
+    sense_subs: list = []
+    following_actions = False
+
+    def wait_for_sim(self, fleet):
+        """Spin until grid_sim is matched with every endpoint of this node (hang-guarded).
+
+        Called after grid_sim started and before the agents do, so nothing of the
+        episode (step 0 waits for the agents) happens before the intruder listens.
+        """
+        def matched():
+            return self.status is not None and \
+                all(s.get_publisher_count() >= 1 for s in self.sense_subs) and \
+                all(p.get_subscription_count() >= 1 + self.following_actions
+                    for p in self.action_pubs.values())
+        end = time.monotonic() + HANG_GUARD_S
+        while not matched() and fleet.sim.popen.poll() is None and time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.05)
+        assert matched(), fleet.logs()
 
     def spin_until_done(self, fleet, tick=None):
         """Spin (calling ``tick()`` each turn) until grid_sim exits; return its code."""
@@ -272,6 +291,7 @@ def test_fuzzed_messages_never_take_the_episode_down(small, model, tmp_path, rcl
     try:
         with Fleet(tmp_path, case_args, sim, agent) as fleet:
             fleet.start_sim()
+            intruder.wait_for_sim(fleet)
             fleet.start_agents(list(range(case.num_agents)))
             pids = _pids(fleet)
             code = intruder.spin_until_done(fleet, tick)
@@ -308,11 +328,14 @@ def test_fuzzed_messages_never_take_the_episode_down(small, model, tmp_path, rcl
 @pytest.mark.timeout(300)
 def test_a_spoofed_future_sense_does_not_make_a_robot_skip_a_step(small, model, tmp_path,
                                                                   rclpy_context):
-    """Check a robot fed a made-up sense three steps ahead after every real one keeps step.
+    """Check a robot fed made-up senses of future steps after every real one keeps step.
 
     Probe 5 of issue 16: a spoofed future RobotSense made the robot skip the real
     steps up to it.  The spoofer copies every real sense (episode id included)
-    with its step + 3; the run must still equal the in-process one exactly.
+    with steps the episode has not reached: two in a row, 1000 ahead, which once
+    would have made the robot jump (a spoof of the very next step is believed
+    without a fleet key, so a spoofer that may lag stays well ahead of it); the
+    run must still equal the in-process one exactly.
     """
     case_args, case = small
     expected = in_process(case, model, "gat_gs", TIME_LIMIT)
@@ -323,10 +346,12 @@ def test_a_spoofed_future_sense_does_not_make_a_robot_skip_a_step(small, model, 
     def spoof(robot, msg):
         if msg.final or msg.deadline_s == mark:
             return
-        msg.step = int(msg.step) + 3
+        real = int(msg.step)
         msg.deadline_s = mark
-        intruder.sense_pubs[robot].publish(msg)
-        spoofed.append((robot, msg.step))
+        for step in (real + 1000, real + 1001):
+            msg.step = step
+            intruder.sense_pubs[robot].publish(msg)
+            spoofed.append((robot, step))
 
     intruder.follow_senses(spoof)
     pids = []
@@ -334,6 +359,7 @@ def test_a_spoofed_future_sense_does_not_make_a_robot_skip_a_step(small, model, 
         with Fleet(tmp_path, case_args, CALM_SIM,
                    {"variant": "gat_gs", "model": model, **CALM_AGENT}) as fleet:
             fleet.start_sim()
+            intruder.wait_for_sim(fleet)
             fleet.start_agents(list(range(case.num_agents)))
             pids = _pids(fleet)
             code = intruder.spin_until_done(fleet)
@@ -370,10 +396,7 @@ def test_an_intruder_without_the_fleet_key_changes_nothing(small, model, tmp_pat
     forged = {"action": 0, "sense": 0, "reply": 0, "status": 0}
 
     def tamper_action(robot, msg):
-        # Its own copies come back; and it waits until grid_sim (beside its own
-        # subscription) hears its publisher, or the copy would be lost, not rejected.
-        if msg.instance_id.startswith("intruder") or \
-                intruder.action_pubs[robot].get_subscription_count() < 2:
+        if msg.instance_id.startswith("intruder"):  # its own copies come back
             return
         signature = bytes(msg.signature)
         msg.action = (msg.action + 1) % 5
@@ -423,6 +446,7 @@ def test_an_intruder_without_the_fleet_key_changes_nothing(small, model, tmp_pat
         with Fleet(tmp_path, case_args, {**CALM_SIM, **keyed},
                    {"variant": "gat_gs", "model": model, **CALM_AGENT, **keyed}) as fleet:
             fleet.start_sim()
+            intruder.wait_for_sim(fleet)
             fleet.start_agents(list(range(case.num_agents)))
             pids = _pids(fleet)
             code = intruder.spin_until_done(fleet, forge_end)
@@ -444,7 +468,7 @@ def test_an_intruder_without_the_fleet_key_changes_nothing(small, model, tmp_pat
         # after grid_sim had closed the episode (one per robot at most).
         counted = rejected["unsigned"] + rejected["bad_signature"]
         assert forged["action"] - case.num_agents <= counted <= forged["action"], forged
-        assert rejected["unsigned"] > 0 and rejected["bad_signature"] > 0
+        assert rejected["unsigned"] > 0 and rejected["bad_signature"] > 0, rejected
         assert sum(v for r, v in rejected.items()
                    if r not in ("unsigned", "bad_signature")) == 0, rejected
         # Each robot rejected the forged senses (and the forged end, and impostor replies

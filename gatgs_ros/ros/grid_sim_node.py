@@ -446,13 +446,19 @@ class GridSimNode(Node):
         """
         for name, _ in self.get_topic_names_and_types():
             match = ACTION_TOPIC_RE.match(name)
-            if not match or name in self._stranger_subs:
+            if not match or int(match.group(1)) < self.book.num_robots:
                 continue
-            rid = int(match.group(1))
-            if rid < self.book.num_robots:
+            # The graph may know an endpoint before its node's name: names are added
+            # on every scan, the unknown placeholder kept only while there is no name.
+            names = {f"{p.node_namespace.rstrip('/')}/{p.node_name}"
+                     for p in self.get_publishers_info_by_topic(name)}
+            known = {n for n in names if "_UNKNOWN_" not in n}
+            if name in self._stranger_subs:
+                record = self._strangers[name]
+                seen = {n for n in record["publishers"] if "_UNKNOWN_" not in n} | known
+                record["publishers"] = sorted(seen or record["publishers"])
                 continue
-            publishers = sorted({f"{p.node_namespace.rstrip('/')}/{p.node_name}"
-                                 for p in self.get_publishers_info_by_topic(name)})
+            publishers = sorted(known or names)
             self._strangers[name] = {"topic": name, "publishers": publishers,
                                      "first_seen_step": self.book.step}
             self.get_logger().warning(f"{name}: a robot that is not in the case (published "
