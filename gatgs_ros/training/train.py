@@ -171,7 +171,7 @@ POOL_MIN_TEAM_STEPS = 20000
 
 
 def _sample_workers(cfg: Dict[str, Any], summary: Dict[str, Any]) -> int:
-    """Processes to build the samples with: ``workers`` (null: every core), 1 for small data."""
+    """Return how many processes build the samples: ``workers``, 1 for small data."""
     if int(summary.get("train", {}).get("team_steps", 0)) < POOL_MIN_TEAM_STEPS:
         return 1
     return int(cfg["workers"] or os.cpu_count() or 1)
