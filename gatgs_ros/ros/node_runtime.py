@@ -8,9 +8,12 @@ ends ``spin`` with :class:`ExternalShutdownException`; both count as a clean sto
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
 
 import rclpy
+from rclpy import signals as rclpy_signals
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 
@@ -25,6 +28,32 @@ class NodeExit(Exception):
     def __init__(self, code: int, message: str = ""):
         super().__init__(message)
         self.code = code
+
+
+@contextlib.contextmanager
+def signals_stop_at_once():
+    """Make SIGINT and SIGTERM stop the process at once while the nodes are being made.
+
+    rclpy's handlers only shut the context down, so a signal that comes while an
+    agent imports torch and loads its model would wait for all of that (seconds
+    per process when several share a core).  Inside this block a signal raises
+    ``KeyboardInterrupt``; rclpy's handlers are put back after it.
+    """
+    def stop(signum, frame):
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    options = rclpy_signals.get_current_signal_handlers_options()
+    rclpy_signals.uninstall_signal_handlers()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, stop)
+    try:
+        yield
+    finally:
+        # rclpy's handlers chain to the Python handlers they find.  Leaving
+        # ``stop`` in place (not SIGTERM's default, which killed the process
+        # with -15 when a signal came right after the swap back) makes a later
+        # signal shut the context down and end the spin cleanly.
+        rclpy_signals.install_signal_handlers(options)
 
 
 def run_node(factory, args=None) -> int:
@@ -63,7 +92,8 @@ def run_nodes(factory, args=None) -> int:
                 node.on_interrupt()
 
     try:
-        made = factory()
+        with signals_stop_at_once():
+            made = factory()
         nodes = list(made) if isinstance(made, (list, tuple)) else [made]
         for node in nodes:
             executor.add_node(node)
