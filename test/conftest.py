@@ -49,3 +49,12 @@ def data_dir(tmp_path_factory):
     ds.generate(root, ds.dataset_config("quick", {"maps": 4, "cases_per_map": 3}),
                 workers=1, progress=False)
     return root
+
+
+@pytest.fixture(scope="session")
+def model(tmp_path_factory):
+    """Return the ROS tests' GAT-GS checkpoint (``ros_support.model_for_tests``), made once."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from ros_support import model_for_tests  # noqa: PLC0415 (imports torch)
+
+    return model_for_tests(tmp_path_factory.mktemp("models"))

@@ -25,6 +25,9 @@ REPO = Path(__file__).resolve().parent.parent
 VENV = Path(os.environ.get("GATGS_VENV", REPO / ".venv"))
 BIN = VENV / "lib" / "gatgs_ros"
 HANG_GUARD_S = 240.0
+# Generous: a loaded 2-core machine must never miss a deadline in the equivalence runs.
+CALM_STEP_DEADLINE_S = 60.0
+CALM_AGENT = {"feature_timeout_s": 30.0}
 
 
 def write_case(folder: Path, height: int, width: int, agents: int, seed: int,

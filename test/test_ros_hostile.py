@@ -24,29 +24,19 @@ rclpy = pytest.importorskip("rclpy")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from ros_support import (  # noqa: E402
-    HANG_GUARD_S, REPO, Fleet, alive, assert_same_as_in_process, in_process, kill_leftovers,
-    model_for_tests, pids_of_run, same_paths, transfers_per_agent, write_case,
+    CALM_AGENT, CALM_STEP_DEADLINE_S, HANG_GUARD_S, REPO, Fleet, alive,
+    assert_same_as_in_process, in_process, kill_leftovers, pids_of_run, same_paths,
+    transfers_per_agent, write_case,
 )
 
 TIME_LIMIT = 30
-CALM_SIM = {"time_limit": TIME_LIMIT, "step_deadline_s": 60.0}
-CALM_AGENT = {"feature_timeout_s": 30.0}
+CALM_SIM = {"time_limit": TIME_LIMIT, "step_deadline_s": CALM_STEP_DEADLINE_S}
 
 
 @pytest.fixture(scope="module")
-def workdir(tmp_path_factory):
-    return tmp_path_factory.mktemp("ros_hostile")
-
-
-@pytest.fixture(scope="module")
-def model(workdir):
-    return model_for_tests(workdir)
-
-
-@pytest.fixture(scope="module")
-def small(workdir):
+def small(tmp_path_factory):
     """A small dense case (robots see and ask each other): (case args, case)."""
-    map_path, scen_path, case = write_case(workdir / "cases", 10, 10, 5, 3, "small")
+    map_path, scen_path, case = write_case(tmp_path_factory.mktemp("cases"), 10, 10, 5, 3, "small")
     return {"map": map_path, "scen": scen_path}, case
 
 
@@ -441,9 +431,12 @@ def test_an_intruder_without_the_fleet_key_changes_nothing(small, model, tmp_pat
         forged["status"] += 1
 
     keyed = {"fleet_key_file": key_file}
+    # Paced, so the intruder has discovered every robot's action topic well before the
+    # short episode ends (a fast one could finish before the intruder hears anything).
+    paced = {"step_period_s": 0.3}
     pids = []
     try:
-        with Fleet(tmp_path, case_args, {**CALM_SIM, **keyed},
+        with Fleet(tmp_path, case_args, {**CALM_SIM, **keyed, **paced},
                    {"variant": "gat_gs", "model": model, **CALM_AGENT, **keyed}) as fleet:
             fleet.start_sim()
             intruder.wait_for_sim(fleet)

@@ -22,34 +22,23 @@ rclpy = pytest.importorskip("rclpy")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from ros_support import (  # noqa: E402
-    BIN, HANG_GUARD_S, REPO, Fleet, alive, assert_same_as_in_process, in_process,
-    kill_leftovers, model_for_tests, pids_of_run, write_case,
+    BIN, CALM_AGENT, CALM_STEP_DEADLINE_S, HANG_GUARD_S, REPO, Fleet, alive,
+    assert_same_as_in_process, in_process, kill_leftovers, model_for_tests, pids_of_run,
+    write_case,
 )
 
 TIME_LIMIT = 40
-# Generous: a loaded 2-core machine must never miss a deadline in the equivalence runs.
-CALM_SIM = {"time_limit": TIME_LIMIT, "step_deadline_s": 60.0}
-CALM_AGENT = {"feature_timeout_s": 30.0}
+CALM_SIM = {"time_limit": TIME_LIMIT, "step_deadline_s": CALM_STEP_DEADLINE_S}
 
 
 @pytest.fixture(scope="module")
-def workdir(tmp_path_factory):
-    return tmp_path_factory.mktemp("ros_runtime")
-
-
-@pytest.fixture(scope="module")
-def model(workdir):
-    return model_for_tests(workdir)
-
-
-@pytest.fixture(scope="module")
-def cases(workdir):
+def cases(tmp_path_factory):
     """Small dense cases (robots see each other often) and one preset case."""
     from gatgs_ros.core.cases import generate_cases
 
-    out = {}
+    out, folder = {}, tmp_path_factory.mktemp("cases")
     for name, h, w, n, seed in (("small", 10, 10, 5, 3), ("mid", 14, 14, 7, 11)):
-        map_path, scen_path, case = write_case(workdir / "cases", h, w, n, seed, name)
+        map_path, scen_path, case = write_case(folder, h, w, n, seed, name)
         out[name] = ({"map": map_path, "scen": scen_path}, case)
     out["preset"] = ({"preset": "20x20_10", "seed": 0, "case_index": 2},
                      generate_cases("20x20_10", 3, 0)[2])
@@ -115,9 +104,9 @@ def test_idle_shield_equals_in_process(cases, model, tmp_path):
 
 @pytest.mark.timeout(200)
 @pytest.mark.parametrize("variant", ["gat_s", "gat_gs_nos", "magat_b", "gnn"])
-def test_other_variants_equal_in_process(variant, cases, workdir, tmp_path):
+def test_other_variants_equal_in_process(variant, cases, tmp_path):
     """Check the ablations and baselines too, the GNN's three exchange rounds included."""
-    model = model_for_tests(workdir, variant)
+    model = model_for_tests(tmp_path, variant)
     case_args, case = cases["small"]
     expected = in_process(case, model, variant, TIME_LIMIT)
     code, result, fleet = _run_fleet(tmp_path, case_args, case.num_agents, variant, model)

@@ -40,6 +40,7 @@ from typing import List, Optional
 from builtin_interfaces.msg import Time
 from gatgs_msgs.msg import EpisodeStatus, RobotAction, RobotSense
 from nav_msgs.msg import OccupancyGrid
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
@@ -431,6 +432,8 @@ class GridSimNode(Node):
     def _resume(self) -> None:
         self.destroy_timer(self._next_timer)
         self._next_timer = None
+        if self._state == "done":  # stopped for another episode while pausing
+            return
         self._state = "running"
         self._begin_step()
 
@@ -474,16 +477,19 @@ class GridSimNode(Node):
         """Tell of another grid_sim running an episode on this domain; stop if started later.
 
         Its latched status reaches this node's subscription (and this one's reaches
-        it), so both see each other.  An ended episode is no conflict.  With a
-        fleet key, a status not signed with it may be a forgery: it is reported but
-        stops nothing.
+        it), so both see each other.  An episode that started before this one and has
+        ended is no conflict; one that started later is recorded even when ended, as
+        the later one may have seen this one and stopped before its running status
+        reached here (a latched topic keeps only the last).  With a fleet key, a
+        status not signed with it may be a forgery: it is reported but stops nothing.
         """
         other = (float(msg.started_s), str(msg.episode_id))
-        if other == (self.started_s, self.episode_id) or msg.state in \
-                protocol.TERMINAL_STATES or other in self._others:
+        later = (self.started_s, self.episode_id) > other
+        ended = msg.state in protocol.TERMINAL_STATES
+        if other == (self.started_s, self.episode_id) or (ended and later) or \
+                other in self._others:
             return
         trusted = self.key is None or self.key.check("status", msg, msg.signature) is None
-        later = (self.started_s, self.episode_id) > other
         self._others[other] = {"episode_id": other[1], "started_s": other[0],
                                "signed": self.key is not None and trusted,
                                "this_one_stopped": later and trusted}
@@ -501,7 +507,9 @@ class GridSimNode(Node):
                                  f"stopped: episode {other[1]} runs on this domain")
             self._state = "done"
             self.exit_code = EXIT_BAD_INPUT
-            self.stop_requested = True
+            self._finished_at = time.perf_counter()
+            self._linger_timer = self.create_timer(float(self.cfg["graph_poll_s"]),
+                                                   self._linger_until_the_other_heard)
         else:
             self.get_logger().warning(
                 f"another grid_sim (episode {other[1]}, started {other[0] - self.started_s:.1f}"
@@ -554,6 +562,21 @@ class GridSimNode(Node):
         self._publish_status(state, message)
         self._finished_at = time.perf_counter()
         self._linger_timer = self.create_timer(float(self.cfg["graph_poll_s"]), self._linger)
+
+    def _linger_until_the_other_heard(self) -> None:
+        """Stop once the other grid_sim has this one's last status (at most the linger time).
+
+        Stopping at once could leave before the other's subscription matched this
+        publisher, and the other would never know a second episode was here.
+        """
+        grid_sims = [e for e in self.get_subscriptions_info_by_topic(protocol.STATUS_TOPIC)
+                     if e.node_name == self.get_name()]  # this one's own and the other's
+        timed_out = time.perf_counter() - self._finished_at > float(self.cfg["shutdown_linger_s"])
+        if len(grid_sims) >= 2 or timed_out:
+            if not timed_out:
+                self.status_pub.wait_for_all_acked(Duration(seconds=1.0))
+            self._linger_timer.cancel()
+            self.stop_requested = True
 
     def _linger(self) -> None:
         connected = any(p.get_subscription_count() > 0 for p in self.sense_pubs)
