@@ -44,6 +44,8 @@ from gatgs_ros.config import load_config  # noqa: E402
 from gatgs_ros.core.metrics import percentile  # noqa: E402
 from gatgs_ros.ros.params import ros_args  # noqa: E402
 
+EXECUTORS = ("single_threaded", "events")  # as gatgs_ros.ros.node_runtime (needs rclpy)
+
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(os.environ.get("GATGS_VENV", REPO / ".venv")) / "lib" / "gatgs_ros"
 
@@ -165,8 +167,11 @@ def _fleet_over_hosts(hosts, case, sim_params, agent_params, per_process, env, c
 
 
 def ros_episode(preset, seed, case_index, variant, model, per_process, time_limit, cfg,
-                folder: Path, hosts: int = 0):
-    """Run one episode through grid_sim and agent processes; return its numbers."""
+                folder: Path, hosts: int = 0, executor: str = ""):
+    """Run one episode through grid_sim and agent processes; return its numbers.
+
+    ``executor`` (both nodes' parameter) is left at the nodes' default when empty.
+    """
     from gatgs_ros.core.cases import get_preset
 
     n = get_preset(preset).num_agents
@@ -178,6 +183,8 @@ def ros_episode(preset, seed, case_index, variant, model, per_process, time_limi
                   "step_deadline_s": cfg["step_deadline_s"],
                   "startup_timeout_s": cfg["startup_timeout_s"]}
     agent_params = {**case, "variant": variant, "feature_timeout_s": cfg["feature_timeout_s"]}
+    if executor:
+        sim_params["executor"] = agent_params["executor"] = executor
     if model:
         agent_params["model"] = model
     else:
@@ -246,6 +253,9 @@ def main(argv=None) -> int:
     parser.add_argument("--case-index", type=int, default=cfg["case_index"])
     parser.add_argument("--json", help="also write every number to this file")
     parser.add_argument("--keep-logs", help="keep every run's logs and result under this folder")
+    parser.add_argument("--executor", choices=EXECUTORS, default="",
+                        help="the nodes' rclpy executor (default: config/agent.yaml's and "
+                        "config/grid_sim.yaml's)")
     parser.add_argument("--hosts", type=int, default=0,
                         help="run over K network-namespace hosts (root; 0 = loopback)")
     args = parser.parse_args(argv)
@@ -254,7 +264,8 @@ def main(argv=None) -> int:
         runs = [{"preset": args.preset, "per_process": args.per_process or [1]}]
     rows = []
     print(f"ROS runtime vs in-process, {os.cpu_count()} CPUs, variant {args.variant}, "
-          f"model {args.model or 'untrained (gain %s)' % cfg['untrained_gain']}\n")
+          f"model {args.model or 'untrained (gain %s)' % cfg['untrained_gain']}, "
+          f"executor {args.executor or 'the nodes default'}\n")
     print("| preset | hosts | robots/process | processes | steps | ROS steps/s (after step 0) "
           "| ROS median / p95 ms | ROS step 0 ms | in-process steps/s "
           "| in-process median / p95 ms | ROS/in-process speed "
@@ -280,11 +291,13 @@ def main(argv=None) -> int:
                 folder = Path(args.keep_logs) / f"{preset}_{k}"
                 folder.mkdir(parents=True, exist_ok=True)
                 ros = ros_episode(preset, args.seed, args.case_index, args.variant,
-                                  args.model, int(k), limit, cfg, folder, args.hosts)
+                                  args.model, int(k), limit, cfg, folder, args.hosts,
+                                  args.executor)
             else:
                 with tempfile.TemporaryDirectory(prefix="gatgs_bench_") as tmp:
                     ros = ros_episode(preset, args.seed, args.case_index, args.variant,
-                                      args.model, int(k), limit, cfg, Path(tmp), args.hosts)
+                                      args.model, int(k), limit, cfg, Path(tmp), args.hosts,
+                                      args.executor)
             same = [[tuple(c) for c in p] for p in ros["result"]["trajectories"]] == \
                 [[tuple(c) for c in p] for p in local["paths"]]
             row = {"preset": preset, "hosts": args.hosts, "per_process": int(k), **{

@@ -68,6 +68,9 @@
 
     # Queue depth of the sense/action topics.
     qos_depth: 10
+    # The rclpy executor: single_threaded (rclpy's classic one) or events
+    # (rclpy.experimental.EventsExecutor: no wait set rebuilt on every spin).
+    executor: events
     # Threads torch may use in this process (many agents share few cores).
     torch_threads: 1
     # Leave when /episode_status says the episode ended.

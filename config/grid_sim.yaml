@@ -32,6 +32,9 @@
     # Wait at most this long for every robot's action publisher and sense
     # subscription to be matched before step 0.
     startup_timeout_s: 120.0
+    # The rclpy executor: single_threaded (rclpy's classic one) or events
+    # (rclpy.experimental.EventsExecutor: no wait set rebuilt on every spin).
+    executor: events
     # How often the startup wait checks the graph, and how often the graph is scanned
     # for action topics of robots not in the case.
     graph_poll_s: 0.05

@@ -11,7 +11,7 @@ from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
 from gatgs_ros.core.cases import generate_cases
 from gatgs_ros.core.grid import GridMap
 from gatgs_ros.core.shielding import apply_actions
-from gatgs_ros.policy.api import AgentBrain, Planner, Policy
+from gatgs_ros.policy.api import AgentBrain, Planner, Policy, think_together
 from gatgs_ros.policy.observation import visible_neighbours
 from gatgs_ros.policy.simulator import simulate
 from gatgs_ros.policy.variants import load_variant
@@ -115,3 +115,40 @@ def test_missing_reply_is_an_error():
         brain.store_messages(0, [])
     brain.store_messages(0, [np.ones(64, dtype=np.float32)])
     assert len(brain.received(0)) == 1 and brain.received(1) == []
+
+
+@pytest.mark.parametrize("variant", ["gat_gs", "gat_s", "gat_g"])
+def test_thinking_together_equals_thinking_alone(variant):
+    """Check one batch of robots' thinks gives each the requests and bits it gets alone.
+
+    A process hosting several robots batches their thinks (``think_together``);
+    the reference is each robot thinking alone with a policy of its own.  Both sets
+    of brains see the same positions, driven by the lone robots' decisions.
+    """
+    case = generate_cases("20x20_10", 1, 4)[0]
+    batched_policy, alone_policy = _twin_policies(variant)
+    together = [AgentBrain(batched_policy, case.gmap, g, i) for i, g in enumerate(case.goals)]
+    alone = [AgentBrain(alone_policy, case.gmap, g, i) for i, g in enumerate(case.goals)]
+    positions = list(case.starts)
+    asked = 0
+    for _ in range(12):
+        seen = visible_neighbours(positions, alone_policy.variant.fov)
+        requests = think_together(together, positions, seen)
+        expected = [b.think(p, s) for b, p, s in zip(alone, positions, seen)]
+        assert requests == expected
+        for a, b in zip(together, alone):
+            assert np.array_equal(a.feature, b.feature)
+        asked += sum(len(r) for r in expected)
+        served = {b.agent_id: b.feature_array for b in alone}
+        actions = [b.decide({j: served[j] for j in r}) for b, r in zip(alone, expected)]
+        positions = apply_actions(positions, actions)
+    assert asked > 0
+
+
+def test_thinking_together_needs_one_policy():
+    """Check brains of two policies are refused rather than batched on one."""
+    case = generate_cases("20x20_10", 1, 0)[0]
+    a, b = _twin_policies("gat_gs")
+    brains = [AgentBrain(p, case.gmap, case.goals[i], i) for i, p in enumerate((a, b))]
+    with pytest.raises(ValueError, match="one policy"):
+        think_together(brains, case.starts[:2], [[], []])

@@ -296,10 +296,7 @@ class AgentBrain:
 
     def think(self, position: Cell, neighbours: Sequence[Neighbour]) -> Tuple[int, ...]:
         """Phases 1-2 for this agent alone: returns ``S_i``, the ids to request from."""
-        self.begin_step(position)
-        self.observe(neighbours)
-        _embed_and_select(self.policy, [self])
-        return self.requests
+        return think_together([self], [position], [neighbours])[0]
 
     # -- phase 3: exchange and decision -------------------------------------------
     @property
@@ -370,6 +367,24 @@ class AgentBrain:
         return distance_preferences(self.distances.field(self.goal), self.gmap,
                                     self.position, self.action,
                                     uniforms(rule.seed, self.agent_id, step))
+
+
+def think_together(brains: Sequence[AgentBrain], positions: Sequence[Cell],
+                   neighbours: Sequence[Sequence[Neighbour]]) -> List[Tuple[int, ...]]:
+    """:meth:`AgentBrain.think` for several agents of one policy in one batch.
+
+    Each agent's observation is still its own (built from its own sensor); only
+    the network evaluations are batched, and the exact engine gives every agent
+    the bits it would get alone.  A process hosting several robots uses this.
+    """
+    policy = brains[0].policy
+    if any(b.policy is not policy for b in brains):
+        raise ValueError("think_together needs brains of one policy")
+    for b, position, seen in zip(brains, positions, neighbours, strict=True):
+        b.begin_step(position)
+        b.observe(seen)
+    _embed_and_select(policy, brains)
+    return [b.requests for b in brains]
 
 
 def _embed_and_select(policy: Policy, brains: Sequence[AgentBrain]) -> None:

@@ -13,10 +13,13 @@ parameters ``preferences``, ``temperature``, ``preference_seed`` and
 embeddings cross the wire: every reply is one transfer ``j -> i`` of the paper's
 count, and wire traffic equals the counted traffic.
 
-Nothing here blocks the executor: the sense callback is a coroutine that awaits
-the replies, and the service callback awaits this robot's own embedding of the
-requested step (a future resolved when that step's sense arrives) or refuses a
-past step.  ``robot_ids`` hosts several robots on one executor in one process.
+Nothing here blocks the executor: the sense callback starts a task that awaits
+the replies, and the service's answer is a task that awaits this robot's own
+embedding of the requested step (a future resolved when that step's sense
+arrives) or refuses a past step (:mod:`.node_runtime` says why tasks).
+``robot_ids`` hosts several robots on one executor in one process; their thinks
+(observation, embedding, selection) of a step run as one batch
+(:meth:`ProcessShared.think`).
 
 **What a robot believes.**  It binds to one episode: the one named by its
 ``episode_id`` parameter, else the first running episode on the domain whose case
@@ -55,7 +58,9 @@ from gatgs_ros.core.preferences import PreferenceRule
 
 from . import protocol
 from .case_source import CaseInputError, describe, goal_of, load_case
-from .node_runtime import EXIT_BAD_INPUT, EXIT_OK, NodeExit, run_nodes
+from .node_runtime import (
+    EXIT_BAD_INPUT, EXIT_OK, NodeExit, as_task, create_deferred_service, run_nodes,
+)
 from .params import UnknownParameterError, check_overrides, declare_config
 
 EXPERT = "expert"  # gatgs_ros.policy.switching.EXPERT, without importing torch here
@@ -65,6 +70,7 @@ TERMINAL = protocol.TERMINAL_STATES
 # Rejections logged in full per reason, then every LOG_EVERY-th; maps kept by digest;
 # senses kept while the robot waits for its episode and map.
 LOG_REJECTIONS, LOG_EVERY, KEEP_MAPS, KEEP_PENDING = 3, 100, 4, 8
+NUDGE_S = 1e-6  # the one-shot timer of ProcessShared.nudge: due at once
 
 
 def preference_rule(settings: dict) -> PreferenceRule:
@@ -183,6 +189,8 @@ class ProcessShared:
         self.peers: Dict[int, object] = {}
         self.timeouts: Optional[Alarms] = None
         self.polls: Optional[Alarms] = None
+        self._nudge_timer = None
+        self._thinking: list = []  # (brain, position, neighbours, future) of the next batch
 
     def adopt(self, node: Node, timeout_s: float, retry_s: float, poll_s: float) -> None:
         """Make ``node`` the owner of the timers unless there is one already."""
@@ -192,6 +200,48 @@ class ProcessShared:
             # quarter of the retry interval) and discovery polls.
             self.timeouts = Alarms(node, min(timeout_s / 10.0, retry_s / 4.0), self.group)
             self.polls = Alarms(node, poll_s, self.group)
+            self._nudge_timer = node.create_timer(NUDGE_S, self._nudged,
+                                                  callback_group=self.group, autostart=False)
+
+    def nudge(self) -> None:
+        """Get the tasks that await a future just resolved going again.
+
+        The classic executor only needs waking.  rclpy 7.1.6's EventsExecutor
+        resumes a waiting task after its next entity callback (a message, a timer),
+        not after another task: a future resolved in a task (a reply's done
+        callback, this robot's embedding offered to a waiting request) would sit
+        until the next spin slice, about 100 ms.  A one-shot timer is that callback.
+        """
+        if self.owner.executor_kind == "events":
+            self._nudge_timer.reset()
+        elif self.owner.executor is not None:
+            self.owner.executor.wake()
+
+    def _nudged(self) -> None:
+        self._nudge_timer.cancel()
+
+    async def think(self, brain, position, neighbours) -> Tuple[int, ...]:
+        """Run ``brain``'s think batched with the local robots' that come in the same burst.
+
+        The senses of one step reach a process's robots together; the first to
+        think schedules one batch for after the callbacks already queued, and
+        every robot that asks before it runs joins it (the engine is exact, so a
+        batch gives each robot the bits it would get alone).  Returns ``S_i``.
+        """
+        fut = Future()
+        self._thinking.append((brain, position, neighbours, fut))
+        if len(self._thinking) == 1:
+            self.owner.executor.create_task(self._think_batch)
+        return await fut
+
+    def _think_batch(self) -> None:
+        from gatgs_ros.policy.api import think_together  # noqa: PLC0415 (imports torch)
+
+        batch, self._thinking = self._thinking, []
+        brains, positions, seen, futures = zip(*batch)
+        for fut, requests in zip(futures, think_together(brains, positions, seen)):
+            fut.set_result(requests)
+        self.nudge()  # the robots' tasks await these futures
 
     def client(self, peer: int):
         """Return the process's client of robot ``peer``'s feature service."""
@@ -299,6 +349,7 @@ class RobotAgent(Node):
         self.instance_id = uuid.uuid4().hex[:12]
         self.exit_code = EXIT_OK
         self.stop_requested = False
+        self.executor_kind = str(settings["executor"])
         self.timeout_s = float(settings["feature_timeout_s"])
         self.retry_s = float(settings["feature_retry_s"])
         self.poll_s = float(settings["service_poll_s"])
@@ -328,7 +379,7 @@ class RobotAgent(Node):
         qos = protocol.step_qos(int(settings["qos_depth"]))
         self._action_pub = self.create_publisher(RobotAction, "action", qos,
                                                  event_callbacks=protocol.lean_pub())
-        self.create_subscription(RobotSense, "sense", self._on_sense, qos,
+        self.create_subscription(RobotSense, "sense", as_task(self, self._on_sense), qos,
                                  callback_group=self.group, event_callbacks=protocol.lean_sub())
         self.create_subscription(OccupancyGrid, protocol.MAP_TOPIC, self._on_map,
                                  protocol.latched_qos(KEEP_MAPS), callback_group=self.group,
@@ -336,8 +387,8 @@ class RobotAgent(Node):
         self.create_subscription(EpisodeStatus, protocol.STATUS_TOPIC, self._on_status,
                                  protocol.latched_qos(), callback_group=self.group,
                                  event_callbacks=protocol.lean_sub())
-        self.create_service(GetFeatures, "get_features", self._serve,
-                            callback_group=self.group)
+        create_deferred_service(self, GetFeatures, "get_features", self._serve,
+                                callback_group=self.group)
         self.shared.adopt(self, self.timeout_s, self.retry_s, self.poll_s)
         self._timeouts, self._polls = self.shared.timeouts, self.shared.polls
         self.get_logger().info(
@@ -509,7 +560,9 @@ class RobotAgent(Node):
         neighbours = protocol.sense_neighbours(msg)
         brain = self.brain
         self._sensor.update((msg.row, msg.col), protocol.sense_window(msg))
-        requests = brain.think((msg.row, msg.col), neighbours)
+        requests = await self.shared.think(brain, (msg.row, msg.col), neighbours)
+        if self.step != step:  # superseded while the batch waited
+            return
         self._offer((step, 0), brain.feature_array)
         width = len(self._values[(step, 0)])
         # The GNN baseline relays: every agent takes part in every round.
@@ -678,8 +731,7 @@ class RobotAgent(Node):
     def _resolve(self, fut: Future, value) -> None:
         if not fut.done():
             fut.set_result(value)
-            if self.executor is not None:
-                self.executor.wake()
+            self.shared.nudge()
 
     def _offer(self, key: Tuple[int, int], value) -> None:
         # Exact float32 values (the engine's grid); tensors and arrays alike.
@@ -719,10 +771,10 @@ class RobotAgent(Node):
                                 f"(at step {self.step})")
         key = (step, round_)
         value = self._values.get(key)
-        # Not there yet (the map or this step's sense has not arrived, or a later
-        # round): wait for it.  A past step is refused at once.
-        if value is None and (self.brain is None or step > self.step
-                              or step == self.step and round_ > 0):
+        # Not there yet (the map or this step's sense has not arrived, this step's
+        # think or a later round is under way): wait for it.  A past step is refused
+        # at once.
+        if value is None and (self.brain is None or step >= self.step):
             fut = Future()
             self._waiters.setdefault(key, []).append(fut)
             alarm = self._timeouts.at(time.monotonic() + self.timeout_s,

@@ -83,6 +83,7 @@ class GridSimNode(Node):
         self.exit_code = EXIT_OK
         self.stop_requested = False
         self.cfg = self._read_parameters(defaults)
+        self.executor_kind = str(self.cfg["executor"])
         self._load_world()
         self._open_endpoints()
         self.step_wall: List[float] = []

@@ -1,9 +1,18 @@
-"""Run one rclpy node on one persistent executor and shut down cleanly on SIGINT/SIGTERM.
+"""Run rclpy nodes on one persistent executor and shut down cleanly on SIGINT/SIGTERM.
 
 A persistent executor per process matters: ``spin_until_future_complete`` builds a
 throwaway executor per call and makes every service round trip an order of
 magnitude slower.  rclpy turns SIGINT and SIGTERM into a context shutdown, which
 ends ``spin`` with :class:`ExternalShutdownException`; both count as a clean stop.
+
+**Executors** (the nodes' ``executor`` parameter): ``single_threaded`` is rclpy's
+classic executor, which rebuilds its wait set on every spin; ``events`` is
+``rclpy.experimental.EventsExecutor`` (a C++ event queue fed by the middleware's
+callbacks).  rclpy 7.1.6's EventsExecutor runs neither coroutine subscription nor
+coroutine service callbacks (it calls them and drops the coroutine), so a node
+that awaits in a callback registers a plain callback that starts a task
+(:func:`as_task`), and a service whose answer waits uses
+:func:`create_deferred_service`.  Both work the same on either executor.
 """
 
 from __future__ import annotations
@@ -16,10 +25,70 @@ import rclpy
 from rclpy import signals as rclpy_signals
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.task import Future
 
 RCLError = rclpy_implementation.RCLError  # as rclpy's own modules name it
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXECUTORS = ("single_threaded", "events")
+SPIN_SLICE_S = 0.1  # how often the spin loop checks ``stop_requested``
+
+
+def make_executor(kind: str, context=None):
+    """Return a new executor of ``kind`` (one of :data:`EXECUTORS`) on ``context``."""
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415 (only when chosen)
+
+        return EventsExecutor(context=context)
+    if kind == "single_threaded":
+        return SingleThreadedExecutor(context=context)
+    raise NodeExit(EXIT_BAD_INPUT, f"executor must be one of {', '.join(EXECUTORS)}, "
+                   f"got {kind!r}")
+
+
+def as_task(node, coroutine_function):
+    """Return a callback running ``coroutine_function(*args)`` as a task of ``node``'s executor."""
+    def callback(*args):
+        node.executor.create_task(coroutine_function, *args)
+    return callback
+
+
+class _Deferred:
+    """A service callback's answer that a task will give (:func:`create_deferred_service`)."""
+
+    __slots__ = ("task",)
+
+    def __init__(self, task):
+        self.task = task
+
+
+def create_deferred_service(node, srv_type, name: str, handler, **kwargs):
+    """Create a service whose ``async handler(request, response)`` may await its answer.
+
+    The service callback starts the handler as a task and returns at once; the
+    response goes out when the task is done (its exception, if any, is the
+    executor's to report, and no response is sent).  Both executors send a
+    callback's return value through the service's ``send_response``, which is
+    wrapped here for that.
+    """
+    def callback(request, response):
+        return _Deferred(node.executor.create_task(handler, request, response))
+
+    service = node.create_service(srv_type, name, callback, **kwargs)
+    send_now = service.send_response
+
+    def send_response(response, header):
+        if not isinstance(response, _Deferred):
+            send_now(response, header)
+            return
+
+        def done(task: Future):
+            if task.exception() is None and task.result() is not None:
+                send_now(task.result(), header)
+        response.task.add_done_callback(done)
+
+    service.send_response = send_response
+    return service
 
 
 class NodeExit(Exception):
@@ -79,7 +148,7 @@ def run_nodes(factory, args=None) -> int:
     except RCLError as err:  # e.g. a --params-file that is missing or not YAML
         print(f"[FATAL] bad ROS arguments: {' '.join(str(err).split())}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    executor = SingleThreadedExecutor()
+    executor = None
     nodes = []
     code = EXIT_OK
 
@@ -95,10 +164,17 @@ def run_nodes(factory, args=None) -> int:
         with signals_stop_at_once():
             made = factory()
         nodes = list(made) if isinstance(made, (list, tuple)) else [made]
+        kind = getattr(nodes[0], "executor_kind", "single_threaded") if nodes \
+            else "single_threaded"
+        executor = make_executor(kind)
         for node in nodes:
             executor.add_node(node)
+        never = Future()  # spin_until_future_complete(never, t) spins for t
         while rclpy.ok() and not any(getattr(n, "stop_requested", False) for n in nodes):
-            executor.spin_once(timeout_sec=0.1)
+            if kind == "events":  # its spin_once stops after one callback
+                executor.spin_until_future_complete(never, timeout_sec=SPIN_SLICE_S)
+            else:
+                executor.spin_once(timeout_sec=SPIN_SLICE_S)
         if not rclpy.ok():
             interrupted()
         code = exit_code()
@@ -118,8 +194,10 @@ def run_nodes(factory, args=None) -> int:
         code = exit_code()
     finally:
         for node in nodes:
-            executor.remove_node(node)
+            if executor is not None:
+                executor.remove_node(node)
             node.destroy_node()
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         rclpy.try_shutdown()
     return code
