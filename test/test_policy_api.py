@@ -150,5 +150,5 @@ def test_thinking_together_needs_one_policy():
     case = generate_cases("20x20_10", 1, 0)[0]
     a, b = _twin_policies("gat_gs")
     brains = [AgentBrain(p, case.gmap, case.goals[i], i) for i, p in enumerate((a, b))]
-    with pytest.raises(ValueError, match="one policy"):
+    with pytest.raises(ValueError, match="need one policy"):
         think_together(brains, case.starts[:2], [[], []])

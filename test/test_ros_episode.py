@@ -36,10 +36,11 @@ def _msg(robot, step, action=STAY, instance="a", received=(), served=(), sent=No
 def test_step_moves_and_success():
     """Check a step closes once every robot reported and moves them."""
     book = _book()
-    assert book.waiting_for() == {0, 1}
+    assert book.waiting_for() == {0, 1} and not book.all_reported()
     assert book.offer(_msg(0, 0, DOWN, "a"), 0) == (True, "accepted")
-    assert book.waiting_for() == {1}
+    assert book.waiting_for() == {1} and not book.all_reported()
     assert book.offer(_msg(1, 0, DOWN, "b"), 1)[0]
+    assert book.all_reported()
     book.close_step()
     assert book.positions == [(1, 0), (1, 2)] and book.success() and book.finished()
     assert book.messages["action"] == 2
@@ -130,6 +131,8 @@ def test_miss_lost_and_rejoin():
     closed = book.close_step()  # the deadline passed without robot 1
     assert closed["missed"] == [1] and closed["actions"] == [DOWN, STAY]
     assert book.robots[1].lost and book.waiting_for() == {0}
+    book.offer(_msg(0, 2, DOWN, "a"), 0)
+    assert book.all_reported()  # the lost robot is not waited for
     # A restarted robot 1 (new instance) takes over.
     assert book.offer(_msg(1, 2, STAY, "b2"), 1)[0]
     assert not book.robots[1].lost

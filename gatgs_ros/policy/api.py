@@ -347,7 +347,7 @@ class AgentBrain:
         """Return this step's action (``messages``: the round-0 replies, if not received yet)."""
         if messages is not None and 0 not in self._received:
             self.receive(0, messages)
-        return _decide(self.policy, [self])[0]
+        return decide_together([self])[0]
 
     @property
     def transfers(self) -> int:
@@ -377,14 +377,24 @@ def think_together(brains: Sequence[AgentBrain], positions: Sequence[Cell],
     the network evaluations are batched, and the exact engine gives every agent
     the bits it would get alone.  A process hosting several robots uses this.
     """
-    policy = brains[0].policy
-    if any(b.policy is not policy for b in brains):
-        raise ValueError("think_together needs brains of one policy")
+    policy = _one_policy(brains)
     for b, position, seen in zip(brains, positions, neighbours, strict=True):
         b.begin_step(position)
         b.observe(seen)
     _embed_and_select(policy, brains)
     return [b.requests for b in brains]
+
+
+def decide_together(brains: Sequence[AgentBrain]) -> List[int]:
+    """:meth:`AgentBrain.decide` for several agents of one policy (messages received)."""
+    return _decide(_one_policy(brains), brains)
+
+
+def _one_policy(brains: Sequence[AgentBrain]) -> Policy:
+    policy = brains[0].policy
+    if any(b.policy is not policy for b in brains):
+        raise ValueError("brains thought or decided together need one policy")
+    return policy
 
 
 def _embed_and_select(policy: Policy, brains: Sequence[AgentBrain]) -> None:

@@ -190,7 +190,7 @@ class ProcessShared:
         self.timeouts: Optional[Alarms] = None
         self.polls: Optional[Alarms] = None
         self._nudge_timer = None
-        self._thinking: list = []  # (brain, position, neighbours, future) of the next batch
+        self._queued = {"think": [], "decide": []}  # (item, future) of the next batches
 
     def adopt(self, node: Node, timeout_s: float, retry_s: float, poll_s: float) -> None:
         """Make ``node`` the owner of the timers unless there is one already."""
@@ -221,26 +221,38 @@ class ProcessShared:
         self._nudge_timer.cancel()
 
     async def think(self, brain, position, neighbours) -> Tuple[int, ...]:
-        """Run ``brain``'s think batched with the local robots' that come in the same burst.
+        """Return ``brain``'s ``S_i`` (its think), in one batch with the robots ready with it."""
+        return await self._batch("think", (brain, position, neighbours))
 
-        The senses of one step reach a process's robots together; the first to
-        think schedules one batch for after the callbacks already queued, and
-        every robot that asks before it runs joins it (the engine is exact, so a
-        batch gives each robot the bits it would get alone).  Returns ``S_i``.
+    async def decide(self, brain) -> int:
+        """Return ``brain``'s action (messages received), batched like :meth:`think`."""
+        return await self._batch("decide", brain)
+
+    async def _batch(self, kind: str, item):
+        """Queue ``item`` for the next batch of ``kind``; return its result.
+
+        The senses of one step reach a process's robots together, and most robots
+        decide right after they think.  The first robot to queue schedules the
+        batch as a task, after the callbacks already queued, and every robot that
+        queues before it runs joins it; the engine is exact, so a batch gives each
+        robot the bits it would get alone.
         """
         fut = Future()
-        self._thinking.append((brain, position, neighbours, fut))
-        if len(self._thinking) == 1:
-            self.owner.executor.create_task(self._think_batch)
+        queue = self._queued[kind]
+        queue.append((item, fut))
+        if len(queue) == 1:
+            self.owner.executor.create_task(self._run_batch, kind)
         return await fut
 
-    def _think_batch(self) -> None:
-        from gatgs_ros.policy.api import think_together  # noqa: PLC0415 (imports torch)
+    def _run_batch(self, kind: str) -> None:
+        from gatgs_ros.policy.api import decide_together, think_together  # noqa: PLC0415
 
-        batch, self._thinking = self._thinking, []
-        brains, positions, seen, futures = zip(*batch)
-        for fut, requests in zip(futures, think_together(brains, positions, seen)):
-            fut.set_result(requests)
+        batch, self._queued[kind] = self._queued[kind], []
+        items, futures = zip(*batch)
+        results = decide_together(items) if kind == "decide" \
+            else think_together(*zip(*items))
+        for fut, result in zip(futures, results):
+            fut.set_result(result)
         self.nudge()  # the robots' tasks await these futures
 
     def client(self, peer: int):
@@ -585,7 +597,9 @@ class RobotAgent(Node):
                 brain.receive(round_, replies)
             if round_ + 1 < brain.rounds:
                 self._offer((step, round_ + 1), brain.message(round_ + 1))
-        action = brain.decide()
+        action = await self.shared.decide(brain)
+        if self.step != step:  # superseded while the batch waited
+            return
         order = brain.preferences(step, self.rule)
         mode = RobotAction.MODE_EXPERT if brain.mode == EXPERT else RobotAction.MODE_LEARNED
         await self._publish(step, action, order, mode, received, sent, failed, timed_out,

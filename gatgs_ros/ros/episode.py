@@ -123,9 +123,19 @@ class EpisodeBook:
         """Live robots that have not reported for the current step."""
         return {i for i, r in enumerate(self.robots) if not r.lost and i not in self.actions}
 
-    def live_count(self) -> int:
-        """How many robots are not lost."""
-        return sum(not r.lost for r in self.robots)
+    def all_reported(self) -> bool:
+        """Whether some robot is live and every live robot reported for the current step.
+
+        Called on every action, so it stops at the first robot still awaited
+        (:meth:`waiting_for` builds the whole set).
+        """
+        live = False
+        for i, robot in enumerate(self.robots):
+            if not robot.lost:
+                if i not in self.actions:
+                    return False
+                live = True
+        return live
 
     # -- messages ----------------------------------------------------------
 

@@ -375,8 +375,7 @@ class GridSimNode(Node):
         if robot is not None and len(robot.rejoins) > rejoins:
             self.get_logger().info(f"robot {topic_robot} rejoined at step {self.book.step} "
                                    f"(instance {robot.owner})")
-        if self._state == "running" and not self.book.waiting_for() \
-                and self.book.live_count() > 0:
+        if self._state == "running" and self.book.all_reported():
             self._end_step(timed_out=False)
 
     def _log_rejection(self, reason: str, summary: dict, topic_robot) -> None:
