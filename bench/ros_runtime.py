@@ -212,6 +212,84 @@ def ros_episode(preset, seed, case_index, variant, model, per_process, time_limi
             "peak_pss_gib": sampler.peak_pss / 2 ** 20, "result": result}
 
 
+def _echo(domain: str, stop) -> None:
+    """Answer every ``/floor/sense`` with a ``/floor/action`` of its step (a child process)."""
+    os.environ["ROS_DOMAIN_ID"] = domain
+    import rclpy  # noqa: PLC0415 (the bench itself needs rclpy only for the floor)
+    from gatgs_msgs.msg import RobotAction, RobotSense  # noqa: PLC0415
+
+    from gatgs_ros.ros import protocol  # noqa: PLC0415
+
+    rclpy.init()
+    node = rclpy.create_node("floor_echo")
+    qos = protocol.step_qos(10)
+    pub = node.create_publisher(RobotAction, "/floor/action", qos)
+    node.create_subscription(RobotSense, "/floor/sense",
+                             lambda msg: pub.publish(RobotAction(step=msg.step)), qos)
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+    while not stop.is_set():
+        executor.spin_once(timeout_sec=0.05)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def loopback_floor(rounds: int, domain: str) -> dict:
+    """Time ``rounds`` RobotSense -> RobotAction round trips to another process (ms).
+
+    The least a lock-step ROS step can cost: one sense out, one action back, over
+    loopback DDS, rclpy's classic executor on both sides and nothing computed.
+    The sense carries a 7 x 7 window, as the robots' do.
+    """
+    import multiprocessing  # noqa: PLC0415
+
+    import rclpy  # noqa: PLC0415
+    from gatgs_msgs.msg import RobotAction, RobotSense  # noqa: PLC0415
+
+    from gatgs_ros.ros import protocol  # noqa: PLC0415
+
+    saved = os.environ.get("ROS_DOMAIN_ID")
+    os.environ["ROS_DOMAIN_ID"] = domain
+    context = multiprocessing.get_context("spawn")
+    stop = context.Event()
+    child = context.Process(target=_echo, args=(domain, stop), daemon=True)
+    child.start()
+    rclpy.init()
+    try:
+        node = rclpy.create_node("floor_probe")
+        qos = protocol.step_qos(10)
+        pub = node.create_publisher(RobotSense, "/floor/sense", qos)
+        answered = []
+        node.create_subscription(RobotAction, "/floor/action",
+                                 lambda msg: answered.append(msg.step), qos)
+        executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
+        give_up = time.monotonic() + 60
+        while (pub.get_subscription_count() == 0 or node.count_publishers("/floor/action") == 0) \
+                and time.monotonic() < give_up:
+            executor.spin_once(timeout_sec=0.05)
+        window = bytes(49)
+        trips = []
+        for k in range(rounds + 20):  # the first 20 warm up
+            began = time.perf_counter()
+            pub.publish(RobotSense(step=k, fov_height=7, fov_width=7, fov_obstacles=window))
+            while k not in answered and time.perf_counter() - began < 5.0:
+                executor.spin_once(timeout_sec=0.05)
+            if k >= 20:
+                trips.append(time.perf_counter() - began)
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+        stop.set()
+        child.join(10)
+        if saved is None:
+            os.environ.pop("ROS_DOMAIN_ID", None)
+        else:
+            os.environ["ROS_DOMAIN_ID"] = saved
+    return {"rounds": rounds, "median_ms": 1e3 * statistics.median(trips),
+            "p95_ms": 1e3 * percentile(trips, 0.95)}
+
+
 def in_process_episode(preset, seed, case_index, variant, model, time_limit, cfg):
     """Roll the same case out in-process, timing each ``Planner.step``."""
     from gatgs_ros.core.astar import DistanceCache
@@ -266,6 +344,11 @@ def main(argv=None) -> int:
     print(f"ROS runtime vs in-process, {os.cpu_count()} CPUs, variant {args.variant}, "
           f"model {args.model or 'untrained (gain %s)' % cfg['untrained_gain']}, "
           f"executor {args.executor or 'the nodes default'}\n")
+    floor = loopback_floor(int(cfg["floor_rounds"]),
+                           str(random.SystemRandom().randint(1, 100)))
+    print(f"Floor: a sense -> action round trip to another process over loopback takes "
+          f"{floor['median_ms']:.2f} ms (median of {floor['rounds']}; p95 "
+          f"{floor['p95_ms']:.2f} ms)\n")
     print("| preset | hosts | robots/process | processes | steps | ROS steps/s (after step 0) "
           "| ROS median / p95 ms | ROS step 0 ms | in-process steps/s "
           "| in-process median / p95 ms | ROS/in-process speed "
@@ -315,7 +398,7 @@ def main(argv=None) -> int:
                   f"| {ros['messages_per_step']:.0f} "
                   f"| {ros['startup_s']:.1f} | {'yes' if same else 'NO'} |", flush=True)
     if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
+        Path(args.json).write_text(json.dumps({"floor": floor, "runs": rows}, indent=1) + "\n")
     return 0
 
 

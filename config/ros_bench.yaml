@@ -22,3 +22,6 @@ feature_timeout_s: 60.0
 startup_timeout_s: 600.0
 # How often the fleet's memory is sampled from /proc.
 memory_poll_s: 0.25
+# Round trips timed for the floor: one sense out, one action back between two
+# processes over loopback, nothing computed (the least a lock-step step costs).
+floor_rounds: 300
