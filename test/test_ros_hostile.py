@@ -238,7 +238,9 @@ class Fuzzer:
             x.action_pubs[robot].publish(self.action(robot))
             self.left["action"] -= 1
             self.sent["action"] += 1
-        if self.left["sense"]:
+        # A sense sent before this robot's subscription matched the fuzzer's publisher
+        # would be lost (volatile): send to matched robots only.
+        if self.left["sense"] and x.sense_pubs[robot].get_subscription_count() > 0:
             x.sense_pubs[robot].publish(self.sense(robot))
             self.left["sense"] -= 1
             self.sent["sense"] += 1
@@ -267,7 +269,9 @@ def test_fuzzed_messages_never_take_the_episode_down(small, model, tmp_path, rcl
     by reason on both sides, and no process is left.
     """
     case_args, case = small
-    sim = {"time_limit": 25, "step_deadline_s": 5.0, "step_period_s": 0.1,
+    # Paced and long enough (6 s) for the fuzzer and the agents to discover each
+    # other while the episode runs (seconds on a loaded machine).
+    sim = {"time_limit": 60, "step_deadline_s": 5.0, "step_period_s": 0.1,
            "graph_scan_period_s": 0.2, "keep_rejections": 1000}
     agent = {"variant": "gat_g", "model": model, "feature_timeout_s": 1.0}
     intruder = Intruder(rclpy_context, case.num_agents, "fuzzer")
@@ -305,7 +309,8 @@ def test_fuzzed_messages_never_take_the_episode_down(small, model, tmp_path, rcl
     assert result["requests"]["sent"] < 2 ** 32 - 1
     assert all(v >= 0 for v in result["messages_by_kind"].values())
     # The robots counted the senses and requests they refused.
-    assert sum(result["rejected_by_robots"]) > 0, result["rejected_by_robots"]
+    assert fuzzer.sent["sense"] > 0 and fuzzer.sent["request"] > 0, fuzzer.sent
+    assert sum(result["rejected_by_robots"]) > 0, (result["rejected_by_robots"], fuzzer.sent)
     # The stranger's topic is on record with its publisher, and its message counted.
     strangers = {s["topic"]: s for s in result["strangers"]}
     assert "/robot_42/action" in strangers, result["strangers"]

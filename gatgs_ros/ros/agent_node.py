@@ -174,12 +174,14 @@ class Alarms:
 
 
 class ProcessShared:
-    """What the robots of one process share: feature clients and the alarm timers.
+    """What the robots of one process share: feature clients, timers, the episode status.
 
     rclpy's wait set grows with every client and timer of every node in the
     process, and each is rebuilt on every spin.  A client to robot ``j`` serves
     every local robot (a request names its requester), so one per peer and
-    process is enough; the two alarm timers likewise.  They live on the first
+    process is enough; the two alarm timers likewise.  ``/episode_status`` (one
+    message a step, the same for every robot) is taken once per process and
+    handed to each robot, instead of once per robot.  They live on the first
     robot's node.
     """
 
@@ -191,11 +193,21 @@ class ProcessShared:
         self.polls: Optional[Alarms] = None
         self._nudge_timer = None
         self._queued = {"think": [], "decide": []}  # (item, future) of the next batches
+        self.robots: List["RobotAgent"] = []
 
-    def adopt(self, node: Node, timeout_s: float, retry_s: float, poll_s: float) -> None:
-        """Make ``node`` the owner of the timers unless there is one already."""
+    def adopt(self, node: "RobotAgent", timeout_s: float, retry_s: float,
+              poll_s: float) -> None:
+        """Take ``node`` in; the first one owns the timers and the status subscription.
+
+        Every robot of the process is made before the executor spins, so none
+        misses a status (the latched one included).
+        """
+        self.robots.append(node)
         if self.owner is None:
             self.owner = node
+            node.create_subscription(EpisodeStatus, protocol.STATUS_TOPIC, self._on_status,
+                                     protocol.latched_qos(), callback_group=self.group,
+                                     event_callbacks=protocol.lean_sub())
             # Request retries and timeouts (resolution a tenth of the timeout, a
             # quarter of the retry interval) and discovery polls.
             self.timeouts = Alarms(node, min(timeout_s / 10.0, retry_s / 4.0), self.group)
@@ -216,6 +228,10 @@ class ProcessShared:
             self._nudge_timer.reset()
         elif self.owner.executor is not None:
             self.owner.executor.wake()
+
+    def _on_status(self, msg: EpisodeStatus) -> None:
+        for robot in self.robots:
+            robot.on_status(msg)
 
     def _nudged(self) -> None:
         self._nudge_timer.cancel()
@@ -396,9 +412,6 @@ class RobotAgent(Node):
         self.create_subscription(OccupancyGrid, protocol.MAP_TOPIC, self._on_map,
                                  protocol.latched_qos(KEEP_MAPS), callback_group=self.group,
                                  event_callbacks=protocol.lean_sub())
-        self.create_subscription(EpisodeStatus, protocol.STATUS_TOPIC, self._on_status,
-                                 protocol.latched_qos(), callback_group=self.group,
-                                 event_callbacks=protocol.lean_sub())
         create_deferred_service(self, GetFeatures, "get_features", self._serve,
                                 callback_group=self.group)
         self.shared.adopt(self, self.timeout_s, self.retry_s, self.poll_s)
@@ -434,7 +447,8 @@ class RobotAgent(Node):
             return msg.episode_id == self.wanted_episode
         return self.case_digest is None or msg.case_digest == self.case_digest
 
-    def _on_status(self, msg: EpisodeStatus) -> None:
+    def on_status(self, msg: EpisodeStatus) -> None:
+        """Take an ``/episode_status`` (the process's subscription hands each one over)."""
         problem = self._signature_problem("status", msg) or protocol.check_status(msg)
         if problem is not None:
             self._reject(problem, f"episode status of episode {msg.episode_id!r:.80}")
