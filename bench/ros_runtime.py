@@ -42,9 +42,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from gatgs_ros.config import load_config  # noqa: E402
 from gatgs_ros.core.metrics import percentile  # noqa: E402
+from gatgs_ros.ros.node_runtime import EXECUTORS  # noqa: E402
 from gatgs_ros.ros.params import ros_args  # noqa: E402
-
-EXECUTORS = ("single_threaded", "events")  # as gatgs_ros.ros.node_runtime (needs rclpy)
 
 REPO = Path(__file__).resolve().parent.parent
 BIN = Path(os.environ.get("GATGS_VENV", REPO / ".venv")) / "lib" / "gatgs_ros"

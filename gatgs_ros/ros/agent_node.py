@@ -265,10 +265,15 @@ class ProcessShared:
 
         batch, self._queued[kind] = self._queued[kind], []
         items, futures = zip(*batch)
-        results = decide_together(items) if kind == "decide" \
-            else think_together(*zip(*items))
-        for fut, result in zip(futures, results):
-            fut.set_result(result)
+        try:
+            results = decide_together(items) if kind == "decide" \
+                else think_together(*zip(*items))
+        except Exception as err:  # noqa: BLE001 - each robot's task raises it, as alone
+            for fut in futures:
+                fut.set_exception(err)
+        else:
+            for fut, result in zip(futures, results):
+                fut.set_result(result)
         self.nudge()  # the robots' tasks await these futures
 
     def client(self, peer: int):

@@ -12,7 +12,10 @@ callbacks).  rclpy 7.1.6's EventsExecutor runs neither coroutine subscription no
 coroutine service callbacks (it calls them and drops the coroutine), so a node
 that awaits in a callback registers a plain callback that starts a task
 (:func:`as_task`), and a service whose answer waits uses
-:func:`create_deferred_service`.  Both work the same on either executor.
+:func:`create_deferred_service`.  Both work the same on either executor.  It also
+resumes a task waiting on a future only after its next entity callback, so code that
+resolves a future inside a task must nudge it (the agent's ``ProcessShared.nudge``: a
+one-shot timer).
 """
 
 from __future__ import annotations
