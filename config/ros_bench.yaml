@@ -1,7 +1,7 @@
 # bench/ros_runtime.py: the ROS runtime against the in-process simulator on the
 # same cases.  Each run is one preset with the robots split K per agent process.
-# per_process 1 is one process per robot; the middle values are what
-# run_episode.sh's "auto" picks on 2 cores (about two processes per core).
+# per_process 1 is one process per robot; run_episode.sh's "auto" (one process per
+# core) is 5, 15 and 50 on 2 cores.
 runs:
   - {preset: 20x20_10, per_process: [1, 3, 10]}
   - {preset: 35x35_30, per_process: [1, 8, 30]}

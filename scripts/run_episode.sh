@@ -21,9 +21,10 @@
 # `head -c 32 /dev/urandom | base64 > FILE`): every message is then signed and
 # unsigned ones rejected (see the README).  Without --model it uses the shipped model of the variant
 # (models/<variant>.pt); when none is shipped it says so and runs an untrained model.
-# --per-process: robots per agent process; auto (default) = about two processes per
-# CPU core, which measured fastest (one process per robot costs ~250 MB each and
-# loses to context switches beyond a few processes per core; see the README).
+# --per-process: robots per agent process; auto (default) = one process per CPU
+# core, which measured fastest at every size (the robots of a process think and
+# decide in batches; one process per robot costs ~300 MB each and loses to context
+# switches; see the README).
 # --shield: grid_sim's shield (default: config/sim.yaml's, pibt); --preferences,
 # --temperature and --distance-weight: how the agents turn logits into orders
 # (default: config/sim.yaml's).
@@ -156,7 +157,7 @@ except Exception as e:  # one line, not a traceback: the message names the file
 fi
 
 if [ "$per_process" = auto ]; then
-  procs=$(( 2 * $(nproc) ))
+  procs=$(nproc)
   per_process=$(( (n + procs - 1) / procs ))
 fi
 
