@@ -507,9 +507,7 @@ class GridSimNode(Node):
                                  f"stopped: episode {other[1]} runs on this domain")
             self._state = "done"
             self.exit_code = EXIT_BAD_INPUT
-            self._finished_at = time.perf_counter()
-            self._linger_timer = self.create_timer(float(self.cfg["graph_poll_s"]),
-                                                   self._linger_until_the_other_heard)
+            self._linger(self._the_other_heard)
         else:
             self.get_logger().warning(
                 f"another grid_sim (episode {other[1]}, started {other[0] - self.started_s:.1f}"
@@ -560,30 +558,32 @@ class GridSimNode(Node):
         if not publish:
             return
         self._publish_status(state, message)
-        self._finished_at = time.perf_counter()
-        self._linger_timer = self.create_timer(float(self.cfg["graph_poll_s"]), self._linger)
+        self._linger(self._no_robot_connected)
 
-    def _linger_until_the_other_heard(self) -> None:
-        """Stop once the other grid_sim has this one's last status (at most the linger time).
+    def _linger(self, settled) -> None:
+        """Stop once ``settled()`` holds (polled each ``graph_poll_s``) or the linger is over."""
+        self._finished_at = time.perf_counter()
+
+        def poll():
+            waited = time.perf_counter() - self._finished_at
+            if waited > float(self.cfg["shutdown_linger_s"]) or settled():
+                self._linger_timer.cancel()
+                self.stop_requested = True
+        self._linger_timer = self.create_timer(float(self.cfg["graph_poll_s"]), poll)
+
+    def _no_robot_connected(self) -> bool:
+        """Whether no agent listens any more (they have seen the final status)."""
+        return not any(p.get_subscription_count() > 0 for p in self.sense_pubs)
+
+    def _the_other_heard(self) -> bool:
+        """Whether the other grid_sim has this one's last status.
 
         Stopping at once could leave before the other's subscription matched this
         publisher, and the other would never know a second episode was here.
         """
         grid_sims = [e for e in self.get_subscriptions_info_by_topic(protocol.STATUS_TOPIC)
                      if e.node_name == self.get_name()]  # this one's own and the other's
-        timed_out = time.perf_counter() - self._finished_at > float(self.cfg["shutdown_linger_s"])
-        if len(grid_sims) >= 2 or timed_out:
-            if not timed_out:
-                self.status_pub.wait_for_all_acked(Duration(seconds=1.0))
-            self._linger_timer.cancel()
-            self.stop_requested = True
-
-    def _linger(self) -> None:
-        connected = any(p.get_subscription_count() > 0 for p in self.sense_pubs)
-        if not connected or time.perf_counter() - self._finished_at \
-                > float(self.cfg["shutdown_linger_s"]):
-            self._linger_timer.cancel()
-            self.stop_requested = True
+        return len(grid_sims) >= 2 and self.status_pub.wait_for_all_acked(Duration(seconds=1.0))
 
     def _result(self, success: bool, message: str, startup_missing) -> dict:
         book = self.book
