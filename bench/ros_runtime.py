@@ -267,6 +267,8 @@ def loopback_floor(rounds: int, domain: str) -> dict:
         while (pub.get_subscription_count() == 0 or node.count_publishers("/floor/action") == 0) \
                 and time.monotonic() < give_up:
             executor.spin_once(timeout_sec=0.05)
+        if pub.get_subscription_count() == 0:
+            raise RuntimeError("the floor's echo process was not discovered in 60 s")
         window = bytes(49)
         trips = []
         for k in range(rounds + 20):  # the first 20 warm up
