@@ -4,6 +4,10 @@
 SHELL := /bin/bash
 ENV := source scripts/env.sh
 PYTEST_ARGS ?=
+# The suite runs on one pytest-xdist worker per core (at most 4): its ROS tests spend
+# much of their time waiting on processes and discovery.  TEST_WORKERS=0 runs it in
+# one process.
+TEST_WORKERS ?= auto --maxprocesses 4 --dist worksteal
 
 .PHONY: setup demo test lint clean
 
@@ -18,7 +22,7 @@ demo: setup
 	  exit 0; fi; exit $$rc
 
 test: setup
-	@$(ENV) && python -m pytest test $(PYTEST_ARGS)
+	@$(ENV) && python -m pytest test -n $(TEST_WORKERS) $(PYTEST_ARGS)
 
 lint: setup
 	@$(ENV) && python -m pytest test/test_lint.py
