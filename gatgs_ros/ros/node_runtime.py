@@ -102,30 +102,39 @@ class NodeExit(Exception):
         self.code = code
 
 
-@contextlib.contextmanager
-def signals_stop_at_once():
-    """Make SIGINT and SIGTERM stop the process at once while the nodes are being made.
+class SignalLatch:
+    """Remember a SIGINT or SIGTERM that comes while the nodes are being made.
 
-    rclpy's handlers only shut the context down, so a signal that comes while an
-    agent imports torch and loads its model would wait for all of that (seconds
-    per process when several share a core).  Inside this block a signal raises
-    ``KeyboardInterrupt``; rclpy's handlers are put back after it.
+    rclpy's own handlers shut the context down, but they are not there before
+    ``rclpy.init`` has run, and rclpy chains to the Python handler it finds.  A
+    handler that raised ``KeyboardInterrupt`` (the Python default) would raise at
+    any bytecode: inside a half-made publisher, or in a ``__del__`` that swallows
+    it (the process then ran on as if no signal came: a hang), and a node left
+    half-made or unreferenced crashed the process at exit.  This one only sets
+    :attr:`received`; the spin loop checks it, so a signal before or during the
+    construction stops the process as soon as the nodes are made, and one after
+    it stops the spin, as rclpy's handler does, with no exception anywhere.
     """
-    def stop(signum, frame):
-        raise KeyboardInterrupt(signal.Signals(signum).name)
 
-    options = rclpy_signals.get_current_signal_handlers_options()
-    rclpy_signals.uninstall_signal_handlers()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, stop)
-    try:
-        yield
-    finally:
-        # rclpy's handlers chain to the Python handlers they find.  Leaving
-        # ``stop`` in place (not SIGTERM's default, which killed the process
-        # with -15 when a signal came right after the swap back) makes a later
-        # signal shut the context down and end the spin cleanly.
-        rclpy_signals.install_signal_handlers(options)
+    def __init__(self):
+        self.received = None
+
+    def _note(self, signum, frame):
+        self.received = signal.Signals(signum).name
+
+    @contextlib.contextmanager
+    def installed(self):
+        """Catch the signals with :meth:`_note`; rclpy's handlers go on top after."""
+        options = rclpy_signals.get_current_signal_handlers_options()
+        rclpy_signals.uninstall_signal_handlers()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._note)
+        try:
+            yield self
+        finally:
+            # rclpy's handlers chain to ``_note``: a later signal shuts the context
+            # down and is noted too (never SIGTERM's default, which killed with -15).
+            rclpy_signals.install_signal_handlers(options)
 
 
 def run_node(factory, args=None) -> int:
@@ -163,22 +172,24 @@ def run_nodes(factory, args=None) -> int:
             if hasattr(node, "on_interrupt"):
                 node.on_interrupt()
 
+    latch = SignalLatch()
     try:
-        with signals_stop_at_once():
+        with latch.installed():
             made = factory()
-        nodes = list(made) if isinstance(made, (list, tuple)) else [made]
+            nodes = list(made) if isinstance(made, (list, tuple)) else [made]
         kind = getattr(nodes[0], "executor_kind", "single_threaded") if nodes \
             else "single_threaded"
         executor = make_executor(kind)
         for node in nodes:
             executor.add_node(node)
         never = Future()  # spin_until_future_complete(never, t) spins for t
-        while rclpy.ok() and not any(getattr(n, "stop_requested", False) for n in nodes):
+        while rclpy.ok() and latch.received is None and \
+                not any(getattr(n, "stop_requested", False) for n in nodes):
             if kind == "events":  # its spin_once stops after one callback
                 executor.spin_until_future_complete(never, timeout_sec=SPIN_SLICE_S)
             else:
                 executor.spin_once(timeout_sec=SPIN_SLICE_S)
-        if not rclpy.ok():
+        if not rclpy.ok() or latch.received is not None:
             interrupted()
         code = exit_code()
     except NodeExit as err:
