@@ -103,3 +103,50 @@ def test_an_unknown_executor_is_a_clear_refusal():
         make_executor("event")
     assert err.value.code == 2
     assert "single_threaded, events" in str(err.value) and "'event'" in str(err.value)
+
+
+# A node whose construction gets a SIGINT inside a ``__del__`` (which swallows any
+# exception raised there) and a SIGTERM later on; run_nodes must stop at once with
+# exit 0 and tell the node.  Run in a process of its own: it installs signal handlers.
+_SIGNAL_WHILE_MADE = r'''
+import os, signal, sys
+from rclpy.node import Node
+from gatgs_ros.ros.node_runtime import run_nodes
+
+class Garbage:
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGINT)
+
+class Robot(Node):
+    def __init__(self):
+        super().__init__("signalled_while_made")
+        Garbage()
+        self.create_timer(0.5, lambda: None)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    def on_interrupt(self):
+        print("interrupted")
+
+def factory():
+    return [Robot()]
+
+sys.exit(run_nodes(factory))
+'''
+
+
+@pytest.mark.parametrize("kind", EXECUTORS)
+def test_a_signal_while_the_nodes_are_made_stops_the_process(kind, tmp_path):
+    """Check a signal during construction ends the run cleanly, never lost nor a crash."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "signalled.py"
+    script.write_text(_SIGNAL_WHILE_MADE.replace(
+        'super().__init__("signalled_while_made")',
+        'super().__init__("signalled_while_made")\n        self.executor_kind = '
+        f'"{kind}"'))
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=HANG_GUARD_S)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.split() == ["interrupted"], done.stdout + done.stderr
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr
