@@ -15,9 +15,13 @@ dataset:
   # does not depend on it: each map is drawn from its own seed (seed, map index).
   workers: null
   # Limits of one ECBS solve; a case it cannot solve is stored as unsolved
-  # (with the reason), counted in the summary and never trained on.
-  expert_time_limit_s: 10.0
-  expert_node_limit: null
+  # (with the reason), counted in the summary and never trained on.  The node
+  # limit (high-level nodes) is the one that binds, so a dataset regenerated on
+  # another machine is the same: the hardest of the paper preset's 30 000 cases
+  # needs 190 (7.7 s here), every other fewer than 30.  The wall-clock limit is
+  # a safety net far above it (null node limit: the clock alone, as before).
+  expert_time_limit_s: 120.0
+  expert_node_limit: 250
   progress: true
   presets:
     # A few seconds: the tests.

@@ -179,6 +179,40 @@ def test_a_run_stopped_by_its_budget_resumes_elsewhere_bit_exactly(data_dir, qui
             assert torch.equal(state[key], b["optimizer"]["state"][k][key])
 
 
+def test_a_resume_on_other_expert_solutions_is_refused(data_dir, tmp_path):
+    """Check a run refuses data whose solves differ (one case a limit ended), and that a
+    run from before the digest resumes and records it."""
+    import json
+
+    from gatgs_ros.training import dataset as ds
+
+    data = tmp_path / "data"
+    shutil.copytree(data_dir, data)
+    out = tmp_path / "run"
+    train("gat_gs", data, out, "quick", {**QUICK, "epochs": 1}, log=lambda m: None)
+    # The same dataset made elsewhere, where one training case ran out of time.
+    shard = next(ds.iter_shards(data, "train"))
+    path = data / ds.MAPS_DIR / ds.SHARD_FORMAT.format(index=shard.index)
+    with np.load(path) as z:
+        arrays = dict(z)
+    solved = [k for k, s in enumerate(arrays["status"]) if s == ds.SOLVED]
+    arrays["status"] = arrays["status"].astype(object)
+    arrays["status"][solved[0]] = "time_limit"
+    arrays["status"] = arrays["status"].astype(str)
+    np.savez_compressed(path, **arrays)
+    assert ds.summarize(data)["train"]["solved"] == ds.summarize(data_dir)["train"]["solved"] - 1
+    with pytest.raises(ValueError, match="expert solutions in .* are not those"):
+        train("gat_gs", data, out, "quick", QUICK, resume=True, log=lambda m: None)
+    ident = json.loads((out / "run.json").read_text())
+    del ident["solutions_sha256"]
+    (out / "run.json").write_text(json.dumps(ident))
+    done = train("gat_gs", data, out, "quick", {**QUICK, "epochs": 2}, resume=True,
+                 log=lambda m: None)
+    assert done["epoch"] == 2
+    recorded = json.loads((out / "run.json").read_text())["solutions_sha256"]
+    assert recorded == ds.solutions_digest(data) != ds.solutions_digest(data_dir)
+
+
 def test_a_run_from_before_newer_keys_resumes_with_their_old_settings(data_dir, tmp_path):
     """A run.json without the keys added since is read with the settings it was made with."""
     import json

@@ -29,8 +29,11 @@ variant (path channel or not) and stays ~1 kB per case.
 **Determinism.**  Map ``k`` and its cases are drawn from
 ``numpy.random.default_rng([seed, k])``; the split permutes the map indexes
 with ``default_rng(seed)``.  The worker count therefore changes nothing.
-(ECBS has a wall-clock limit, so an overloaded machine could in principle turn a
-hard case from solved into unsolved; it is recorded, never hidden.)
+ECBS stops at ``expert_node_limit`` high-level nodes, a count, so which cases are
+solved does not depend on the machine either; the wall-clock limit
+(``expert_time_limit_s``) is only a safety net far above it (a solve it ends is
+recorded as ``time_limit`` in the summary).  A training run records
+:func:`solutions_digest` and refuses to resume on other solutions.
 
 **Resuming.**  A map whose shard exists is not solved again; an interrupted
 run redoes at most the maps that were in flight.
@@ -38,6 +41,7 @@ run redoes at most the maps that were in flight.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -298,6 +302,23 @@ def iter_shards(root, split: Optional[str] = None) -> Iterator[MapShard]:
         shard = load_shard(path)
         if split is None or shard.split == split:
             yield shard
+
+
+def solutions_digest(root, splits: Sequence[str] = ("train", "validation")) -> str:
+    """Return the sha256 of the expert solutions of ``splits`` (what training reads).
+
+    The maps and cases follow from ``dataset.json``; only the solves can differ
+    between two generations of one dataset (a solve that a limit ended on one
+    machine and not on another), so each shard's statuses and paths are hashed.
+    """
+    digest = hashlib.sha256()
+    for shard in iter_shards(root):
+        if shard.split in splits:
+            paths = np.ascontiguousarray(shard.paths, dtype=np.int16)
+            digest.update(f"{shard.index}:{shard.split}:{paths.shape}:".encode())
+            digest.update("\0".join(str(s) for s in shard.status).encode())
+            digest.update(paths.tobytes())
+    return digest.hexdigest()
 
 
 def summarize(root) -> Dict[str, Any]:

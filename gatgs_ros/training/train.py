@@ -2,7 +2,8 @@
 
 One run lives in one folder (``runs/NAME``)::
 
-    run.json       what the run is (variant, dataset identity, resolved config)
+    run.json       what the run is (variant, dataset identity and the digest of its
+                   expert solutions, resolved config)
     state.pt       everything needed to resume exactly: model, optimiser,
                    scheduler, RNG states, epoch, best validation so far
     additions.npz  the trajectories the online expert added (rebuilt on resume)
@@ -457,6 +458,7 @@ def _open_run(out: Path, variant: str, cfg: Dict[str, Any], data_dir, resume: bo
     Returns the warm-start net (``None`` without ``init_from``).
     """
     identity = {"variant": variant, "dataset": ds.identity_of(data_dir),
+                "solutions_sha256": ds.solutions_digest(data_dir),
                 "config": _identity_config(cfg)}
     init_net = None
     if cfg.get("init_from"):
@@ -474,6 +476,15 @@ def _open_run(out: Path, variant: str, cfg: Dict[str, Any], data_dir, resume: bo
                                 "or choose another --out")
         if isinstance(old.get("config"), dict):
             old["config"] = {**LEGACY_DEFAULTS, **old["config"]}
+        # Runs from before the digest resume on what they find (and record it).
+        old.setdefault("solutions_sha256", identity["solutions_sha256"])
+        if old["solutions_sha256"] != identity["solutions_sha256"]:
+            raise TrainingError(
+                f"the expert solutions in {data_dir} are not those {out} trained on "
+                "(regenerated with other ECBS limits, or a solve the wall-clock limit "
+                "ended on one machine only), so the run would not continue as it "
+                "started; regenerate the dataset with the same limits, or start a new "
+                "run")
         if old != identity:
             differ = ", ".join(_differ(old, identity))
             raise TrainingError(f"{out} holds another training ({differ} differ); "
