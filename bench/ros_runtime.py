@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
 import signal
 import statistics
 import subprocess
@@ -42,6 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from gatgs_ros.config import load_config  # noqa: E402
 from gatgs_ros.core.metrics import percentile  # noqa: E402
+from gatgs_ros.ros.domains import take_free_domain  # noqa: E402
 from gatgs_ros.ros.node_runtime import EXECUTORS  # noqa: E402
 from gatgs_ros.ros.params import ros_args  # noqa: E402
 
@@ -176,7 +176,8 @@ def ros_episode(preset, seed, case_index, variant, model, per_process, time_limi
     n = get_preset(preset).num_agents
     case = {"preset": preset, "seed": seed, "case_index": case_index}
     result_file = folder / "result.json"
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 100)),
+    domain, domain_lock = take_free_domain()  # a fresh one per episode, freed after
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     sim_params = {**case, "result_file": result_file, "time_limit": time_limit,
                   "step_deadline_s": cfg["step_deadline_s"],
@@ -190,12 +191,14 @@ def ros_episode(preset, seed, case_index, variant, model, per_process, time_limi
         agent_params.update(model="untrained", untrained_seed=cfg["untrained_seed"],
                             untrained_gain=cfg["untrained_gain"])
     began = time.perf_counter()
-    if hosts:
-        code, processes, sampler = _fleet_over_hosts(hosts, case, sim_params, agent_params,
-                                                     per_process, env, cfg, folder)
-    else:
-        code, processes, sampler = _fleet_on_loopback(n, sim_params, agent_params,
-                                                      per_process, env, cfg, folder)
+    with domain_lock:
+        if hosts:
+            code, processes, sampler = _fleet_over_hosts(hosts, case, sim_params,
+                                                         agent_params, per_process, env,
+                                                         cfg, folder)
+        else:
+            code, processes, sampler = _fleet_on_loopback(n, sim_params, agent_params,
+                                                          per_process, env, cfg, folder)
     wall = time.perf_counter() - began
     result = json.loads(result_file.read_text())
     steps = result["step_wall_s"]
@@ -345,8 +348,9 @@ def main(argv=None) -> int:
     print(f"ROS runtime vs in-process, {os.cpu_count()} CPUs, variant {args.variant}, "
           f"model {args.model or 'untrained (gain %s)' % cfg['untrained_gain']}, "
           f"executor {args.executor or 'the nodes default'}\n")
-    floor = loopback_floor(int(cfg["floor_rounds"]),
-                           str(random.SystemRandom().randint(1, 100)))
+    domain, domain_lock = take_free_domain()
+    with domain_lock:
+        floor = loopback_floor(int(cfg["floor_rounds"]), str(domain))
     print(f"Floor: a sense -> action round trip to another process over loopback takes "
           f"{floor['median_ms']:.2f} ms (median of {floor['rounds']}; p95 "
           f"{floor['p95_ms']:.2f} ms)\n")

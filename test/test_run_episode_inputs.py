@@ -214,3 +214,30 @@ def test_no_free_domain_is_one_line(tmp_path):
     finally:
         for handle in held:
             handle.close()
+
+
+def test_python_and_the_script_take_domains_from_the_same_locks(tmp_path):
+    """Check take_free_domain (tests, benchmarks) and run_episode.sh never share an id."""
+    from gatgs_ros.ros.domains import take_free_domain
+
+    lock_dir = tmp_path / "locks"
+    taken = [take_free_domain(lock_dir) for _ in range(99)]
+    try:
+        ids = {domain for domain, _ in taken}
+        assert len(ids) == 99 and ids <= set(range(1, 101))
+        (free,) = set(range(1, 101)) - ids
+        done = _run("--preset", "20x20_10", "--model", "untrained", "--run-dir",
+                    tmp_path / "run",
+                    env=_env_without_domain(tmp_path, lock_dir, _stub_nodes(tmp_path / "bin")))
+        assert done.stderr.strip().splitlines()[-1] == \
+            f"run_episode.sh: grid_sim stopped: stub grid_sim on domain {free}", done.stderr
+        freed = taken.pop(0)
+        freed[1].close()  # the next callers may take it, and the one the script had
+        more = [take_free_domain(lock_dir), take_free_domain(lock_dir)]
+        taken += more
+        assert {domain for domain, _ in more} == {free, freed[0]}
+        with pytest.raises(RuntimeError, match="no free ROS domain id"):
+            take_free_domain(lock_dir)
+    finally:
+        for _, handle in taken:
+            handle.close()
