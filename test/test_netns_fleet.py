@@ -94,7 +94,9 @@ def _namespaces_of(out: str):
     tag = re.search(r"on a bridge in (gatgs\d+)-sw", out)
     assert tag, out
     listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
-    return [line.split()[0] for line in listed.splitlines() if line.startswith(tag.group(1))]
+    # "gatgs12-" and not "gatgs12": a parallel run's gatgs123-h0 is not ours.
+    return [line.split()[0] for line in listed.splitlines()
+            if line.startswith(tag.group(1) + "-")]
 
 
 def _no_leftovers(run_dir: Path, out: str):
