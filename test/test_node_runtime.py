@@ -120,6 +120,7 @@ class Garbage:
 class Robot(Node):
     def __init__(self):
         super().__init__("signalled_while_made")
+        self.executor_kind = sys.argv[1]
         Garbage()
         self.create_timer(0.5, lambda: None)
         os.kill(os.getpid(), signal.SIGTERM)
@@ -135,18 +136,13 @@ sys.exit(run_nodes(factory))
 
 
 @pytest.mark.parametrize("kind", EXECUTORS)
-def test_a_signal_while_the_nodes_are_made_stops_the_process(kind, tmp_path):
+def test_a_signal_while_the_nodes_are_made_stops_the_process(kind):
     """Check a signal during construction ends the run cleanly, never lost nor a crash."""
     import subprocess
     import sys
 
-    script = tmp_path / "signalled.py"
-    script.write_text(_SIGNAL_WHILE_MADE.replace(
-        'super().__init__("signalled_while_made")',
-        'super().__init__("signalled_while_made")\n        self.executor_kind = '
-        f'"{kind}"'))
-    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                          timeout=HANG_GUARD_S)
+    done = subprocess.run([sys.executable, "-c", _SIGNAL_WHILE_MADE, kind],
+                          capture_output=True, text=True, timeout=HANG_GUARD_S)
     assert done.returncode == 0, done.stdout + done.stderr
     assert done.stdout.split() == ["interrupted"], done.stdout + done.stderr
     assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr
