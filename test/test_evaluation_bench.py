@@ -143,6 +143,15 @@ def test_a_missing_model_names_the_file(tmp_path):
         model_specs(["gat_g"], models_dir=tmp_path)
 
 
+def test_the_shipped_models_are_named_by_their_package_path(tmp_path):
+    """Check the outputs name a shipped model models/<file>, not this machine's venv path."""
+    spec = _spec(tmp_path, untrained=False, methods=["gat_s"], cases=1)
+    run_bench(spec)
+    manifest = json.loads(spec.file("manifest").read_text())
+    assert manifest["models"]["gat_s"]["file"] == "models/gat_s.pt"
+    assert "`models/gat_s.pt`" in spec.file("report").read_text()
+
+
 def test_presets_expand_categories_and_reject_unknown_names():
     assert resolve_presets(["category_1", "20x20_10"])[:2] == ["20x20_10", "28x28_20"]
     assert "50x50_100" in resolve_presets(["category_2"])

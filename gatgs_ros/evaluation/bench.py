@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
-from gatgs_ros.config import deep_update, load_config
+from gatgs_ros.config import deep_update, load_config, share_dir
 from gatgs_ros.core import metrics
 from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS, Case, generate_cases
 from gatgs_ros.core.grid import GridMap
@@ -568,6 +568,20 @@ def _finish(spec, models, expert_id, ran, skipped, wall) -> BenchResult:
                        [spec.file("manifest")] + files)
 
 
+def _shown_path(path: Optional[str]) -> Optional[str]:
+    """Name a model file as the outputs show it: the package's own as ``models/<file>``.
+
+    The default models folder is the installed share folder, whose absolute path
+    says only where this machine keeps its venv; the sha256 beside it names the bytes.
+    """
+    if path is None:
+        return None
+    try:
+        return str(Path(path).resolve().relative_to(share_dir().resolve()))
+    except ValueError:
+        return path
+
+
 def _manifest(spec, models, expert_id, experts, ran, wall) -> dict:
     previous = {}
     if spec.file("manifest").is_file():
@@ -583,7 +597,7 @@ def _manifest(spec, models, expert_id, experts, ran, wall) -> dict:
             "rows": list(models), "expert": spec.expert,
             "expert_model": expert_id, "cases": spec.cases, "seed": spec.seed,
             "time_limit_factor": spec.time_limit_factor, "untrained": spec.untrained,
-            "models": {m: {"file": s.path, "id": s.model_id, "shield": s.shield}
+            "models": {m: {"file": _shown_path(s.path), "id": s.model_id, "shield": s.shield}
                        for m, s in models.items()},
             "expert_cases": len(experts),
             "expert_solved": sum(bool(e["solved"]) for e in experts),
