@@ -95,10 +95,32 @@ def expert_steps(episode) -> List[int]:
             for i in range(len(episode.paths))]
 
 
+def divergence(result, paths) -> str:
+    """Say where a grid_sim result's trajectories leave ``paths`` and what the run saw.
+
+    The message of a failed path comparison: the first step a robot differs, and
+    the result's fields that tell a slow or disturbed run (its end, misses, lost
+    robots, failed requests, rejections, startup and step times).
+    """
+    got = same_paths(result["trajectories"])
+    want = same_paths(paths)
+    first = [(t, i) for i, (g, w) in enumerate(zip(got, want))
+             for t in range(max(len(g), len(w)))
+             if (g[t] if t < len(g) else None) != (w[t] if t < len(w) else None)][:1]
+    where = "no robot differs" if not first else \
+        f"robot {first[0][1]} differs first at step {first[0][0]}"
+    rejected = {k: v for k, v in result["rejected"]["by_reason"].items() if v}
+    seen = {k: result.get(k) for k in ("message", "steps", "exit_code", "lost_robots",
+                                       "startup_missing", "requests", "other_episodes",
+                                       "strangers", "wall")}
+    return f"{where}; {len(got)} trajectories against {len(want)}; rejected {rejected}; {seen}"
+
+
 def assert_same_as_in_process(result, expected, code):
     """Assert a grid_sim result equals the in-process episode, with clean counts."""
     assert result["shield"]["shield"] == expected.shield
-    assert same_paths(result["trajectories"]) == same_paths(expected.paths)
+    assert same_paths(result["trajectories"]) == same_paths(expected.paths), \
+        divergence(result, expected.paths)
     assert result["transfers_per_agent"] == transfers_per_agent(expected)
     assert result["comm_frequency"] == expected.comm_frequency
     assert result["expert_steps_per_agent"] == expert_steps(expected)

@@ -124,6 +124,7 @@ def test_three_hosts_equal_one_host_and_in_process(case, workdir, tmp_path):
         assert re.search(rf"robots {robots} in gatgs\d+-h{h}", out), out
     single_code, single_out = _run([REPO / "scripts" / "run_episode.sh",
                                     "--run-dir", single_dir, *common])
+    print(out, single_out, sep="\n")  # shown by pytest when an assertion fails
     multi = json.loads((multi_dir / "result.json").read_text())
     single = json.loads((single_dir / "result.json").read_text())
     expected = in_process(case, model, "gat_gs", TIME_LIMIT)
