@@ -104,11 +104,15 @@ def divergence(result, paths) -> str:
     """
     got = same_paths(result["trajectories"])
     want = same_paths(paths)
-    first = [(t, i) for i, (g, w) in enumerate(zip(got, want))
-             for t in range(max(len(g), len(w)))
-             if (g[t] if t < len(g) else None) != (w[t] if t < len(w) else None)][:1]
-    where = "no robot differs" if not first else \
-        f"robot {first[0][1]} differs first at step {first[0][0]}"
+    steps = max(len(p) for p in got + want) if got + want else 0
+
+    def cell(path, t):
+        return path[t] if t < len(path) else None
+
+    first = next(((t, i) for t in range(steps) for i, (g, w) in enumerate(zip(got, want))
+                  if cell(g, t) != cell(w, t)), None)
+    where = "no robot differs" if first is None else \
+        f"robot {first[1]} differs first, at step {first[0]}"
     rejected = {k: v for k, v in result["rejected"]["by_reason"].items() if v}
     seen = {k: result.get(k) for k in ("message", "steps", "exit_code", "lost_robots",
                                        "startup_missing", "requests", "other_episodes",
