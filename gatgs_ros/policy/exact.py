@@ -92,7 +92,9 @@ def exponent(bound: float) -> int:
 
 def pow2(bits: np.ndarray) -> np.ndarray:
     """``2.0 ** bits`` for an integer array, built from the exponent bits (exact)."""
-    b = np.clip(np.asarray(bits, dtype=np.int64), -_EXP_LIMIT, _EXP_LIMIT)
+    # np.minimum/np.maximum, not np.clip: the same values, without np.clip's per-call
+    # overhead (several microseconds, and this runs dozens of times an agent step).
+    b = np.minimum(np.maximum(np.asarray(bits, dtype=np.int64), -_EXP_LIMIT), _EXP_LIMIT)
     return ((b + 1023) << 52).view(DT)
 
 
@@ -103,9 +105,9 @@ def quantize(x: np.ndarray, bits) -> np.ndarray:
     """
     if isinstance(bits, (int, np.integer)):
         s = 2.0 ** int(bits)
-        return np.round(x * s) / s
+        return np.rint(x * s) / s
     s = pow2(bits)
-    return np.round(x * s) / s
+    return np.rint(x * s) / s
 
 
 def row_exponent(m: np.ndarray) -> np.ndarray:
@@ -126,7 +128,7 @@ def exp_det(x: np.ndarray, clamp: float = 50.0) -> np.ndarray:
     degree-10 Taylor polynomial (truncation < 1e-15 for |y| <= 0.2) and squared
     eight times; relative error about 1e-13.
     """
-    y = np.clip(np.asarray(x, dtype=DT), -clamp, 0.0) * (1.0 / 256.0)
+    y = np.minimum(np.maximum(np.asarray(x, dtype=DT), -clamp), 0.0) * (1.0 / 256.0)
     p = np.ones_like(y)
     for k in range(10, 0, -1):
         p = p * (y * (1.0 / k)) + 1.0
