@@ -55,9 +55,13 @@
     feature_retry_s: 1.0
     # How often a pending request checks whether the peer's service is discovered.
     service_poll_s: 0.005
-    # Create the feature client of every robot seen in the FOV at once, so discovery
-    # overlaps with the steps before the first request.
-    preconnect_visible: true
+    # Which feature clients a robot creates before it needs them, so that discovery is
+    # done by the first request (a request to an undiscovered service waits for it):
+    # all = of every robot of the episode, once bound to it (before step 0; the robots
+    # of a process share them, so N - 1 per process); visible = of every robot seen in
+    # the FOV, after the step's action (fewer clients on fleets of many one-robot
+    # processes); none = only when a request needs one.
+    preconnect: all
 
     # The episode to bind to ("" = the first running episode whose case digest is
     # this robot's case's, or the first running one for a robot given only a goal).

@@ -358,7 +358,8 @@ def _run_alone(exe, params, timeout=120):
 @pytest.mark.timeout(300)
 def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
     """Check a missing model, FOV mismatch, unknown robot id, bad case, shield, preference
-    rule, fleet key file, episode id or result folder exit 2 with one FATAL line."""
+    rule, preconnect choice, fleet key file, episode id or result folder exit 2 with one
+    FATAL line."""
     base = {"preset": "20x20_10", "robot_id": 0}
     short_key = tmp_path / "short.key"
     short_key.write_text("tiny\n")
@@ -380,6 +381,7 @@ def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
          "seed must be an integer >= 0"),
         ("agent", {**base, "model": model, "distance_weight": -2.0},
          "distance_weight must be a finite number >= 0"),
+        ("agent", {**base, "model": model, "preconnect": "some"}, "preconnect must be one of"),
         ("agent", {**base, "model": model, "fleet_key_file": tmp_path / "no.key"},
          "cannot read the fleet key file"),
         ("grid_sim", {"preset": "20x20_10", "fleet_key_file": short_key},

@@ -70,6 +70,7 @@ TERMINAL = protocol.TERMINAL_STATES
 # Rejections logged in full per reason, then every LOG_EVERY-th; maps kept by digest;
 # senses kept while the robot waits for its episode and map.
 LOG_REJECTIONS, LOG_EVERY, KEEP_MAPS, KEEP_PENDING = 3, 100, 4, 8
+PRECONNECT = ("all", "visible", "none")  # whose feature clients a robot makes up front
 NUDGE_S = 1e-6  # the one-shot timer of ProcessShared.nudge: due at once
 
 
@@ -386,6 +387,7 @@ class RobotAgent(Node):
         self.timeout_s = float(settings["feature_timeout_s"])
         self.retry_s = float(settings["feature_retry_s"])
         self.poll_s = float(settings["service_poll_s"])
+        self.preconnect = str(settings["preconnect"])
         self.brain = None
         self.step = -1
         self.gate = protocol.StepGate()
@@ -495,6 +497,10 @@ class RobotAgent(Node):
         self.episode, self.episode_status = msg.episode_id, msg
         self.num_agents = int(msg.num_agents)
         self.get_logger().info(f"bound to episode {self.episode} ({msg.num_agents} robots)")
+        if self.preconnect == "all":  # before step 0: discovery is done by the first request
+            for j in range(self.num_agents):
+                if j != self.robot_id:
+                    self._client(j)
         self._maybe_start()
         self._witness(msg.step)
 
@@ -623,7 +629,7 @@ class RobotAgent(Node):
         mode = RobotAction.MODE_EXPERT if brain.mode == EXPERT else RobotAction.MODE_LEARNED
         await self._publish(step, action, order, mode, received, sent, failed, timed_out,
                             began, float(msg.deadline_s))
-        if self.settings["preconnect_visible"]:
+        if self.preconnect == "visible":
             # After the action is out: creating a client costs milliseconds.
             for j, _, _ in neighbours:
                 self._client(j)
@@ -714,14 +720,16 @@ class RobotAgent(Node):
         now = time.monotonic()
         deadline = now + self.timeout_s
         clients = {j: self._client(j) for j in peers}
-        while not all(c.service_is_ready() for c in clients.values()) \
-                and time.monotonic() < deadline:
+        # Asked once per peer and poll (each asks the ROS graph: ~0.3 ms on a busy host).
+        ready = {j: c.service_is_ready() for j, c in clients.items()}
+        while not all(ready.values()) and time.monotonic() < deadline:
             await self._poll_wait()
+            ready = {j: seen or clients[j].service_is_ready() for j, seen in ready.items()}
         request = GetFeatures.Request(episode_id=self.episode, step=step,
                                       requester_id=self.robot_id, exchange_round=round_)
         protocol.sign_message(request, "request", self.key)
         accept = {j: self._reply_acceptor(j, step, round_, width) for j in clients}
-        pending = {j: [] for j, c in clients.items() if c.service_is_ready()}
+        pending = {j: [] for j, seen in ready.items() if seen}
         unsent = len(peers) - len(pending)
         replies, failed, timed_out, sent = {}, unsent, unsent, 0
         resend_at = {j: 0.0 for j in pending}
@@ -883,6 +891,9 @@ def build_agents() -> List[RobotAgent]:
     finally:
         probe.destroy_node()
     rule = preference_rule(settings)
+    if settings["preconnect"] not in PRECONNECT:
+        raise NodeExit(EXIT_BAD_INPUT, f"preconnect must be one of {', '.join(PRECONNECT)}, "
+                       f"got {settings['preconnect']!r}")
     ids = _robot_ids(settings)
     if settings["episode_id"]:
         bad = protocol.check_token(settings["episode_id"], "episode_id")

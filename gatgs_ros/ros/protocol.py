@@ -367,7 +367,7 @@ def check_sense(msg, robot_id: int, fov: Tuple[int, int], map_shape: Tuple[int, 
         return "bad_position"
     fh, fw = int(fov[0]), int(fov[1])
     if (msg.fov_height, msg.fov_width) != (fh, fw) or len(msg.fov_obstacles) != fh * fw \
-            or any(v > 1 for v in msg.fov_obstacles):
+            or max(msg.fov_obstacles, default=0) > 1:
         return "bad_fov"
     ids, drow, dcol = msg.visible_ids, msg.visible_drow, msg.visible_dcol
     if not len(ids) == len(drow) == len(dcol) or len(set(ids)) != len(ids) \
