@@ -18,6 +18,7 @@ and the agents on K network-namespace hosts joined by a bridge, over UDP.
 
     python bench/ros_runtime.py                       # every run of the config
     python bench/ros_runtime.py --preset 20x20_10 --per-process 1 10 --time-limit 40
+    python bench/ros_runtime.py --preset 20x20_10 --per-process 5 --model shipped
     python bench/ros_runtime.py --preset 65x65_100 --per-process 25 --hosts 5
 
 Output is Markdown, ready for the README.  Speed is measured here, not in tests.
@@ -46,6 +47,7 @@ from gatgs_ros.ros.node_runtime import EXECUTORS  # noqa: E402
 from gatgs_ros.ros.params import ros_args  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
+UNTRAINED, SHIPPED = "untrained", "shipped"  # a run's model, besides a checkpoint path
 BIN = Path(os.environ.get("GATGS_VENV", REPO / ".venv")) / "lib" / "gatgs_ros"
 
 
@@ -185,10 +187,10 @@ def ros_episode(preset, seed, case_index, variant, model, per_process, time_limi
     agent_params = {**case, "variant": variant, "feature_timeout_s": cfg["feature_timeout_s"]}
     if executor:
         sim_params["executor"] = agent_params["executor"] = executor
-    if model:
+    if model != UNTRAINED:
         agent_params["model"] = model
     else:
-        agent_params.update(model="untrained", untrained_seed=cfg["untrained_seed"],
+        agent_params.update(model=UNTRAINED, untrained_seed=cfg["untrained_seed"],
                             untrained_gain=cfg["untrained_gain"])
     began = time.perf_counter()
     with domain_lock:
@@ -295,29 +297,57 @@ def loopback_floor(rounds: int, domain: str) -> dict:
 
 
 def in_process_episode(preset, seed, case_index, variant, model, time_limit, cfg):
-    """Roll the same case out in-process, timing each ``Planner.step``."""
+    """Roll the same case out in-process, timing each ``Planner.step``.
+
+    Timed ``in_process_repeats`` times, each with a fresh policy and ``Planner`` (the
+    same work: its caches start empty, as the fleet's do); the repeat of median
+    steps/s is reported.
+    """
     from gatgs_ros.core.astar import DistanceCache
     from gatgs_ros.core.cases import generate_cases
     from gatgs_ros.core.shielding import apply_actions
     from gatgs_ros.policy.api import Planner, Policy
 
     case = generate_cases(preset, case_index + 1, seed)[case_index]
-    policy = Policy.load(model, variant) if model else Policy.untrained(
-        variant, int(cfg["untrained_seed"]), float(cfg["untrained_gain"]))
-    planner = Planner(policy, case.gmap, case.goals, DistanceCache(case.gmap))
-    positions = list(case.starts)
-    paths = [[p] for p in positions]
-    walls = []
-    while len(walls) < time_limit and positions != list(case.goals):
-        began = time.perf_counter()
-        step = planner.step(positions)
-        positions = apply_actions(positions, step.actions)
-        walls.append(time.perf_counter() - began)
-        for path, cell in zip(paths, positions):
-            path.append(cell)
-    return {"steps": len(walls), "steps_per_s": len(walls) / sum(walls),
-            "median_ms": 1e3 * statistics.median(walls),
-            "p95_ms": 1e3 * percentile(walls, 0.95), "paths": paths}
+    distances = DistanceCache(case.gmap)
+    repeats = []
+    for _ in range(max(1, int(cfg["in_process_repeats"]))):
+        policy = Policy.load(model, variant) if model != UNTRAINED else Policy.untrained(
+            variant, int(cfg["untrained_seed"]), float(cfg["untrained_gain"]))
+        planner = Planner(policy, case.gmap, case.goals, distances)
+        positions = list(case.starts)
+        paths = [[p] for p in positions]
+        walls = []
+        while len(walls) < time_limit and positions != list(case.goals):
+            began = time.perf_counter()
+            step = planner.step(positions)
+            positions = apply_actions(positions, step.actions)
+            walls.append(time.perf_counter() - began)
+            for path, cell in zip(paths, positions):
+                path.append(cell)
+        repeats.append({"steps": len(walls), "steps_per_s": len(walls) / sum(walls),
+                        "median_ms": 1e3 * statistics.median(walls),
+                        "p95_ms": 1e3 * percentile(walls, 0.95), "paths": paths})
+    repeats.sort(key=lambda r: r["steps_per_s"])
+    return {**repeats[len(repeats) // 2], "repeats": len(repeats),
+            "steps_per_s_range": [repeats[0]["steps_per_s"], repeats[-1]["steps_per_s"]]}
+
+
+def resolve_model(model: str, variant: str) -> str:
+    """Return what a run's ``model`` names: ``untrained``, or a checkpoint path.
+
+    ``shipped`` is the variant's shipped checkpoint; a missing file is an error.
+    """
+    from gatgs_ros.policy.checkpoint import shipped_model_path
+    from gatgs_ros.policy.variants import load_variant
+
+    if model == UNTRAINED:
+        return model
+    path = shipped_model_path(load_variant(variant).weights) if model == SHIPPED \
+        else Path(model)
+    if not path.is_file():
+        raise SystemExit(f"ros_runtime.py: model file not found: {path}")
+    return str(path)
 
 
 def main(argv=None) -> int:
@@ -329,7 +359,9 @@ def main(argv=None) -> int:
                         help="robots per agent process (with --preset)")
     parser.add_argument("--time-limit", type=int, default=cfg["time_limit"],
                         help="steps per episode; 0 = the episode's own limit")
-    parser.add_argument("--model", default="", help="checkpoint (default: untrained)")
+    parser.add_argument("--model", default="",
+                        help="every run's model: untrained, shipped or a checkpoint (default: "
+                        "each run's own; with --preset untrained)")
     parser.add_argument("--variant", default=cfg["variant"])
     parser.add_argument("--seed", type=int, default=cfg["seed"])
     parser.add_argument("--case-index", type=int, default=cfg["case_index"])
@@ -341,24 +373,28 @@ def main(argv=None) -> int:
     parser.add_argument("--hosts", type=int, default=0,
                         help="run over K network-namespace hosts (root; 0 = loopback)")
     args = parser.parse_args(argv)
-    runs = cfg["runs"]
+    runs = [dict(run) for run in cfg["runs"]]
     if args.preset:
-        runs = [{"preset": args.preset, "per_process": args.per_process or [1]}]
+        runs = [{"preset": args.preset, "per_process": args.per_process or [1],
+                 "model": UNTRAINED}]
+    for run in runs:
+        run["model"] = resolve_model(args.model or run["model"], args.variant)
     rows = []
-    print(f"ROS runtime vs in-process, {os.cpu_count()} CPUs, variant {args.variant}, "
-          f"model {args.model or 'untrained (gain %s)' % cfg['untrained_gain']}, "
-          f"executor {args.executor or 'the nodes default'}\n")
+    print(f"ROS runtime vs in-process, {os.cpu_count()} CPUs, variant {args.variant} "
+          f"(untrained: seed {cfg['untrained_seed']}, gain {cfg['untrained_gain']}), "
+          f"executor {args.executor or 'the nodes default'}; in-process: the median of "
+          f"{cfg['in_process_repeats']} roll-outs\n")
     domain, domain_lock = take_free_domain()
     with domain_lock:
         floor = loopback_floor(int(cfg["floor_rounds"]), str(domain))
     print(f"Floor: a sense -> action round trip to another process over loopback takes "
           f"{floor['median_ms']:.2f} ms (median of {floor['rounds']}; p95 "
           f"{floor['p95_ms']:.2f} ms)\n")
-    print("| preset | hosts | robots/process | processes | steps | ROS steps/s (after step 0) "
-          "| ROS median / p95 ms | ROS step 0 ms | in-process steps/s "
-          "| in-process median / p95 ms | ROS/in-process speed "
+    print("| preset | model | hosts | robots/process | processes | steps "
+          "| ROS steps/s (after step 0) | ROS median / p95 ms | ROS step 0 ms "
+          "| in-process steps/s | in-process median / p95 ms | ROS/in-process speed "
           "| fleet peak RSS / PSS GiB | messages/step | startup s | same paths |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     where = f"{args.hosts} (netns)" if args.hosts else "loopback"
     for run in runs:
         preset = run["preset"]
@@ -372,29 +408,36 @@ def main(argv=None) -> int:
             distances = DistanceCache(case.gmap)
             limit = episode_time_limit(case, expert_reference(case, distances), distances,
                                        load_config("sim"))[0]
+        from gatgs_ros.policy.checkpoint import checkpoint_label
+
+        model = run["model"]
+        label = UNTRAINED if model == UNTRAINED else f"{Path(model).name} " \
+            f"({checkpoint_label(model)})"
         local = in_process_episode(preset, args.seed, args.case_index, args.variant,
-                                   args.model, limit, cfg)
+                                   model, limit, cfg)
         for k in run["per_process"]:
             if args.keep_logs:
-                folder = Path(args.keep_logs) / f"{preset}_{k}"
+                folder = Path(args.keep_logs) / f"{preset}_{Path(model).stem}_{k}"
                 folder.mkdir(parents=True, exist_ok=True)
                 ros = ros_episode(preset, args.seed, args.case_index, args.variant,
-                                  args.model, int(k), limit, cfg, folder, args.hosts,
+                                  model, int(k), limit, cfg, folder, args.hosts,
                                   args.executor)
             else:
                 with tempfile.TemporaryDirectory(prefix="gatgs_bench_") as tmp:
                     ros = ros_episode(preset, args.seed, args.case_index, args.variant,
-                                      args.model, int(k), limit, cfg, Path(tmp), args.hosts,
+                                      model, int(k), limit, cfg, Path(tmp), args.hosts,
                                       args.executor)
             same = [[tuple(c) for c in p] for p in ros["result"]["trajectories"]] == \
                 [[tuple(c) for c in p] for p in local["paths"]]
-            row = {"preset": preset, "hosts": args.hosts, "per_process": int(k), **{
-                key: v for key, v in ros.items() if key != "result"},
-                "in_process": {key: v for key, v in local.items() if key != "paths"},
-                "ratio": ros["steps_per_s"] / local["steps_per_s"], "same_paths": same}
+            row = {"preset": preset, "model": label, "hosts": args.hosts,
+                   "per_process": int(k),
+                   **{key: v for key, v in ros.items() if key != "result"},
+                   "in_process": {key: v for key, v in local.items() if key != "paths"},
+                   "ratio": ros["steps_per_s"] / local["steps_per_s"], "same_paths": same}
             rows.append(row)
             later = ros["later_steps_per_s"]
-            print(f"| {preset} | {where} | {k} | {ros['processes'] - 1} | {ros['steps']} "
+            print(f"| {preset} | {label} | {where} | {k} | {ros['processes'] - 1} "
+                  f"| {ros['steps']} "
                   f"| {ros['steps_per_s']:.1f} ({later or 0:.1f}) "
                   f"| {ros['median_ms']:.1f} / {ros['p95_ms']:.1f} | {ros['first_step_ms']:.0f} "
                   f"| {local['steps_per_s']:.1f} | {local['median_ms']:.1f} / "

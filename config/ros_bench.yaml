@@ -1,11 +1,14 @@
 # bench/ros_runtime.py: the ROS runtime against the in-process simulator on the
-# same cases.  Each run is one preset with the robots split K per agent process.
-# per_process 1 is one process per robot; run_episode.sh's "auto" (one process per
-# core) is 5, 15 and 50 on 2 cores.
+# same cases.  Each run is one preset with the robots split K per agent process,
+# with a model: untrained (below), shipped (the variant's models/<weights>.pt) or a
+# checkpoint path.  per_process 1 is one process per robot; run_episode.sh's "auto"
+# (one process per core) is 5, 15 and 50 on 2 cores.
 runs:
-  - {preset: 20x20_10, per_process: [1, 3, 10]}
-  - {preset: 35x35_30, per_process: [1, 8, 30]}
-  - {preset: 65x65_100, per_process: [10, 25, 50]}
+  - {preset: 20x20_10, per_process: [1, 3, 10], model: untrained}
+  - {preset: 35x35_30, per_process: [1, 8, 30], model: untrained}
+  - {preset: 65x65_100, per_process: [10, 25, 50], model: untrained}
+  - {preset: 20x20_10, per_process: [5], model: shipped}
+  - {preset: 65x65_100, per_process: [25], model: shipped}
 seed: 0
 case_index: 0
 variant: gat_gs
@@ -16,6 +19,10 @@ untrained_seed: 0
 untrained_gain: 8.0
 # Steps per episode; 0 = the episode's own limit (3 x the expert makespan).
 time_limit: 0
+# The in-process episode is timed this many times (each with a fresh Planner, so
+# the same work) and the median steps/s taken: a trained model's episodes are short
+# (29 steps at 20x20_10), and one roll-out's rate varies by a factor of two here.
+in_process_repeats: 5
 # Generous, so no robot misses a step on a loaded machine.
 step_deadline_s: 120.0
 feature_timeout_s: 60.0

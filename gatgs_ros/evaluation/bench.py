@@ -129,14 +129,6 @@ class ModelSpec:
     shield: str = "idle"
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def pibt_rule():
     """Return ``config/sim.yaml``'s preference rule (what ``pibt`` rows run with)."""
     from gatgs_ros.core.arbiter import ShieldSettings  # noqa: PLC0415
@@ -160,7 +152,7 @@ def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
     here, in the main process, before any episode runs in a worker.
     """
     from gatgs_ros.policy.checkpoint import (  # noqa: PLC0415
-        CheckpointError, load_checkpoint, shipped_model_path)
+        CheckpointError, checkpoint_label, load_checkpoint, shipped_model_path)
     from gatgs_ros.policy.variants import load_variant  # noqa: PLC0415
 
     weights: Dict[str, Tuple[Optional[str], str]] = {}
@@ -173,7 +165,7 @@ def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
         if not path.is_file():
             missing.append(f"{path} (method {method})")
             continue
-        weights[method] = (str(path), f"sha256:{_sha256(path)[:16]}")
+        weights[method] = (str(path), checkpoint_label(path))
     if missing:
         raise BenchError("missing model file(s): " + "; ".join(missing)
                          + " - train them, point --models at them, or pass --untrained "

@@ -15,6 +15,7 @@ issue extends ``meta``; this module stays the one reader and writer.
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple, Union
 
@@ -36,6 +37,20 @@ class CheckpointError(ValueError):
 def shipped_models_dir() -> Path:
     """Return the shipped checkpoints' folder (``models/`` of the source or share folder)."""
     return share_dir() / load_config("policy")["eval"]["models_dir"]
+
+
+def file_sha256(path) -> str:
+    """Return the sha256 (hex) of a file's bytes: what names a checkpoint wherever it lies."""
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def checkpoint_label(path) -> str:
+    """Return ``sha256:<first 16 hex digits>`` of a checkpoint, as reports name models."""
+    return f"sha256:{file_sha256(path)[:16]}"
 
 
 def shipped_model_path(weights: str, folder=None) -> Path:

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import copy
 import csv
-import hashlib
 import json
 import multiprocessing
 import os
@@ -44,7 +43,9 @@ import torch.nn.functional as F
 from gatgs_ros.config import load_preset
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.policy.api import Policy
-from gatgs_ros.policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from gatgs_ros.policy.checkpoint import (
+    CheckpointError, file_sha256, load_checkpoint, save_checkpoint,
+)
 from gatgs_ros.policy.model import build_net
 from gatgs_ros.policy.variants import load_variant
 
@@ -231,7 +232,7 @@ def _warm_start(path, variant: str):
         net, _ = load_checkpoint(path, variant)
     except CheckpointError as err:
         raise TrainingError(f"--init-from: {err}") from None
-    return net, hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    return net, file_sha256(path)
 
 
 def _inference_policy(net, variant) -> Policy:
