@@ -220,15 +220,16 @@ group_runs() {  # true while a process of group $1 runs (an unreaped zombie does
 }
 cleanup() {
   local pgid
+  # The exit trap: everything worth saying is said.  Silence the rest, bash's own
+  # "wait_for: No record of process" included (a child reaped while this runs).
+  exec 2>/dev/null
   trap - EXIT INT TERM
-  {
-    for pgid in "${spawn_pids[@]}" $sim_pid; do kill -TERM -- "-$pgid"; done
-    for pgid in "${spawn_pids[@]}" $sim_pid; do
-      for _ in $(seq 50); do group_runs "$pgid" || break; sleep 0.1; done
-      kill -KILL -- "-$pgid"
-    done
-    wait
-  } 2>/dev/null
+  for pgid in "${spawn_pids[@]}" $sim_pid; do kill -TERM -- "-$pgid"; done
+  for pgid in "${spawn_pids[@]}" $sim_pid; do
+    for _ in $(seq 50); do group_runs "$pgid" || break; sleep 0.1; done
+    kill -KILL -- "-$pgid"
+  done
+  wait
 }
 trap cleanup EXIT
 trap 'echo "run_episode.sh: interrupted" >&2; exit 130' INT
