@@ -1,17 +1,18 @@
 """Benchmark of the ROS runtime against the in-process simulator on the same cases.
 
 For each run of ``config/ros_bench.yaml`` (a preset, robots split ``K`` per agent
-process) it starts ``grid_sim`` and the agents on a fresh ROS domain (loopback
-only), lets the episode run, and reads the step wall times from the result JSON;
-then it rolls the same case, model and limit out in-process through
+process, a model: the untrained net, the shipped one or a checkpoint) it starts
+``grid_sim`` and the agents on a fresh ROS domain (loopback only), lets the
+episode run, and reads the step wall times from the result JSON; then it rolls
+the same case, model and limit out in-process through
 :class:`gatgs_ros.policy.api.Planner`, timing each step.  It reports steps per
 second and per-step latency (median, p95) of both and their ratio (the ROS run's
 first step, which waits for the feature services to be discovered, is also shown
-apart), the fleet's
-peak memory (sum over every process of RSS, and of PSS, which counts shared
-pages once), the application messages per step (sense, action, feature requests
-and replies, status, clock: what grid_sim counts, not DDS's own discovery and
-acknowledgement traffic), the startup time, and whether the trajectories agree.
+apart), the fleet's peak memory (sum over every process of RSS, and of PSS,
+which counts shared pages once), the application messages per step (sense,
+action, feature requests and replies, status, clock: what grid_sim counts, not
+DDS's own discovery and acknowledgement traffic), the startup time, and whether
+the trajectories agree.
 
 ``--hosts K`` (root) runs each episode through ``scripts/netns_fleet.sh``: grid_sim
 and the agents on K network-namespace hosts joined by a bridge, over UDP.
@@ -333,10 +334,11 @@ def in_process_episode(preset, seed, case_index, variant, model, time_limit, cfg
             "steps_per_s_range": [repeats[0]["steps_per_s"], repeats[-1]["steps_per_s"]]}
 
 
-def resolve_model(model: str, variant: str) -> str:
+def model_of_run(model: str, variant: str) -> str:
     """Return what a run's ``model`` names: ``untrained``, or a checkpoint path.
 
-    ``shipped`` is the variant's shipped checkpoint; a missing file is an error.
+    ``shipped`` is the variant's shipped checkpoint; a missing file is one line and
+    exit 2.
     """
     from gatgs_ros.policy.checkpoint import shipped_model_path
     from gatgs_ros.policy.variants import load_variant
@@ -346,7 +348,8 @@ def resolve_model(model: str, variant: str) -> str:
     path = shipped_model_path(load_variant(variant).weights) if model == SHIPPED \
         else Path(model)
     if not path.is_file():
-        raise SystemExit(f"ros_runtime.py: model file not found: {path}")
+        print(f"ros_runtime.py: model file not found: {path}", file=sys.stderr)
+        raise SystemExit(2)
     return str(path)
 
 
@@ -373,12 +376,14 @@ def main(argv=None) -> int:
     parser.add_argument("--hosts", type=int, default=0,
                         help="run over K network-namespace hosts (root; 0 = loopback)")
     args = parser.parse_args(argv)
+    from gatgs_ros.policy.checkpoint import checkpoint_label
+
     runs = [dict(run) for run in cfg["runs"]]
     if args.preset:
         runs = [{"preset": args.preset, "per_process": args.per_process or [1],
                  "model": UNTRAINED}]
     for run in runs:
-        run["model"] = resolve_model(args.model or run["model"], args.variant)
+        run["model"] = model_of_run(args.model or run["model"], args.variant)
     rows = []
     print(f"ROS runtime vs in-process, {os.cpu_count()} CPUs, variant {args.variant} "
           f"(untrained: seed {cfg['untrained_seed']}, gain {cfg['untrained_gain']}), "
@@ -408,8 +413,6 @@ def main(argv=None) -> int:
             distances = DistanceCache(case.gmap)
             limit = episode_time_limit(case, expert_reference(case, distances), distances,
                                        load_config("sim"))[0]
-        from gatgs_ros.policy.checkpoint import checkpoint_label
-
         model = run["model"]
         label = UNTRAINED if model == UNTRAINED else f"{Path(model).name} " \
             f"({checkpoint_label(model)})"
