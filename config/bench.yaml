@@ -13,9 +13,10 @@ cases: 100
 seed: 0
 # Episode time limit = time_limit_factor x the ECBS expert's makespan (5.3).
 time_limit_factor: 3
-# The learned methods of section 5.3, in the order tables and legends list them
-# (variants of config/policy.yaml).  The expert row is always added.
-methods: [gat_gs, gat_s, gat_g, gat_gs_nos, gnn, magat_b]
+# The learned methods of section 5.3 (and GAT-GQ, an extension), in the order
+# tables and legends list them (variants of config/policy.yaml).  The expert row
+# is always added.
+methods: [gat_gs, gat_s, gat_g, gat_gs_nos, gat_gq, gnn, magat_b]
 # The shields every learned method runs under (config/sim.yaml, gatgs_ros.core.arbiter):
 # idle (the paper's: its rows keep the method's name and reproduce the paper) and
 # pibt (CS-PIBT: rows named <method>+pibt).  With pibt the non-learned baseline row
@@ -41,6 +42,7 @@ labels:
   gat_s: GAT-S
   gat_g: GAT-G
   gat_gs_nos: GAT-GS-noS
+  gat_gq: GAT-GQ
   gnn: GNN
   magat_b: MAGAT-B
   pibt: PIBT (no learning)

@@ -93,7 +93,8 @@ eval:
 
 # The variants of section 5.3.  Flags:
 #   use_path_channel: channel 3 holds the static A* path (false: left empty)
-#   selection: quadrant_counterfactual (4.4.1) | all_fov | comm_range
+#   selection: quadrant_counterfactual (4.4.1) | quadrants (4.4.1's first step
+#     only: every agent in Q'_i is requested) | all_fov | comm_range
 #   quadrants_from: goal_and_path | goal  (quadrant rule inputs)
 #   strategy_switch: section 4.7 on/off
 #   aggregator: gat | graph_filter | magat
@@ -105,6 +106,8 @@ eval:
 # the static-path channel and its quadrants go), GAT-G keeps path channel and
 # switch.  The published baselines (GNN, MAGAT-B) have neither path channel
 # nor switch; their observation keeps the same four channels, channel 3 empty.
+# GAT-GQ is not in the paper: GAT-GS without the counterfactual test, measured
+# because that test, not the quadrants, is where GAT-GS loses GAT-G's success.
 variants:
   gat_gs:
     use_path_channel: true
@@ -123,6 +126,13 @@ variants:
   gat_g:
     use_path_channel: true
     selection: all_fov
+    quadrants_from: goal_and_path
+    strategy_switch: true
+    aggregator: gat
+    weights: gat_g
+  gat_gq:
+    use_path_channel: true
+    selection: quadrants
     quadrants_from: goal_and_path
     strategy_switch: true
     aggregator: gat

@@ -96,7 +96,7 @@ def test_rerun_skips_finished_records(bench):
 def test_defaults_come_from_the_config(tmp_path):
     spec = BenchSpec.from_config(tmp_path)
     assert (spec.cases, spec.seed, spec.time_limit_factor) == (100, 0, 3.0)
-    assert spec.methods == ["gat_gs", "gat_s", "gat_g", "gat_gs_nos", "gnn", "magat_b"]
+    assert spec.methods == ["gat_gs", "gat_s", "gat_g", "gat_gs_nos", "gat_gq", "gnn", "magat_b"]
     assert spec.shields == ["idle", "pibt"]
     assert len(spec.presets) == 13
 

@@ -53,6 +53,7 @@ def _robots_step(brains, positions, fov, arbiter, t):
 @pytest.mark.parametrize("variant,preset,seed,shield", [
     ("gat_gs", "20x20_10", 0, "idle"), ("gat_gs", "20x20_10", 3, "pibt"),
     ("gat_gs", "28x28_20", 1, "pibt"), ("gat_g", "20x20_10", 0, "pibt"),
+    ("gat_gq", "28x28_20", 2, "idle"),
     ("gat_s", "20x20_10", 2, "idle"), ("gnn", "20x20_10", 0, "pibt"),
     ("magat_b", "20x20_10", 0, "idle"),
 ])

@@ -156,6 +156,18 @@ def test_gat_g_selects_every_fov_neighbour():
     assert gnn.transfers == 3 * 2
 
 
+def test_gat_gq_selects_the_quadrant_candidates_without_counterfactuals():
+    """Check GAT-GQ requests every neighbour in Q'_i and evaluates no o_{i,-j}."""
+    gmap = GridMap(np.zeros((20, 20), dtype=np.uint8))
+    # from (10, 10) the static path to (3, 5) goes up first: Q' = Q1 | Q2, the
+    # rows dr <= 0 (the agent's own row on both axes' sides included)
+    seen = [(4, 3, 3), (2, -1, 0), (9, 0, -3), (5, -3, 2), (7, 2, -1), (3, 1, 0)]
+    brain = AgentBrain(Policy.untrained("gat_gq", seed=0, gain=8.0), gmap, (3, 5))
+    assert brain.think((10, 10), seen) == (2, 5, 9)
+    assert brain.candidates == []
+    assert brain.transfers == 3
+
+
 def test_agent_at_goal_requests_nothing():
     """Check an agent at its goal stays and selects nobody."""
     gmap = GridMap(np.zeros((20, 20), dtype=np.uint8))

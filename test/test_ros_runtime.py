@@ -103,7 +103,7 @@ def test_idle_shield_equals_in_process(cases, model, tmp_path):
 
 
 @pytest.mark.timeout(200)
-@pytest.mark.parametrize("variant", ["gat_s", "gat_gs_nos", "magat_b", "gnn"])
+@pytest.mark.parametrize("variant", ["gat_s", "gat_gs_nos", "gat_gq", "magat_b", "gnn"])
 def test_other_variants_equal_in_process(variant, cases, tmp_path):
     """Check the ablations and baselines too, the GNN's three exchange rounds included."""
     model = model_for_tests(tmp_path, variant)

@@ -278,10 +278,12 @@ class AgentBrain:
             goal = goal_projection(gr, gc, self.fov)
             path = intercepted_path(self.path, self.position, self.fov) \
                 if v.quadrants_from == "goal_and_path" else []
-            self.candidates = quadrant_candidates(self.neighbours,
-                                                  selected_quadrants(goal, path))
-            if self.candidates:
-                return counterfactual_observations(self.obs, self.candidates, self.fov)
+            candidates = quadrant_candidates(self.neighbours, selected_quadrants(goal, path))
+            if v.selection == "quadrants":
+                self.requests = tuple(j for j, _, _ in candidates)
+            elif candidates:
+                self.candidates = candidates
+                return counterfactual_observations(self.obs, candidates, self.fov)
         return np.zeros(shape, dtype=np.uint8)
 
     # -- phase 2: the embedding and the counterfactual test ----------------------

@@ -21,7 +21,8 @@ channel 3 (``o_{i,-j}``), runs CNN + MLP without aggregation, and requests
 ``j``'s feature only if the arg-max action differs from the one of its own
 unmodified observation (Eq. 2); ``S_i`` are those ``j`` (Eq. 3).  The arg-max
 takes the first maximal index on ties.  Counterfactuals are ordered by ``j``
-ascending, and ``S_i`` is returned ascending.
+ascending, and ``S_i`` is returned ascending.  The selection ``quadrants``
+(variant GAT-GQ, not in the paper) stops after the first step: ``S_i = N'_i``.
 
 Which model evaluations this needs is decided here (pure numpy); the numbers
 come from :class:`gatgs_ros.policy.exact.ExactEngine`, which gives the same bits
@@ -38,7 +39,7 @@ from .observation import AGENTS, Neighbour, half_widths
 
 Q1, Q2, Q3, Q4 = 1, 2, 4, 8  # bit flags
 
-SELECTIONS = ("quadrant_counterfactual", "all_fov", "comm_range")
+SELECTIONS = ("quadrant_counterfactual", "quadrants", "all_fov", "comm_range")
 
 
 def quadrants_of(dr: int, dc: int) -> int:
