@@ -78,7 +78,7 @@ decimals:
 
 figures:
   dpi: 120
-  panel_size: [5.0, 3.6]
+  panel_size: [6.6, 3.6]
   # The success rate's confidence interval is drawn as error bars; the methods
   # are shifted sideways by `dodge` (x units: one preset = 1) so they stay apart.
   dodge: 0.06

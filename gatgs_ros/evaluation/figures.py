@@ -97,7 +97,9 @@ def draw_panel(ax, kind: str, category: Sequence[str], summaries: Sequence[Summa
     if kind == "success":
         ax.set_ylim(-0.02, 1.02)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize="x-small")
+    # beside the axes: 16 rows inside would cover the CS-PIBT lines near 1.0
+    ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              borderaxespad=0.0)
 
 
 def write_figures(out: Path, summaries: Sequence[Summary], config: dict) -> List[Path]:
@@ -112,7 +114,7 @@ def write_figures(out: Path, summaries: Sequence[Summary], config: dict) -> List
         draw_panel(ax, kind, category, summaries, config, tag)
     fig.tight_layout()
     path = out / files["fig7"]
-    fig.savefig(path, dpi=fig_cfg["dpi"])
+    fig.savefig(path, dpi=fig_cfg["dpi"], bbox_inches="tight")
     plt.close(fig)
     written.append(path)
     for name, kind, category, tag in PANELS:
@@ -120,7 +122,7 @@ def write_figures(out: Path, summaries: Sequence[Summary], config: dict) -> List
         draw_panel(ax, kind, category, summaries, config, tag)
         fig.tight_layout()
         path = out / files["fig7_panels"][name]
-        fig.savefig(path, dpi=fig_cfg["dpi"])
+        fig.savefig(path, dpi=fig_cfg["dpi"], bbox_inches="tight")
         plt.close(fig)
         written.append(path)
     return written
