@@ -61,6 +61,17 @@ train:
   # whom GAT-GS/GAT-S ask).  0 = the paper's loss alone.  The paper never trains
   # that path, so its temporary actions come from inputs the MLP never saw.
   skip_loss_weight: 0.0
+  # Weight of the selection loss (not in the paper; GAT-GS/GAT-S with
+  # request_sets: candidates): for every quadrant candidate j of a deciding
+  # agent i, the target is whether the net's action for i changes when i hears
+  # every candidate but j; the loss is the binary cross-entropy of the
+  # probability that the temporary actions of o_i and o_{i,-j} agree.  So the
+  # request-reply test of 4.4.1 (unchanged at inference) learns to ask the
+  # neighbours whose feature would change the action.  0 = off (the paper).
+  selection_loss_weight: 0.0
+  # The share of that loss carried by the candidates that matter (~4% of them
+  # on the 20x20/10 data; a missed one costs more than a request too many).
+  selection_positive_share: 0.9
   # Whom a GAT-GS / GAT-S agent hears in training (other variants: ignored).
   #   selection:  S_i chosen with the current net, exactly as at inference.
   #   candidates: every quadrant agent N'_i (the request-reply filter of 4.4.1

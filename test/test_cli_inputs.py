@@ -132,10 +132,19 @@ def test_bench_refuses_unusable_checkpoints_before_running(capsys, tmp_path, kin
     assert not out.exists()
 
 
-@pytest.mark.parametrize("flag", ["--lr", "--time-budget-min", "--skip-loss-weight"])
+@pytest.mark.parametrize("flag", ["--lr", "--time-budget-min", "--skip-loss-weight",
+                                  "--selection-loss-weight"])
 def test_train_non_finite_numbers(capsys, tmp_path, flag):
     _argparse_error(capsys, ["train", "--data", str(tmp_path), "--out", str(tmp_path / "r"),
                              flag, "nan", *TRAIN], f"argument {flag}: must be a finite number")
+
+
+@pytest.mark.parametrize("flag", ["--skip-loss-weight", "--selection-loss-weight"])
+def test_train_negative_loss_weights(capsys, data_dir, tmp_path, flag):
+    out = tmp_path / "r"
+    _usage_error(capsys, ["train", "--data", str(data_dir), "--out", str(out), flag, "-1",
+                          *TRAIN], f"{flag} must be >= 0, got -1.0")
+    assert not out.exists()
 
 
 def test_train_out_is_a_file(capsys, data_dir, regular_file):

@@ -14,11 +14,14 @@ from gatgs_ros.core.grid import STAY
 from gatgs_ros.policy.api import Planner, Policy
 from gatgs_ros.policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from gatgs_ros.policy.model import build_net
+from gatgs_ros.policy.observation import AGENTS, half_widths
 from gatgs_ros.policy.simulator import simulate
 from gatgs_ros.policy.variants import load_variant
 from gatgs_ros.training import online_expert as oe
 from gatgs_ros.training.samples import make_batch, training_variant
-from gatgs_ros.training.train import TrainingData, dataset_loss, train, train_config
+from gatgs_ros.training.train import (
+    TrainingData, dataset_loss, selection_loss, selection_targets, train, train_config,
+)
 
 QUICK = {"progress": False}
 
@@ -72,6 +75,77 @@ def test_candidate_request_sets_hear_every_quadrant_agent(data_dir):
         assert {j for j in row_sel if j >= 0} <= {j for j in row_all if j >= 0}
 
 
+def test_counterfactual_rows_blank_exactly_the_candidate_they_name(data_dir):
+    """Each ``o_{i,-j}`` is ``o_i`` with only ``j``'s cell (from the expert positions) cleared."""
+    data = TrainingData(data_dir, "gat_gs")
+    ec = data.train_cases[0]
+    rh, rw = half_widths(data.variant.fov)
+    net = build_net(data.variant.architecture(), 3)
+    rows = 0
+    for t in range(ec.actions.shape[0]):
+        batch = make_batch(data.samples, np.array([t]), net, select=False, counterfactuals=True)
+        pos = ec.paths[t]
+        for cf, i, slot in zip(batch.cf_obs, batch.cf_owner.tolist(), batch.cf_slot.tolist()):
+            j = int(batch.neighbours[i, slot])
+            r, c = rh + pos[j][0] - pos[i][0], rw + pos[j][1] - pos[i][1]
+            want = batch.obs[i].clone()
+            assert want[AGENTS, r, c] == 1
+            want[AGENTS, r, c] = 0
+            assert torch.equal(cf, want)
+            rows += 1
+        assert rows == 0 or len(batch.cf_obs) == int((batch.neighbours[batch.decide] >= 0).sum())
+    assert rows > 0
+
+
+def test_selection_targets_are_the_actions_without_each_candidate(data_dir):
+    """A candidate matters where the net's own forward pass without it picks another action."""
+    data = TrainingData(data_dir, "gat_gs")
+    net = build_net(data.variant.architecture(), 3, gain=8.0).eval()
+    batch = make_batch(data.samples, np.arange(len(data.samples)), net, select=False,
+                       counterfactuals=True)
+    with torch.no_grad():
+        feats = net.cnn(batch.obs)
+        logits = net.aggregate_logits(feats, batch.neighbours)
+        got = selection_targets(net, feats, logits, batch).tolist()
+        want = []
+        for i, slot in zip(batch.cf_owner.tolist(), batch.cf_slot.tolist()):
+            neigh = batch.neighbours.clone()
+            neigh[i, slot] = -1
+            want.append(bool(net(batch.obs, neigh)[i].argmax() != logits[i].argmax()))
+    assert got == want and any(want) and not all(want)
+
+
+def test_the_selection_loss_teaches_the_temporary_actions_whom_to_ask(data_dir):
+    """Minimising it makes Eq. 2's test (arg-maxes differ) ask for the candidates that matter."""
+    data = TrainingData(data_dir, "gat_gs")
+    net = build_net(data.variant.architecture(), 3, gain=8.0)
+    batch = make_batch(data.samples, np.arange(len(data.samples)), net, select=False,
+                       counterfactuals=True)
+    opt = torch.optim.Adam(net.mlp.parameters(), lr=1e-2)
+
+    def score():
+        with torch.no_grad():
+            net.eval()
+            feats = net.cnn(batch.obs)
+            matters = selection_targets(net, feats, net.aggregate_logits(feats, batch.neighbours),
+                                        batch)
+            asks = (net.skip_logits(feats[batch.cf_owner]).argmax(1)
+                    != net.skip_logits(net.cnn(batch.cf_obs)).argmax(1))
+            net.train()
+            return float((asks == matters).float()[matters].mean()), matters
+    before, matters = score()
+    for _ in range(60):
+        feats, cf = net.cnn(torch.cat([batch.obs, batch.cf_obs])).split(
+            [len(batch.obs), len(batch.cf_obs)])
+        loss = selection_loss(net, feats, cf, net.aggregate_logits(feats, batch.neighbours),
+                              batch, 0.9)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    after, _ = score()
+    assert matters.any() and after > before
+
+
 @pytest.mark.parametrize("variant", ["gat_gs", "gnn"])
 def test_batches_of_the_needed_agents_give_every_deciding_agent_its_logits(data_dir, variant):
     """Leaving out agents nobody deciding hears (GNN: over its relays) changes no logit."""
@@ -122,6 +196,15 @@ def test_bad_request_sets_and_skip_loss_are_clear_errors(data_dir, tmp_path):
         train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "request_sets": "all"})
     with pytest.raises(ValueError, match="skip_loss_weight needs a GAT variant"):
         train("magat_b", data_dir, tmp_path / "r", "quick", {**QUICK, "skip_loss_weight": 1.0})
+    with pytest.raises(ValueError, match="selection_loss_weight needs a variant with the "
+                       "request-reply selection"):
+        train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "selection_loss_weight": 1})
+    with pytest.raises(ValueError, match="selection_loss_weight needs a variant"):
+        train("gat_g", data_dir, tmp_path / "r", "quick",
+              {**QUICK, "selection_loss_weight": 1, "request_sets": "candidates"})
+    with pytest.raises(ValueError, match="selection_positive_share must lie between 0 and 1"):
+        train("gat_gs", data_dir, tmp_path / "r", "quick",
+              {**QUICK, "selection_positive_share": 1.0})
     with pytest.raises(ValueError, match="device must be cpu or cuda"):
         train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "device": "abacus"})
     if not torch.cuda.is_available():

@@ -43,6 +43,10 @@ def register(subparsers):
     parser.add_argument("--skip-loss-weight", type=finite_float, default=None,
                         help="weight of the auxiliary loss on the aggregation-skipped "
                         "MLP (default: the preset's; 0 = the paper's loss)")
+    parser.add_argument("--selection-loss-weight", type=finite_float, default=None,
+                        help="weight of the loss that teaches GAT-GS/GAT-S's temporary "
+                        "actions whom to ask (needs --request-sets candidates; default: "
+                        "the preset's, 0)")
     parser.add_argument("--request-sets", choices=["selection", "candidates"], default=None,
                         help="whom GAT-GS/GAT-S agents hear in training: S_i as at "
                         "inference, or every quadrant candidate (default: the preset's)")
@@ -72,11 +76,15 @@ def run(args) -> int:
                         ("--time-budget-min", args.time_budget_min), ("--lr", args.lr)):
         if value is not None and value <= 0:
             raise UsageError(f"{flag} must be positive, got {value}")
-    if args.skip_loss_weight is not None and args.skip_loss_weight < 0:
-        raise UsageError(f"--skip-loss-weight must be >= 0, got {args.skip_loss_weight}")
+    for flag, value in (("--skip-loss-weight", args.skip_loss_weight),
+                        ("--selection-loss-weight", args.selection_loss_weight)):
+        if value is not None and value < 0:
+            raise UsageError(f"{flag} must be >= 0, got {value}")
     output_folder("--out", args.out)
     overrides = {"epochs": args.epochs, "threads": args.threads, "lr": args.lr,
-                 "skip_loss_weight": args.skip_loss_weight, "request_sets": args.request_sets,
+                 "skip_loss_weight": args.skip_loss_weight,
+                 "selection_loss_weight": args.selection_loss_weight,
+                 "request_sets": args.request_sets,
                  "batch_agents": args.batch_agents, "device": args.device,
                  "workers": args.workers,
                  "augment": args.augment,

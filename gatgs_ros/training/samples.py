@@ -185,13 +185,21 @@ class Batch:
     target: torch.Tensor
     decide: torch.Tensor
     requests: int
+    # With ``counterfactuals``: the ``o_{i,-j}`` of every candidate ``j`` (rows in
+    # candidate order), the batch row of ``i`` and ``j``'s slot in that row's
+    # ``neighbours``.
+    cf_obs: Optional[torch.Tensor] = None
+    cf_owner: Optional[torch.Tensor] = None
+    cf_slot: Optional[torch.Tensor] = None
 
     def to(self, device) -> "Batch":
         """Return the batch with its tensors on ``device``."""
         if self.obs.device == torch.device(device):
             return self
+        cf = [None if t is None else t.to(device)
+              for t in (self.cf_obs, self.cf_owner, self.cf_slot)]
         return Batch(self.obs.to(device), self.neighbours.to(device), self.target.to(device),
-                     self.decide.to(device), self.requests)
+                     self.decide.to(device), self.requests, *cf)
 
 
 def _as_images(obs: np.ndarray) -> torch.Tensor:
@@ -235,7 +243,7 @@ def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int,
 
 def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True,
                timer: Optional[StageTimer] = None, needed_only: bool = False,
-               turns: Optional[Sequence[int]] = None) -> Batch:
+               turns: Optional[Sequence[int]] = None, counterfactuals: bool = False) -> Batch:
     """Minibatch of team steps ``steps``; selects ``S_i`` with ``net`` where the variant does.
 
     ``select=False`` keeps every candidate ``N'_i`` of a counterfactual variant
@@ -244,6 +252,8 @@ def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True,
     loss depends on (:func:`needed_rows`).  ``turns[q]`` (default none) is the
     grid symmetry (:mod:`gatgs_ros.training.symmetry`) applied to team step
     ``steps[q]``: its observations turned, its expert actions relabelled.
+    ``counterfactuals`` (a counterfactual variant with ``select=False``) adds
+    every candidate's ``o_{i,-j}`` (:class:`Batch`), for the selection loss.
     ``timer`` receives the stages ``selection`` and ``batch``.
     """
     timer = timer or StageTimer(enabled=False)
@@ -252,6 +262,9 @@ def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True,
     b = len(steps)
     turns = np.zeros(b, dtype=np.int64) if turns is None else np.asarray(turns)
     counterfactual = samples.counterfactual and select
+    if counterfactuals and (select or not samples.counterfactual):
+        raise ValueError("counterfactual rows need a counterfactual variant's candidates "
+                         "as request sets (select=False)")
     if counterfactual:
         with timer("selection"):
             sets = _counterfactual_sets(net, f, steps, m, turns)
@@ -269,6 +282,7 @@ def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True,
         obs = obs.reshape((b * m,) + obs.shape[2:])
         target = torch.from_numpy(target.reshape(-1))
         decide = torch.from_numpy(f["decide"][steps].reshape(-1))
+        index = torch.arange(b * m)
         if needed_only:
             keep = needed_rows(decide, neigh, _hops(net))
             index = torch.full((b * m,), -1, dtype=torch.long)
@@ -276,7 +290,30 @@ def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True,
             kept = neigh[keep]
             neigh = torch.where(kept >= 0, index[kept.clamp(min=0)], kept)
             obs, target, decide = obs[keep.numpy()], target[keep], decide[keep]
-        return Batch(_as_images(obs), neigh, target, decide, requests)
+        cf = _counterfactual_rows(f, steps, turns, index) if counterfactuals else ()
+        return Batch(_as_images(obs), neigh, target, decide, requests, *cf)
+
+
+def _counterfactual_rows(f: dict, steps: np.ndarray, turns: np.ndarray, index: torch.Tensor):
+    """``(cf_obs, cf_owner, cf_slot)`` of every candidate of team steps ``steps``.
+
+    ``index`` maps a team-step row (``q * M + i``) to its batch row.
+    """
+    m = f["obs"].shape[1]
+    blocks, owners, slots = [], [], []
+    for q, (n, turn) in enumerate(zip(steps, turns)):
+        for i in range(m):
+            s = int(f["cf_start"][n, i])
+            k = int((f["lists"][n, i] >= 0).sum())
+            if s < 0 or k == 0:
+                continue
+            blocks.append(symmetry.transform(f["cf_obs"][s:s + k], int(turn)))
+            owners += [int(index[q * m + i])] * k
+            slots += range(k)
+    shape = f["obs"].shape[2:]
+    obs = np.concatenate(blocks) if blocks else np.zeros((0,) + shape, dtype=np.uint8)
+    return (_as_images(obs), torch.tensor(owners, dtype=torch.long),
+            torch.tensor(slots, dtype=torch.long))
 
 
 def _padded(sets: List[List[tuple]], m: int) -> np.ndarray:

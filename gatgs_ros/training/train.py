@@ -68,7 +68,8 @@ AUGMENT = ("none", "symmetries")
 # Settings of keys that runs made before the key existed were trained with:
 # a run.json without the key is read with this value, so those runs resume.
 LEGACY_DEFAULTS = {"batch_agents": "all", "augment": "none", "request_sets": "selection",
-                   "skip_loss_weight": 0.0}
+                   "skip_loss_weight": 0.0, "selection_loss_weight": 0.0,
+                   "selection_positive_share": 0.9}
 LOG_FIELDS = ("epoch", "lr", "loss", "accuracy", "team_steps", "decisions",
               "trajectories", "added_failed", "added_deviated", "online_unsolved",
               "val_success", "val_flowtime_variation", "epoch_s", "elapsed_s")
@@ -447,9 +448,20 @@ def _checked_config(variant: str, preset: str, overrides) -> Dict[str, Any]:
         if cfg[key] not in choices:
             raise TrainingError(f"{key} must be one of {', '.join(choices)}, "
                                 f"got {cfg[key]!r}")
-    if float(cfg["skip_loss_weight"]) and load_variant(variant).aggregator != "gat":
-        raise TrainingError(f"skip_loss_weight needs a GAT variant (the MLP of {variant} "
-                            "does not take the CNN feature alone)")
+    v = load_variant(variant)
+    for key in ("skip_loss_weight", "selection_loss_weight"):
+        if float(cfg[key]) and v.aggregator != "gat":
+            raise TrainingError(f"{key} needs a GAT variant (the MLP of {variant} "
+                                "does not take the CNN feature alone)")
+    if not 0.0 < float(cfg["selection_positive_share"]) < 1.0:
+        raise TrainingError("selection_positive_share must lie between 0 and 1, got "
+                            f"{cfg['selection_positive_share']}")
+    if float(cfg["selection_loss_weight"]) and not (
+            v.selection == COUNTERFACTUAL and cfg["request_sets"] == "candidates"):
+        raise TrainingError("selection_loss_weight needs a variant with the request-reply "
+                            "selection (gat_gs, gat_s) and request_sets: candidates (its "
+                            "targets say which candidates change the action of the net "
+                            "that hears them all)")
     return cfg
 
 
@@ -555,6 +567,7 @@ def run_epoch(net, opt, samples: SampleSet, order: np.ndarray, cfg: Dict[str, An
     timer = timer or StageTimer(enabled=False)
     bsz = int(cfg["batch_team_steps"])
     skip_weight = float(cfg["skip_loss_weight"])
+    selection_weight = float(cfg["selection_loss_weight"])
     select = cfg["request_sets"] == "selection"
     needed_only = cfg["batch_agents"] == "needed"
     device = next(net.parameters()).device
@@ -563,19 +576,28 @@ def run_epoch(net, opt, samples: SampleSet, order: np.ndarray, cfg: Dict[str, An
     for at in tqdm(range(0, len(order), bsz), desc=desc, unit="batch",
                    disable=not progress, leave=False):
         batch = make_batch(samples, order[at:at + bsz], net, select, timer, needed_only,
-                           None if turns is None else turns[at:at + bsz])
+                           None if turns is None else turns[at:at + bsz],
+                           counterfactuals=bool(selection_weight))
         batch = batch.to(device)
         keep = batch.decide
         if not bool(keep.any()):
             continue
         with timer("cnn"):
-            feats = net.cnn(batch.obs)
+            if selection_weight:
+                feats, cf_feats = net.cnn(torch.cat([batch.obs, batch.cf_obs])).split(
+                    [len(batch.obs), len(batch.cf_obs)])
+            else:
+                feats = net.cnn(batch.obs)
         with timer("aggregation_mlp"):
             logits = net.aggregate_logits(feats, batch.neighbours)
             loss = objective = F.cross_entropy(logits[keep], batch.target[keep])
             if skip_weight:
-                objective = loss + skip_weight * F.cross_entropy(
+                objective = objective + skip_weight * F.cross_entropy(
                     net.skip_logits(feats)[keep], batch.target[keep])
+            if selection_weight and len(batch.cf_obs):
+                objective = objective + selection_weight * selection_loss(
+                    net, feats, cf_feats, logits, batch,
+                    float(cfg["selection_positive_share"]))
         with timer("backward"):
             opt.zero_grad()
             objective.backward()
@@ -586,6 +608,44 @@ def run_epoch(net, opt, samples: SampleSet, order: np.ndarray, cfg: Dict[str, An
         seen += n
         right += int((logits[keep].argmax(1) == batch.target[keep]).sum())
     return total / max(seen, 1), right / max(seen, 1)
+
+
+def selection_targets(net, feats: torch.Tensor, logits: torch.Tensor, batch) -> torch.Tensor:
+    """Whether hearing candidate ``j`` changes agent ``i``'s action, per counterfactual row.
+
+    Compares the arg-max of ``logits`` (``i`` hears every candidate) with that of
+    the same net when ``i`` hears every candidate but ``j``: the question the
+    temporary actions of section 4.4.1 answer at inference without ``j``'s feature.
+    """
+    with torch.no_grad():
+        owner = batch.cf_owner
+        neigh = batch.neighbours[owner]
+        f = feats.detach()
+        but_j = neigh >= 0
+        but_j[torch.arange(len(owner)), batch.cf_slot] = False
+        without = net.mlp(net.aggregator(f[owner], f[neigh.clamp(min=0)], but_j))
+        return without.argmax(1) != logits.detach()[owner].argmax(1)
+
+
+def selection_loss(net, feats: torch.Tensor, cf_feats: torch.Tensor, logits: torch.Tensor,
+                   batch, positive_share: float) -> torch.Tensor:
+    """Train the temporary actions to differ exactly for the candidates that matter.
+
+    The probability that the temporary actions of ``o_i`` and ``o_{i,-j}``
+    agree (both drawn from their softmax) is a classifier of "``j`` does not
+    matter"; its binary cross-entropy with :func:`selection_targets` moves the
+    arg-max test of Eq. 2 toward the candidates whose feature changes the action.
+    Few candidates matter (~4% on the 20x20/10 data), and missing one costs
+    more than one request too many, so the mean over those that matter carries
+    ``positive_share`` of the loss and the mean over the rest the remainder.
+    """
+    matters = selection_targets(net, feats, logits, batch)
+    own = torch.softmax(net.skip_logits(feats[batch.cf_owner]), 1)
+    without = torch.softmax(net.skip_logits(cf_feats), 1)
+    agree = (own * without).sum(1).clamp(1e-6, 1 - 1e-6)
+    terms = F.binary_cross_entropy(agree, (~matters).float(), reduction="none")
+    parts = ((matters, positive_share), (~matters, 1.0 - positive_share))
+    return sum(w * terms[part].mean() for part, w in parts if bool(part.any()))
 
 
 def _check_and_validate(net, data: TrainingData, variant: str, cfg: Dict[str, Any],
