@@ -93,7 +93,7 @@ def test_counterfactual_rows_blank_exactly_the_candidate_they_name(data_dir):
             want[AGENTS, r, c] = 0
             assert torch.equal(cf, want)
             rows += 1
-        assert rows == 0 or len(batch.cf_obs) == int((batch.neighbours[batch.decide] >= 0).sum())
+        assert len(batch.cf_obs) == int((batch.neighbours >= 0).sum())
     assert rows > 0
 
 
@@ -116,7 +116,11 @@ def test_selection_targets_are_the_actions_without_each_candidate(data_dir):
 
 
 def test_the_selection_loss_teaches_the_temporary_actions_whom_to_ask(data_dir):
-    """Minimising it makes Eq. 2's test (arg-maxes differ) ask for the candidates that matter."""
+    """Minimising it makes Eq. 2's test (arg-maxes differ) tell the candidates that matter.
+
+    Scored by balanced accuracy (the mean of the share asked among those that
+    matter and the share left out among the rest), so asking everyone scores 0.5.
+    """
     data = TrainingData(data_dir, "gat_gs")
     net = build_net(data.variant.architecture(), 3, gain=8.0)
     batch = make_batch(data.samples, np.arange(len(data.samples)), net, select=False,
@@ -132,7 +136,8 @@ def test_the_selection_loss_teaches_the_temporary_actions_whom_to_ask(data_dir):
             asks = (net.skip_logits(feats[batch.cf_owner]).argmax(1)
                     != net.skip_logits(net.cnn(batch.cf_obs)).argmax(1))
             net.train()
-            return float((asks == matters).float()[matters].mean()), matters
+            right = (asks == matters).float()
+            return float(right[matters].mean() + right[~matters].mean()) / 2, matters
     before, matters = score()
     for _ in range(60):
         feats, cf = net.cnn(torch.cat([batch.obs, batch.cf_obs])).split(
@@ -143,7 +148,7 @@ def test_the_selection_loss_teaches_the_temporary_actions_whom_to_ask(data_dir):
         loss.backward()
         opt.step()
     after, _ = score()
-    assert matters.any() and after > before
+    assert matters.any() and after > max(before, 0.5)
 
 
 @pytest.mark.parametrize("variant", ["gat_gs", "gnn"])
