@@ -211,6 +211,19 @@ def _as_images(obs: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(obs).float().contiguous(memory_format=torch.channels_last)
 
 
+def _candidate_blocks(f: dict, steps: np.ndarray):
+    """Yield ``(q, n, i, start, k)`` for every agent with candidates in team steps ``steps``.
+
+    ``n = steps[q]``; the agent's ``k`` counterfactual observations are
+    ``f["cf_obs"][start:start + k]``, in the order of its candidates ``f["lists"][n, i]``.
+    """
+    for q, n in enumerate(steps):
+        for i in range(f["obs"].shape[1]):
+            start = int(f["cf_start"][n, i])
+            if start >= 0:
+                yield q, n, i, start, int((f["lists"][n, i] >= 0).sum())
+
+
 def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int,
                          turns: Sequence[int]) -> List[List[tuple]]:
     """``S_i`` for the team steps ``steps`` with the current ``net`` (eval, no grad).
@@ -218,15 +231,10 @@ def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int,
     ``turns[q]``: the symmetry applied to team step ``steps[q]``'s pictures.
     """
     own_rows, cf_rows, owners = [], [], []
-    for n, turn in zip(steps, turns):
-        for i in range(m):
-            s = int(f["cf_start"][n, i])
-            if s < 0:
-                continue
-            k = int((f["lists"][n, i] >= 0).sum())
-            owners.append((int(n), i, k))
-            own_rows.append(symmetry.transform(f["obs"][n, i], turn))
-            cf_rows.append(symmetry.transform(f["cf_obs"][s:s + k], turn))
+    for q, n, i, s, k in _candidate_blocks(f, steps):
+        owners.append((int(n), i, k))
+        own_rows.append(symmetry.transform(f["obs"][n, i], turns[q]))
+        cf_rows.append(symmetry.transform(f["cf_obs"][s:s + k], turns[q]))
     out = {}
     if owners:
         x = _as_images(np.concatenate([np.stack(own_rows), *cf_rows]))
@@ -301,15 +309,10 @@ def _counterfactual_rows(f: dict, steps: np.ndarray, turns: np.ndarray, index: t
     """
     m = f["obs"].shape[1]
     blocks, owners, slots = [], [], []
-    for q, (n, turn) in enumerate(zip(steps, turns)):
-        for i in range(m):
-            s = int(f["cf_start"][n, i])
-            k = int((f["lists"][n, i] >= 0).sum())
-            if s < 0 or k == 0:
-                continue
-            blocks.append(symmetry.transform(f["cf_obs"][s:s + k], int(turn)))
-            owners += [int(index[q * m + i])] * k
-            slots += range(k)
+    for q, n, i, s, k in _candidate_blocks(f, steps):
+        blocks.append(symmetry.transform(f["cf_obs"][s:s + k], int(turns[q])))
+        owners += [int(index[q * m + i])] * k
+        slots += range(k)
     shape = f["obs"].shape[2:]
     obs = np.concatenate(blocks) if blocks else np.zeros((0,) + shape, dtype=np.uint8)
     return (_as_images(obs), torch.tensor(owners, dtype=torch.long),
