@@ -153,3 +153,19 @@ def test_thinking_together_needs_one_policy():
     brains = [AgentBrain(p, case.gmap, case.goals[i], i) for i, p in enumerate((a, b))]
     with pytest.raises(ValueError, match="need one policy"):
         think_together(brains, case.starts[:2], [[], []])
+
+
+@pytest.mark.parametrize("variant", ["gat_gs", "gnn", "magat_b"])
+def test_warm_up_caches_nothing_and_changes_no_result(variant):
+    """Check a warmed-up policy gives the bits of a fresh one and keeps no cache entry."""
+    case = generate_cases("20x20_10", 1, 0)[0]
+    warm, fresh = _twin_policies(variant)
+    warm.warm_up()
+    assert len(warm._cache) == 0 and warm.cache_hits == warm.cache_misses == 0
+    seen = visible_neighbours(list(case.starts), fresh.variant.fov)
+    brains = [[AgentBrain(p, case.gmap, g, i) for i, g in enumerate(case.goals)]
+              for p in (warm, fresh)]
+    for b in brains:
+        think_together(b, list(case.starts), seen)
+    for a, b in zip(*brains):
+        assert a.requests == b.requests and np.array_equal(a.feature, b.feature)

@@ -64,8 +64,8 @@ from gatgs_ros.core.preferences import (
 from .exact import DT, ExactEngine, argmax_actions
 from .model import PolicyNet, build_net
 from .observation import (
-    Neighbour, ObstacleWindows, build_observations, goal_projection, half_widths,
-    intercepted_path, visible_neighbours,
+    NUM_CHANNELS, Neighbour, ObstacleWindows, build_observations, fov_shape, goal_projection,
+    half_widths, intercepted_path, visible_neighbours,
 )
 from .selection import (
     counterfactual_observations, quadrant_candidates, request_set, selected_quadrants,
@@ -103,6 +103,24 @@ class Policy:
 
         net, meta = load_checkpoint(path, variant)
         return cls(net, variant if variant is not None else meta["variant"])
+
+    def warm_up(self, batch_sizes: Sequence[int] = (1, 4, 16, 64)) -> None:
+        """Run every model call once on zero inputs of these batch sizes, caching nothing.
+
+        A fresh process pays milliseconds for the first evaluation of each kind
+        (numpy's and torch's first calls, MKL's set-up for the batched products); a
+        robot does that at start-up rather than in its first step.
+        """
+        fh, fw = fov_shape(self.variant.fov)
+        for n in batch_sizes:
+            feats = self.engine.embed(np.zeros((n, NUM_CHANNELS, fh, fw), dtype=DT))
+            if self.engine.kind == "gat":
+                self.engine.skip_logits(feats)
+            if self.engine.kind == "graph_filter":
+                self.engine.graph_filter([feats] * (self.variant.rounds + 1))
+            else:
+                self.engine.logits(self.engine.aggregate(
+                    feats, np.zeros((n, 2, feats.shape[1]), dtype=DT), np.ones((n, 2), bool)))
 
     # The four model calls of a step, for any batch (one agent or all of them).
     def embed(self, obs) -> np.ndarray:
