@@ -218,8 +218,13 @@ class GridSimNode(Node):
                                              self._scan_graph)
 
     def _solve_reference(self) -> None:
-        """Find the time limit (the worker thread): given, or from the expert's makespan."""
+        """Find the time limit (the worker thread): given, or from the expert's makespan.
+
+        The shield's distance fields (one per goal) are made here too, before step 0.
+        """
         try:
+            for goal in self.case.goals:
+                self.distances.field(goal)
             if self.cfg["time_limit"] > 0:
                 self.book.time_limit, self.limit_source = int(self.cfg["time_limit"]), "given"
                 return
