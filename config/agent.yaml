@@ -53,6 +53,10 @@
     # client and its server are still discovering each other); the server counts a
     # requester once per step.
     feature_retry_s: 1.0
+    # Until a peer has answered this process once, its requests are sent again after
+    # this instead: that lost reply (a client just made) would otherwise hold the
+    # first steps up for feature_retry_s.
+    feature_first_retry_s: 0.1
     # How often a pending request checks whether the peer's service is discovered.
     service_poll_s: 0.005
     # Which feature clients a robot creates before it needs them, so that discovery is

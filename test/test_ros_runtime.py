@@ -399,6 +399,52 @@ def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
         assert "Traceback" not in out
 
 
+@pytest.mark.timeout(300)
+def test_robots_announce_their_action_topic_only_once_ready(cases, model, tmp_path,
+                                                            rclpy_context):
+    """Check an agent shows its action publisher only once bound, mapped and connected.
+
+    grid_sim starts step 0 when it sees every robot's action publisher, so a robot
+    still waiting for its episode must not show one; once grid_sim is up, the robots
+    bind, announce themselves, and the episode runs as the in-process one does.
+    """
+    from gatgs_ros.ros import protocol
+
+    case_args, case = cases["small"]
+    observer = rclpy.create_node("observer", context=rclpy_context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(observer)
+
+    def endpoints(topic, kind):
+        executor.spin_once(timeout_sec=0.05)
+        info = observer.get_publishers_info_by_topic if kind == "pub" \
+            else observer.get_subscriptions_info_by_topic
+        return [e for e in info(topic) if e.node_name == "agent"]
+
+    try:
+        with Fleet(tmp_path, case_args, CALM_SIM,
+                   {"variant": "gat_gs", "model": model, **CALM_AGENT}) as fleet:
+            fleet.start_agents(list(range(case.num_agents)))
+            end = time.monotonic() + HANG_GUARD_S
+            while len(endpoints(protocol.sense_topic(0), "sub")) < 1 and \
+                    time.monotonic() < end:
+                pass
+            assert endpoints(protocol.sense_topic(0), "sub"), fleet.logs()
+            time.sleep(2.0)  # long enough for a publisher made at start to show
+            shown = [i for i in range(case.num_agents)
+                     if endpoints(protocol.action_topic(i), "pub")]
+            assert shown == [], fleet.logs()
+            fleet.start_sim()
+            code = fleet.wait_sim()
+            assert fleet.result_file.is_file(), fleet.logs()
+            result = fleet.result()
+    finally:
+        executor.shutdown()
+        observer.destroy_node()
+    assert result["startup_missing"] == []
+    assert_same_as_in_process(result, in_process(case, model, "gat_gs", TIME_LIMIT), code)
+
+
 @pytest.mark.timeout(200)
 def test_startup_timeout_fails_the_episode_and_names_the_missing(tmp_path):
     """Check grid_sim gives up on robots that never connect: exit 1, ids in the result."""

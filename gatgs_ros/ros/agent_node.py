@@ -72,6 +72,9 @@ TERMINAL = protocol.TERMINAL_STATES
 LOG_REJECTIONS, LOG_EVERY, KEEP_MAPS, KEEP_PENDING = 3, 100, 4, 8
 PRECONNECT = ("all", "visible", "none")  # whose feature clients a robot makes up front
 NUDGE_S = 1e-6  # the one-shot timer of ProcessShared.nudge: due at once
+# The longest a think batch waits for the senses of the process's other robots (the
+# same step's senses come as one burst; a lost one must not hold the others up long).
+GATHER_S = 0.005
 
 
 def preference_rule(settings: dict) -> PreferenceRule:
@@ -190,10 +193,15 @@ class ProcessShared:
         self.owner: Optional[Node] = None
         self.group = ReentrantCallbackGroup()
         self.peers: Dict[int, object] = {}
+        self.answered: set = set()  # peers whose service has answered this process
+        self._connected: set = set()  # peers whose client is ready (service discovered)
+        self._announcing: List["RobotAgent"] = []  # robots waiting for the clients
         self.timeouts: Optional[Alarms] = None
         self.polls: Optional[Alarms] = None
         self._nudge_timer = None
+        self._gather_timer = None
         self._queued = {"think": [], "decide": []}  # (item, future) of the next batches
+        self._scheduled = {"think": False, "decide": False}  # its batch task is made
         self.robots: List["RobotAgent"] = []
 
     def adopt(self, node: "RobotAgent", timeout_s: float, retry_s: float,
@@ -215,6 +223,8 @@ class ProcessShared:
             self.polls = Alarms(node, poll_s, self.group)
             self._nudge_timer = node.create_timer(NUDGE_S, self._nudged,
                                                   callback_group=self.group, autostart=False)
+            self._gather_timer = node.create_timer(GATHER_S, self._gathered,
+                                                   callback_group=self.group, autostart=False)
 
     def nudge(self) -> None:
         """Get the tasks that await a future just resolved going again.
@@ -237,38 +247,71 @@ class ProcessShared:
     def _nudged(self) -> None:
         self._nudge_timer.cancel()
 
-    async def think(self, brain, position, neighbours) -> Tuple[int, ...]:
-        """Return ``brain``'s ``S_i`` (its think), in one batch with the robots ready with it."""
-        return await self._batch("think", (brain, position, neighbours))
+    async def think(self, brain, position, neighbours, step: int):
+        """Return ``brain``'s ``S_i`` and, if it asks no one, its action (else ``None``).
+
+        One batch with the process's robots entering ``step``: it waits (at most
+        :data:`GATHER_S`) until no robot of the process that was at ``step - 1`` is
+        left out.  A robot that asks no one and needs no exchange round decides in
+        the same batch.
+        """
+        return await self._batch("think", (brain, position, neighbours), step)
 
     async def decide(self, brain) -> int:
         """Return ``brain``'s action (messages received), batched like :meth:`think`."""
         return await self._batch("decide", brain)
 
-    async def _batch(self, kind: str, item):
+    async def _batch(self, kind: str, item, step: Optional[int] = None):
         """Queue ``item`` for the next batch of ``kind``; return its result.
 
         The senses of one step reach a process's robots together, and most robots
-        decide right after they think.  The first robot to queue schedules the
-        batch as a task, after the callbacks already queued, and every robot that
-        queues before it runs joins it; the engine is exact, so a batch gives each
-        robot the bits it would get alone.
+        decide right after they think.  The batch runs as a task, after the
+        callbacks already queued, and every robot that queues before it runs joins
+        it; the engine is exact, so a batch gives each robot the bits it would get
+        alone.  A think batch first gathers the robots still to enter ``step``.
         """
         fut = Future()
-        queue = self._queued[kind]
-        queue.append((item, fut))
-        if len(queue) == 1:
-            self.owner.executor.create_task(self._run_batch, kind)
+        self._queued[kind].append((item, fut))
+        if not self._scheduled[kind]:
+            if kind == "think" and self._awaited(step):
+                self._gather_timer.reset()
+            else:
+                self._schedule(kind)
         return await fut
+
+    def _awaited(self, step: int) -> bool:
+        """Whether a robot of the process, bound and mapped, has yet to enter ``step``."""
+        return any(r.brain is not None and r.step == step - 1 for r in self.robots)
+
+    def _schedule(self, kind: str) -> None:
+        if kind == "think":
+            self._gather_timer.cancel()
+        self._scheduled[kind] = True
+        self.owner.executor.create_task(self._run_batch, kind)
+
+    def _gathered(self) -> None:
+        """Think with the robots that came: the gather wait ran out."""
+        self._gather_timer.cancel()
+        if self._queued["think"] and not self._scheduled["think"]:
+            self._schedule("think")
 
     def _run_batch(self, kind: str) -> None:
         from gatgs_ros.policy.api import decide_together, think_together  # noqa: PLC0415
 
         batch, self._queued[kind] = self._queued[kind], []
+        self._scheduled[kind] = False
         items, futures = zip(*batch)
         try:
-            results = decide_together(items) if kind == "decide" \
-                else think_together(*zip(*items))
+            if kind == "decide":
+                results = decide_together(items)
+            else:
+                brains = [brain for brain, _, _ in items]
+                requests = think_together(brains, *zip(*[i[1:] for i in items]))
+                alone = [k for k, b in enumerate(brains) if not requests[k]
+                         and b.rounds == 1 and b.variant.aggregator != "graph_filter"]
+                actions = dict(zip(alone, decide_together([brains[k] for k in alone])
+                                   if alone else ()))
+                results = [(r, actions.get(k)) for k, r in enumerate(requests)]
         except Exception as err:  # noqa: BLE001 - each robot's task raises it, as alone
             for fut in futures:
                 fut.set_exception(err)
@@ -276,6 +319,32 @@ class ProcessShared:
             for fut, result in zip(futures, results):
                 fut.set_result(result)
         self.nudge()  # the robots' tasks await these futures
+
+    def announce_when_connected(self, robot: "RobotAgent", timeout_s: float) -> None:
+        """Call ``robot.announce()`` once every feature client of the process is ready.
+
+        A client made just before step 0 is often not discovered by its server yet,
+        and the server's replies to it are lost until it is (seconds on a fleet of
+        100): so a robot waits for its process's clients (at most ``timeout_s``, so
+        that a peer that never comes cannot keep it from acting) before it announces
+        itself to grid_sim.
+        """
+        self._announcing.append(robot)
+        if len(self._announcing) == 1:
+            self.owner.executor.create_task(self._connect_then_announce, timeout_s)
+
+    async def _connect_then_announce(self, timeout_s: float) -> None:
+        give_up = time.monotonic() + timeout_s
+        while time.monotonic() < give_up:
+            waiting = [j for j, c in self.peers.items()
+                       if j not in self._connected and not c.service_is_ready()]
+            self._connected.update(j for j in self.peers if j not in waiting)
+            if not waiting:
+                break
+            await self.owner._poll_wait()
+        robots, self._announcing = self._announcing, []
+        for robot in robots:
+            robot.announce()
 
     def client(self, peer: int):
         """Return the process's client of robot ``peer``'s feature service."""
@@ -386,6 +455,7 @@ class RobotAgent(Node):
         self.executor_kind = str(settings["executor"])
         self.timeout_s = float(settings["feature_timeout_s"])
         self.retry_s = float(settings["feature_retry_s"])
+        self.first_retry_s = min(float(settings["feature_first_retry_s"]), self.retry_s)
         self.poll_s = float(settings["service_poll_s"])
         self.preconnect = str(settings["preconnect"])
         self.brain = None
@@ -412,8 +482,11 @@ class RobotAgent(Node):
         # other callbacks out, or two robots waiting on each other deadlock.
         self.group = self.shared.group
         qos = protocol.step_qos(int(settings["qos_depth"]))
-        self._action_pub = self.create_publisher(RobotAction, "action", qos,
-                                                 event_callbacks=protocol.lean_pub())
+        # Made once the robot can act (_maybe_start): grid_sim starts step 0 when it
+        # sees every robot's action publisher, so a robot still binding, making its
+        # feature clients or building its brain does not hold step 0 up.
+        self._action_qos = qos
+        self._action_pub = None
         self.create_subscription(RobotSense, "sense", as_task(self, self._on_sense), qos,
                                  callback_group=self.group, event_callbacks=protocol.lean_sub())
         self.create_subscription(OccupancyGrid, protocol.MAP_TOPIC, self._on_map,
@@ -421,7 +494,7 @@ class RobotAgent(Node):
                                  event_callbacks=protocol.lean_sub())
         create_deferred_service(self, GetFeatures, "get_features", self._serve,
                                 callback_group=self.group)
-        self.shared.adopt(self, self.timeout_s, self.retry_s, self.poll_s)
+        self.shared.adopt(self, self.timeout_s, self.first_retry_s, self.poll_s)
         self._timeouts, self._polls = self.shared.timeouts, self.shared.polls
         self.get_logger().info(
             f"agent robot_id={self.robot_id} started (variant {policy.variant.name}, "
@@ -542,6 +615,13 @@ class RobotAgent(Node):
             return
         self.brain = AgentBrain(self.policy, gmap, self.goal, self.robot_id,
                                 windows=self._sensor)
+        self.brain.distances.field(self.goal)  # the goal's distance field, before step 0
+        self.shared.announce_when_connected(self, self.timeout_s)
+
+    def announce(self) -> None:
+        """Ready to act: make the action publisher (what grid_sim waits for), take held senses."""
+        self._action_pub = self.create_publisher(RobotAction, "action", self._action_qos,
+                                                 event_callbacks=protocol.lean_pub())
         pending, self._pending_senses = self._pending_senses, []
         for msg in sorted(pending, key=lambda m: int(m.step)):
             self.executor.create_task(self._on_sense, msg)
@@ -564,10 +644,10 @@ class RobotAgent(Node):
         if problem is not None:
             self._reject(problem, f"sense for step {step} of episode {msg.episode_id!r:.80}")
             return
-        if self.brain is None:
+        if self._action_pub is None:  # not ready (_maybe_start, announce)
             if not self._pending_senses:
-                self.get_logger().info(f"sense for step {step} before this robot's episode "
-                                       "and map: waiting for them")
+                self.get_logger().info(f"sense for step {step} before this robot's episode, "
+                                       "map and feature clients: waiting for them")
             self._pending_senses = (self._pending_senses + [msg])[-KEEP_PENDING:]
             return
         problem = self._sense_problem(msg)
@@ -597,7 +677,8 @@ class RobotAgent(Node):
         neighbours = protocol.sense_neighbours(msg)
         brain = self.brain
         self._sensor.update((msg.row, msg.col), protocol.sense_window(msg))
-        requests = await self.shared.think(brain, (msg.row, msg.col), neighbours)
+        requests, action = await self.shared.think(brain, (msg.row, msg.col), neighbours,
+                                                   step)
         if self.step != step:  # superseded while the batch waited
             return
         self._offer((step, 0), brain.feature_array)
@@ -622,9 +703,10 @@ class RobotAgent(Node):
                 brain.receive(round_, replies)
             if round_ + 1 < brain.rounds:
                 self._offer((step, round_ + 1), brain.message(round_ + 1))
-        action = await self.shared.decide(brain)
-        if self.step != step:  # superseded while the batch waited
-            return
+        if action is None:  # not decided in the think batch: it asked, or relays
+            action = await self.shared.decide(brain)
+            if self.step != step:  # superseded while the batch waited
+                return
         order = brain.preferences(step, self.rule)
         mode = RobotAction.MODE_EXPERT if brain.mode == EXPERT else RobotAction.MODE_LEARNED
         await self._publish(step, action, order, mode, received, sent, failed, timed_out,
@@ -711,7 +793,8 @@ class RobotAgent(Node):
         A request unanswered after ``feature_retry_s`` is sent again (a reply can be
         lost while a new client and the server are still discovering each other;
         the server counts a requester once per step and round), until
-        ``feature_timeout_s``.  A peer whose service is not discovered in time
+        ``feature_timeout_s``; after ``feature_first_retry_s`` while the peer has not
+        answered the process yet.  A peer whose service is not discovered in time
         counts as failed and timed out; a refusal (``ok=false``) as failed only.
         A reply that fails the checks (another episode, a bad signature, not an
         answer to this request) is rejected, and the request waits on for a good one.
@@ -738,7 +821,8 @@ class RobotAgent(Node):
             for j, futures in pending.items():
                 if now >= resend_at[j] and not any(f.done() for f in futures):
                     futures.append(vetted_call(clients[j], request, accept[j]))
-                    resend_at[j] = now + self.retry_s
+                    resend_at[j] = now + (self.retry_s if j in self.shared.answered
+                                          else self.first_retry_s)
                     sent += 1
             wake = Future()
             for futures in pending.values():
@@ -758,6 +842,8 @@ class RobotAgent(Node):
                     if f not in done[:1]:
                         clients[j].remove_pending_request(f)
                 reply = done[0].result() if done else None
+                if reply is not None:
+                    self.shared.answered.add(j)
                 if reply is None:
                     failed += 1
                     timed_out += 1
@@ -909,6 +995,7 @@ def build_agents() -> List[RobotAgent]:
         print(f"[WARN] robots {ids}: UNTRAINED model (random weights, seed "
               f"{settings['untrained_seed']}, gain {settings['untrained_gain']})",
               file=sys.stderr)
+    policy.warm_up()  # its first evaluations' one-time costs, before the first step
     shared = ProcessShared()
     return [RobotAgent(i, settings, policy, goals[i], shared, rule, key, digest)
             for i in ids]
