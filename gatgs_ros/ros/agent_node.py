@@ -305,12 +305,12 @@ class ProcessShared:
             if kind == "decide":
                 results = decide_together(items)
             else:
-                brains = [brain for brain, _, _ in items]
-                requests = think_together(brains, *zip(*[i[1:] for i in items]))
+                brains, positions, seen = zip(*items)
+                requests = think_together(brains, positions, seen)
                 alone = [k for k, b in enumerate(brains) if not requests[k]
                          and b.rounds == 1 and b.variant.aggregator != "graph_filter"]
-                actions = dict(zip(alone, decide_together([brains[k] for k in alone])
-                                   if alone else ()))
+                actions = {} if not alone else \
+                    dict(zip(alone, decide_together([brains[k] for k in alone])))
                 results = [(r, actions.get(k)) for k, r in enumerate(requests)]
         except Exception as err:  # noqa: BLE001 - each robot's task raises it, as alone
             for fut in futures:
@@ -341,7 +341,7 @@ class ProcessShared:
             self._connected.update(j for j in self.peers if j not in waiting)
             if not waiting:
                 break
-            await self.owner._poll_wait()
+            await self.owner.poll_wait()
         robots, self._announcing = self._announcing, []
         for robot in robots:
             robot.announce()
@@ -746,7 +746,7 @@ class RobotAgent(Node):
             self._sim_matched = any(r.node_name == "grid_sim" for r in readers) and \
                 self._action_pub.get_subscription_count() >= len(readers)
             if not self._sim_matched:
-                await self._poll_wait()
+                await self.poll_wait()
         msg = RobotAction(episode_id=self.episode, step=step, robot_id=self.robot_id,
                           action=int(action), preferences=[int(a) for a in preferences],
                           mode=mode, received_from=[int(j) for j in received],
@@ -763,7 +763,7 @@ class RobotAgent(Node):
     def _client(self, peer: int):
         return self.shared.client(peer)
 
-    async def _poll_wait(self) -> None:
+    async def poll_wait(self) -> None:
         """Wait one discovery poll period."""
         fut = Future()
         self._polls.at(time.monotonic() + self.poll_s, lambda: self._resolve(fut, None))
@@ -806,7 +806,7 @@ class RobotAgent(Node):
         # Asked once per peer and poll (each asks the ROS graph: ~0.3 ms on a busy host).
         ready = {j: c.service_is_ready() for j, c in clients.items()}
         while not all(ready.values()) and time.monotonic() < deadline:
-            await self._poll_wait()
+            await self.poll_wait()
             ready = {j: seen or clients[j].service_is_ready() for j, seen in ready.items()}
         request = GetFeatures.Request(episode_id=self.episode, step=step,
                                       requester_id=self.robot_id, exchange_round=round_)
