@@ -8,7 +8,8 @@ CNN passes), on the training split of an expert dataset:
   and again for each online-expert addition; team steps per second.
 * **The epoch loop** (:func:`gatgs_ros.training.train.run_epoch`, the code
   training runs) over the first ``--batches`` minibatches of a shuffled epoch,
-  from a fresh net: decisions (agent samples that carry a loss) per second,
+  from a fresh net, the fastest of ``--repeats`` passes (the machine's other
+  load only slows a pass down): decisions (agent samples that carry a loss) per second,
   and where the time goes: ``selection`` (the counterfactual passes that
   choose ``S_i``), ``batch`` (minibatch assembly), ``cnn``,
   ``aggregation_mlp``, ``backward``, ``optimizer``.
@@ -46,7 +47,7 @@ from gatgs_ros.training.train import (  # noqa: E402
 STAGES = ("selection", "batch", "cnn", "aggregation_mlp", "backward", "optimizer")
 
 
-def bench_variant(name, data_dir, preset, batches, online_cases, overrides):
+def bench_variant(name, data_dir, preset, batches, online_cases, overrides, repeats=1):
     """Return one row of measurements for variant ``name``."""
     t0 = time.perf_counter()
     data = TrainingData(data_dir, name)
@@ -60,10 +61,12 @@ def bench_variant(name, data_dir, preset, batches, online_cases, overrides):
         turns = np.random.default_rng(1).choice(symmetry.allowed(data.variant.fov), len(order))
     decisions = int(data.samples.frozen()["decide"][order].sum())
     run_epoch(net, opt, data.samples, order[:2 * bsz], cfg)  # warm-up
-    timer = StageTimer()
-    t0 = time.perf_counter()
-    run_epoch(net, opt, data.samples, order, cfg, timer, turns=turns)
-    loop_s = time.perf_counter() - t0
+    timer, loop_s = None, float("inf")
+    for _ in range(repeats):  # the fastest pass: the least disturbed by other load
+        t, t0 = StageTimer(), time.perf_counter()
+        run_epoch(net, opt, data.samples, order, cfg, t, turns=turns)
+        if time.perf_counter() - t0 < loop_s:
+            timer, loop_s = t, time.perf_counter() - t0
     cases = data.train_cases[:online_cases]
     t0 = time.perf_counter()
     run_check(_inference_policy(net, data.variant), cases, cfg["online_expert"],
@@ -86,7 +89,8 @@ def markdown(rows, args) -> str:
     """Return the README table of ``rows``."""
     lines = [f"Training benchmark ({time.strftime('%Y-%m-%d')}, {platform.processor() or 'cpu'}"
              f", {os.cpu_count()} cores, torch {torch.__version__}, {args.threads} thread(s), "
-             f"dataset {args.data}, {args.batches} minibatches of preset {args.preset})", "",
+             f"dataset {args.data}, {args.batches} minibatches of preset {args.preset}, "
+             f"fastest of {args.repeats} passes)", "",
              "| variant | batch agents, augment | team steps | observations (team steps/s) "
              "| epoch loop (decisions/s)"
              " | epoch (min) | " + " | ".join(STAGES) + " | online expert (s/case) "
@@ -110,6 +114,8 @@ def main(argv=None) -> int:
     parser.add_argument("--variants", nargs="+", default=["gat_gs"])
     parser.add_argument("--preset", default="default", help="training preset (batch size)")
     parser.add_argument("--batches", type=int, default=100, help="minibatches timed")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="passes over the timed minibatches; the fastest is reported")
     parser.add_argument("--online-cases", type=int, default=10,
                         help="cases of the online-expert and validation timing")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
@@ -124,7 +130,7 @@ def main(argv=None) -> int:
         parser.error(f"{args.data} holds no dataset (gatgs dataset --out {args.data})")
     torch.set_num_threads(args.threads)
     rows = [bench_variant(v, args.data, args.preset, args.batches, args.online_cases,
-                          overrides) for v in args.variants]
+                          overrides, max(1, args.repeats)) for v in args.variants]
     print(markdown(rows, args))
     return 0
 
