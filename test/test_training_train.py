@@ -17,8 +17,10 @@ from gatgs_ros.policy.model import build_net
 from gatgs_ros.policy.observation import AGENTS, half_widths
 from gatgs_ros.policy.simulator import simulate
 from gatgs_ros.policy.variants import load_variant
+from gatgs_ros.policy.selection import request_set
 from gatgs_ros.training import online_expert as oe
-from gatgs_ros.training.samples import make_batch, training_variant
+from gatgs_ros.training import symmetry
+from gatgs_ros.training.samples import make_batch, needed_rows, training_variant
 from gatgs_ros.training.train import (
     TrainingData, dataset_loss, selection_loss, selection_targets, train, train_config,
 )
@@ -75,25 +77,39 @@ def test_candidate_request_sets_hear_every_quadrant_agent(data_dir):
         assert {j for j in row_sel if j >= 0} <= {j for j in row_all if j >= 0}
 
 
-def test_counterfactual_rows_blank_exactly_the_candidate_they_name(data_dir):
-    """Each ``o_{i,-j}`` is ``o_i`` with only ``j``'s cell (from the expert positions) cleared."""
+@pytest.mark.parametrize("together", [False, True])
+def test_counterfactual_rows_blank_exactly_the_candidate_they_name(data_dir, together):
+    """Each ``o_{i,-j}`` is ``o_i`` with only ``j``'s cell (from the expert positions) cleared.
+
+    ``together``: the case's team steps in one batch of the needed agents only,
+    so the rows must also find their owners among the rows kept.
+    """
     data = TrainingData(data_dir, "gat_gs")
     ec = data.train_cases[0]
+    m = ec.case.num_agents
     rh, rw = half_widths(data.variant.fov)
     net = build_net(data.variant.architecture(), 3)
+    steps = range(ec.actions.shape[0])
+    batches = ([(np.array(list(steps)), True)] if together
+               else [(np.array([t]), False) for t in steps])
     rows = 0
-    for t in range(ec.actions.shape[0]):
-        batch = make_batch(data.samples, np.array([t]), net, select=False, counterfactuals=True)
-        pos = ec.paths[t]
+    for ts, needed in batches:
+        batch = make_batch(data.samples, ts, net, select=False, needed_only=needed,
+                           counterfactuals=True)
+        team_row = (needed_rows(torch.from_numpy(data.samples.frozen()["decide"][ts].ravel()),
+                                make_batch(data.samples, ts, net, select=False).neighbours, 1)
+                    if needed else torch.arange(len(batch.obs)))
         for cf, i, slot in zip(batch.cf_obs, batch.cf_owner.tolist(), batch.cf_slot.tolist()):
-            j = int(batch.neighbours[i, slot])
-            r, c = rh + pos[j][0] - pos[i][0], rw + pos[j][1] - pos[i][1]
+            q, a = divmod(int(team_row[i]), m)
+            pos = ec.paths[int(ts[q])]
+            j = int(team_row[int(batch.neighbours[i, slot])]) - q * m
+            r, c = rh + pos[j][0] - pos[a][0], rw + pos[j][1] - pos[a][1]
             want = batch.obs[i].clone()
             assert want[AGENTS, r, c] == 1
             want[AGENTS, r, c] = 0
             assert torch.equal(cf, want)
             rows += 1
-        assert len(batch.cf_obs) == int((batch.neighbours >= 0).sum())
+        assert len(batch.cf_obs) == int((batch.neighbours[batch.decide] >= 0).sum())
     assert rows > 0
 
 
@@ -399,21 +415,57 @@ def test_validation_matches_the_simulator_through_the_policy_api(data_dir, quick
 
 
 def test_training_selection_is_the_planners(data_dir):
+    """``S_i`` of a batch (one team step, or the whole case at once) is what the planner asks."""
     data = TrainingData(data_dir, "gat_gs")
-    net = build_net(data.variant.architecture(), 3).eval()
+    net = build_net(data.variant.architecture(), 3, gain=8.0).eval()
     policy = Policy(copy.deepcopy(net), data.variant)
     ec = data.train_cases[0]
     planner = Planner(policy, ec.case.gmap, ec.case.goals)
     f = data.samples.frozen()
     m = ec.case.num_agents
-    for t in range(ec.actions.shape[0]):
+    steps = ec.actions.shape[0]
+    whole = make_batch(data.samples, np.arange(steps), net).neighbours
+    asked = 0
+    for t in range(steps):
         step = planner.step(ec.paths[t].tolist())
         batch = make_batch(data.samples, np.array([t]), net)
         sets = [tuple(int(j) for j in row if j >= 0) for row in batch.neighbours.tolist()]
         assert sets == [tuple(r) for r in step.requests], t
+        assert [tuple(int(j) - t * m for j in row if j >= 0)
+                for row in whole[t * m:(t + 1) * m].tolist()] == sets
         assert np.array_equal(f["obs"][t], np.stack([b.obs for b in planner.brains]))
         assert f["decide"][t].tolist() == [b.deciding for b in planner.brains]
         assert len(sets) == m
+        asked += sum(map(len, sets))
+    # The net asks some of its candidates, not all: the test can tell a wrong filter.
+    assert 0 < asked < int((f["lists"][:steps] >= 0).sum())
+
+
+def test_a_turned_batch_selects_on_the_turned_pictures(data_dir):
+    """With symmetries, Eq. 2 runs on each team step's turned own and counterfactual pictures."""
+    data = TrainingData(data_dir, "gat_gs")
+    net = build_net(data.variant.architecture(), 3, gain=8.0).eval()
+    f = data.samples.frozen()
+    steps = np.arange(min(16, len(data.samples)))
+    turns = np.arange(len(steps)) % 8
+    m = f["obs"].shape[1]
+    got = make_batch(data.samples, steps, net, turns=turns).neighbours
+    asked = 0
+    for q, (n, k) in enumerate(zip(steps, turns)):
+        for i in range(m):
+            cands = [int(j) for j in f["lists"][n, i] if j >= 0]
+            want = ()
+            if f["cf_start"][n, i] >= 0:
+                s = int(f["cf_start"][n, i])
+                pics = np.concatenate([f["obs"][n, i][None], f["cf_obs"][s:s + len(cands)]])
+                x = torch.from_numpy(symmetry.transform(pics, int(k)).copy()).float()
+                with torch.no_grad():
+                    actions = net.skip_logits(net.cnn(x)).argmax(1).tolist()
+                want = request_set(actions[0], actions[1:], [(j, 0, 0) for j in cands])
+            row = got[q * m + i]
+            assert tuple(int(j) - q * m for j in row if j >= 0) == want, (q, i)
+            asked += len(want)
+    assert asked > 0
 
 
 def _always_stay(variant):

@@ -92,10 +92,19 @@ def counterfactual_observations(obs: np.ndarray, candidates: Sequence[Neighbour]
     return out
 
 
+def asked(own_actions, counterfactual_actions) -> np.ndarray:
+    """Return Eq. 2 for many candidates at once: whether blanking each changes the action.
+
+    ``counterfactual_actions[r]`` is the arg-max action without candidate ``r``,
+    ``own_actions[r]`` (or one scalar) that of its owner's unmodified observation.
+    """
+    return np.asarray(counterfactual_actions) != np.asarray(own_actions)
+
+
 def request_set(own_action: int, counterfactual_actions: Sequence[int],
                 candidates: Sequence[Neighbour]) -> Tuple[int, ...]:
     """``S_i`` (Eq. 2-3): the candidates whose removal changes the arg-max action."""
     if len(counterfactual_actions) != len(candidates):
         raise ValueError("one counterfactual action per candidate is needed")
-    return tuple(sorted(int(n[0]) for n, a in zip(candidates, counterfactual_actions)
-                        if int(a) != int(own_action)))
+    ask = asked(int(own_action), np.asarray(counterfactual_actions, dtype=np.int64))
+    return tuple(sorted(int(n[0]) for n, a in zip(candidates, ask) if a))

@@ -12,7 +12,7 @@ final request set for GAT-G, GNN and MAGAT-B).  Strategy switching is off
 What depends on the *current* model, the request-reply set ``S_i`` of
 GAT-GS/GAT-S, is computed per minibatch (:func:`make_batch`): CNN + MLP with
 the aggregation skipped, in eval mode under ``no_grad``, then
-:func:`gatgs_ros.policy.selection.request_set`.
+:func:`gatgs_ros.policy.selection.asked` (Eq. 2).
 
 Only agents that decide (not at their goal) carry a loss; agents at their goal
 are still nodes of the graph (they serve their features, and relay in the GNN),
@@ -31,7 +31,7 @@ from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.grid import GridMap
 from gatgs_ros.policy.api import AgentBrain, Policy
 from gatgs_ros.policy.observation import ObstacleWindows, build_observations, visible_neighbours
-from gatgs_ros.policy.selection import request_set
+from gatgs_ros.policy.selection import asked
 from gatgs_ros.policy.variants import VariantConfig, load_variant
 
 from . import symmetry
@@ -211,42 +211,73 @@ def _as_images(obs: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(obs).float().contiguous(memory_format=torch.channels_last)
 
 
-def _candidate_blocks(f: dict, steps: np.ndarray):
-    """Yield ``(q, n, i, start, k)`` for every agent with candidates in team steps ``steps``.
+@dataclass
+class _Candidates:
+    """Every candidate of the deciding agents of some team steps, one row each.
 
-    ``n = steps[q]``; the agent's ``k`` counterfactual observations are
-    ``f["cf_obs"][start:start + k]``, in the order of its candidates ``f["lists"][n, i]``.
+    Owners (agents with candidates) in team-step then agent order: ``q`` the
+    position in ``steps``, ``i`` the agent, ``k`` its number of candidates.
+    Rows in owner then candidate order: ``owner`` (index into the owners),
+    ``slot`` (the candidate's position in its owner's list), ``agent`` (the
+    candidate's id) and ``cf`` (its ``o_{i,-j}`` in ``f["cf_obs"]``).
     """
-    for q, n in enumerate(steps):
-        for i in range(f["obs"].shape[1]):
-            start = int(f["cf_start"][n, i])
-            if start >= 0:
-                yield q, n, i, start, int((f["lists"][n, i] >= 0).sum())
+
+    q: np.ndarray
+    i: np.ndarray
+    k: np.ndarray
+    owner: np.ndarray
+    slot: np.ndarray
+    agent: np.ndarray
+    cf: np.ndarray
+
+
+def _candidates(f: dict, steps: np.ndarray) -> _Candidates:
+    """Return the candidates of team steps ``steps`` (arrays, no per-agent Python)."""
+    starts = f["cf_start"][steps]
+    q, i = np.nonzero(starts >= 0)
+    lists = f["lists"][steps[q], i]
+    k = (lists >= 0).sum(1)
+    owner = np.repeat(np.arange(len(q)), k)
+    slot = np.arange(len(owner)) - np.repeat(np.cumsum(k) - k, k)
+    return _Candidates(q, i, k, owner, slot, lists[owner, slot], starts[q, i][owner] + slot)
+
+
+def _turned(images: np.ndarray, turns: np.ndarray) -> np.ndarray:
+    """Apply symmetry ``turns[r]`` to ``images[r]`` (``images`` itself when all are 0)."""
+    if not turns.any():
+        return images
+    out = np.empty_like(images)
+    for k in np.unique(turns):
+        rows = turns == k
+        out[rows] = symmetry.transform(images[rows], int(k))
+    return out
 
 
 def _counterfactual_sets(net, f: dict, steps: np.ndarray, m: int,
-                         turns: Sequence[int]) -> List[List[tuple]]:
-    """``S_i`` for the team steps ``steps`` with the current ``net`` (eval, no grad).
+                         turns: np.ndarray) -> np.ndarray:
+    """``S_i`` of team steps ``steps`` with the current ``net`` (eval, no grad), ``[B, M, K]``.
 
+    Agent ids ascending, ``-1`` padded on the right (:func:`_padded`'s layout).
     ``turns[q]``: the symmetry applied to team step ``steps[q]``'s pictures.
     """
-    own_rows, cf_rows, owners = [], [], []
-    for q, n, i, s, k in _candidate_blocks(f, steps):
-        owners.append((int(n), i, k))
-        own_rows.append(symmetry.transform(f["obs"][n, i], turns[q]))
-        cf_rows.append(symmetry.transform(f["cf_obs"][s:s + k], turns[q]))
-    out = {}
-    if owners:
-        x = _as_images(np.concatenate([np.stack(own_rows), *cf_rows]))
-        with torch.inference_mode():
-            x = x.to(next(net.parameters()).device)
-            actions = net.skip_logits(net.cnn.folded_forward(x)).argmax(1).tolist()
-        own, at = actions[:len(owners)], len(owners)
-        for q, (n, i, k) in enumerate(owners):
-            cands = [(int(j), 0, 0) for j in f["lists"][n, i, :k]]
-            out[(n, i)] = request_set(own[q], actions[at:at + k], cands)
-            at += k
-    return [[out.get((int(n), i), ()) for i in range(m)] for n in steps]
+    c = _candidates(f, steps)
+    out = np.full((len(steps), m, 1), -1, dtype=np.int64)
+    if not len(c.q):
+        return out
+    x = np.concatenate([_turned(f["obs"][steps[c.q], c.i], turns[c.q]),
+                        _turned(f["cf_obs"][c.cf], turns[c.q][c.owner])])
+    with torch.inference_mode():
+        x = _as_images(x).to(next(net.parameters()).device)
+        actions = net.skip_logits(net.cnn.folded_forward(x)).argmax(1).cpu().numpy()
+    ask = asked(actions[:len(c.q)][c.owner], actions[len(c.q):])
+    before = np.cumsum(ask) - ask  # asked rows before each row
+    first = np.cumsum(c.k) - c.k  # each owner's first row
+    position = before - before[first][c.owner]
+    width = max(1, int(np.bincount(c.owner[ask], minlength=1).max()))
+    out = np.full((len(steps), m, width), -1, dtype=np.int64)
+    owner = c.owner[ask]
+    out[c.q[owner], c.i[owner], position[ask]] = c.agent[ask]
+    return out
 
 
 def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True,
@@ -277,7 +308,7 @@ def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True,
         with timer("selection"):
             sets = _counterfactual_sets(net, f, steps, m, turns)
     with timer("batch"):
-        lists = f["lists"][steps] if not counterfactual else _padded(sets, m)
+        lists = sets if counterfactual else f["lists"][steps]
         offset = (np.arange(b) * m)[:, None, None]
         rows = np.where(lists >= 0, lists + offset, -1).reshape(b * m, lists.shape[2])
         requests = int((rows >= 0).sum())
@@ -285,7 +316,7 @@ def make_batch(samples: SampleSet, steps: np.ndarray, net, select: bool = True,
         neigh = torch.from_numpy(np.ascontiguousarray(rows[:, :width]))
         obs, target = f["obs"][steps], f["target"][steps]
         if turns.any():
-            obs = np.stack([symmetry.transform(o, k) for o, k in zip(obs, turns)])
+            obs = _turned(obs, turns)
             target = np.stack([symmetry.action_map(int(k))[t] for t, k in zip(target, turns)])
         obs = obs.reshape((b * m,) + obs.shape[2:])
         target = torch.from_numpy(target.reshape(-1))
@@ -307,16 +338,10 @@ def _counterfactual_rows(f: dict, steps: np.ndarray, turns: np.ndarray, index: t
 
     ``index`` maps a team-step row (``q * M + i``) to its batch row.
     """
-    m = f["obs"].shape[1]
-    blocks, owners, slots = [], [], []
-    for q, n, i, s, k in _candidate_blocks(f, steps):
-        blocks.append(symmetry.transform(f["cf_obs"][s:s + k], int(turns[q])))
-        owners += [int(index[q * m + i])] * k
-        slots += range(k)
-    shape = f["obs"].shape[2:]
-    obs = np.concatenate(blocks) if blocks else np.zeros((0,) + shape, dtype=np.uint8)
-    return (_as_images(obs), torch.tensor(owners, dtype=torch.long),
-            torch.tensor(slots, dtype=torch.long))
+    c = _candidates(f, steps)
+    rows = torch.from_numpy(c.q * f["obs"].shape[1] + c.i)
+    return (_as_images(_turned(f["cf_obs"][c.cf], turns[c.q][c.owner])),
+            index[rows][torch.from_numpy(c.owner)], torch.from_numpy(c.slot))
 
 
 def _padded(sets: List[List[tuple]], m: int) -> np.ndarray:
