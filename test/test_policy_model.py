@@ -9,7 +9,7 @@ import torch
 
 from gatgs_ros.policy.api import Policy
 from gatgs_ros.policy.exact import ExactEngine, UnsupportedModelError, exp_det, sigmoid_det
-from gatgs_ros.policy.model import cnn_sizes
+from gatgs_ros.policy.model import cnn_sizes, dense_conv, dense_taps
 from gatgs_ros.policy.variants import load_variant
 
 torch.set_num_threads(1)
@@ -39,6 +39,48 @@ def test_cnn_sizes_survive_three_pools():
     assert cnn_sizes(load_variant("gat_gs").model) == [(4, 4), (2, 2), (1, 1)]
     with pytest.raises(ValueError):
         cnn_sizes(load_variant("gat_gs", {"model": {"cnn": {"padding": 0}}}).model)
+
+
+@pytest.mark.parametrize("size,padding,stride", [
+    ((2, 2), 1, 1), ((3, 3), 1, 1), ((1, 3), 1, 1), ((3, 3), 0, 1), ((3, 3), 1, 2)])
+def test_a_tiny_input_convolves_as_one_matrix_product(size, padding, stride):
+    """``dense_conv`` gives conv2d's values and gradients; larger inputs keep conv2d."""
+    conv = torch.nn.Conv2d(8, 6, 3, stride, padding)
+    taps = dense_taps(size, conv)
+    assert taps is not None
+    x = torch.randn(5, 8, *size).contiguous(memory_format=torch.channels_last)
+    got_x, want_x = x.clone().requires_grad_(), x.clone().requires_grad_()
+    got = dense_conv(got_x, conv.weight, conv.bias, taps)
+    want = torch.nn.functional.conv2d(want_x, conv.weight, conv.bias, stride, padding)
+    assert got.shape == want.shape and torch.allclose(got, want, atol=1e-5)
+    g = torch.randn_like(want)
+    grads = torch.autograd.grad(got, (got_x, conv.weight, conv.bias), g)
+    wants = torch.autograd.grad(want, (want_x, conv.weight, conv.bias), g)
+    for a, b in zip(grads, wants):
+        assert torch.allclose(a, b, atol=1e-4)
+    assert dense_taps((4, 4), conv) is None
+
+
+@pytest.mark.parametrize("train", [True, False])
+def test_the_cnn_computes_conv_bn_relu_pool_blocks(train):
+    """The CNN pools before its ReLU and convolves its 2x2 block as a product: same function.
+
+    Compared with its own modules run in the paper's order (``nn.Sequential``),
+    values and gradients, with BatchNorm's batch statistics and with running ones.
+    """
+    net = _lively("gat_gs").net.float().train(train)
+    cnn = net.cnn
+    assert [t is not None for t in cnn.taps] == [False, False, True]
+    x = _obs(40).float()
+    got = cnn(x)
+    want_net = copy.deepcopy(net)
+    want = torch.relu(want_net.cnn.fc(want_net.cnn.blocks(x).flatten(1)))
+    assert torch.allclose(got, want, atol=1e-5) and want.abs().max() > 0.1
+    got.square().sum().backward()
+    want.square().sum().backward()
+    scale = max(float(b.grad.abs().max()) for b in want_net.cnn.parameters())
+    for (name, a), b in zip(cnn.named_parameters(), want_net.cnn.parameters()):
+        assert (a.grad - b.grad).abs().max() <= 1e-5 * scale, name
 
 
 def test_gat_dimensions_make_skip_defined():

@@ -36,6 +36,7 @@ of cases stacked) and ``neighbours [Q, M]`` long, each row the indexes (into
 from __future__ import annotations
 
 import math
+from functools import partial
 from typing import Any, Dict, List, Tuple
 
 import torch
@@ -77,8 +78,55 @@ def cnn_sizes(model: Dict[str, Any]) -> List[Tuple[int, int]]:
     return sizes
 
 
+def dense_taps(size_in: Tuple[int, int], conv: nn.Conv2d) -> "torch.Tensor | None":
+    """Kernel tap of every (input cell, output cell) pair, for a convolution on a tiny input.
+
+    Returns ``[ih, iw, oh, ow]`` indexes into the kernel's ``k * k`` taps
+    (``k * k`` = none: the pair is out of reach), or ``None`` when the input has
+    more cells than the kernel: only then is the convolution as one dense
+    matrix (:func:`dense_conv`) no more multiplications than the convolution,
+    and oneDNN's convolution on a 2x2 input is mostly overhead.
+    """
+    k, s, p = conv.kernel_size[0], conv.stride[0], conv.padding[0]
+    h, w = size_in
+    if h * w > k * k or conv.kernel_size[1] != k or conv.stride[1] != s \
+            or conv.padding[1] != p or conv.dilation != (1, 1) or conv.groups != 1:
+        return None
+    axes = []
+    for n in (h, w):
+        out = torch.arange((n + 2 * p - k) // s + 1)
+        tap = torch.arange(n)[:, None] + p - out[None, :] * s  # [in, out]
+        axes.append(torch.where((tap >= 0) & (tap < k), tap, -1))
+    rows, cols = axes
+    both = (rows[:, None, :, None] >= 0) & (cols[None, :, None, :] >= 0)
+    return torch.where(both, rows[:, None, :, None] * k + cols[None, :, None, :], k * k)
+
+
+def dense_conv(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor,
+               taps: torch.Tensor) -> torch.Tensor:
+    """``conv2d(x, weight, bias)`` as one matrix product, with :func:`dense_taps`' ``taps``.
+
+    The result is channels-last, as oneDNN's convolution of a channels-last input is.
+    """
+    co, ci, k, _ = weight.shape
+    ih, iw, oh, ow = taps.shape
+    flat = torch.cat([weight.permute(2, 3, 1, 0).reshape(k * k, ci * co),
+                      weight.new_zeros(1, ci * co)])
+    dense = flat[taps.to(weight.device)].reshape(ih, iw, oh, ow, ci, co)
+    dense = dense.permute(0, 1, 4, 2, 3, 5).reshape(ih * iw * ci, oh * ow * co)
+    rows = x.permute(0, 2, 3, 1).reshape(len(x), -1)
+    y = rows @ dense if bias is None else torch.addmm(bias.repeat(oh * ow), rows, dense)
+    return y.reshape(len(x), oh, ow, co).permute(0, 3, 1, 2)
+
+
 class CNN(nn.Module):
-    """Information extraction: observation ``[B, 4, r_h, r_w]`` -> feature ``[B, H]``."""
+    """Information extraction: observation ``[B, 4, r_h, r_w]`` -> feature ``[B, H]``.
+
+    A block whose input is no larger than its kernel (the last, 2x2, of the
+    default 7x7 FOV) convolves as one matrix product (:func:`dense_conv`):
+    the same function, its forward and backward 1.8x as fast as oneDNN's
+    convolution on this 2x2 input (bench/training.py, docs/training.md).
+    """
 
     def __init__(self, model: Dict[str, Any]):
         super().__init__()
@@ -96,12 +144,34 @@ class CNN(nn.Module):
             ]
             cin = int(cout)
         self.blocks = nn.Sequential(*layers)
+        inputs = [fov_shape(model["observation"]["fov"])] + self.sizes[:-1]
+        # Plain attributes, not buffers: checkpoints hold only the weights.
+        self.taps = [dense_taps(size, layers[4 * b]) for b, size in enumerate(inputs)]
         h, w = self.sizes[-1]
         self.fc = nn.Linear(cin * h * w, int(c["features"]))
 
+    def _blocks(self):
+        """Yield each block's ``(convolve, Conv2d, BatchNorm2d, ReLU, MaxPool2d)``.
+
+        ``convolve(x, weight, bias)`` is the block's convolution with those weights.
+        """
+        layers = list(self.blocks)
+        for b, taps in enumerate(self.taps):
+            conv = layers[4 * b]
+            convolve = conv._conv_forward if taps is None else partial(dense_conv, taps=taps)
+            yield (convolve, *layers[4 * b:4 * b + 4])
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """Return the H-dim feature of each observation."""
-        return F.relu(self.fc(self.blocks(obs).flatten(1)))
+        """Return the H-dim feature of each observation.
+
+        Each block pools before its ReLU: the two commute (ReLU is monotone and
+        the pooling takes maxima), so values and gradients are exactly those of
+        Conv-BN-ReLU-Pool, with the ReLU and its backward on a quarter of the values.
+        """
+        x = obs
+        for convolve, conv, bn, relu, pool in self._blocks():
+            x = relu(pool(bn(convolve(x, conv.weight, conv.bias))))
+        return F.relu(self.fc(x.flatten(1)))
 
     def folded_forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Return ``forward`` in eval mode, each BatchNorm folded into its convolution.
@@ -110,18 +180,11 @@ class CNN(nn.Module):
         operation less per block and nothing copied: training's selection pass
         runs it on every minibatch (:mod:`gatgs_ros.training.samples`).
         """
-        x, layers, k = obs, list(self.blocks), 0
-        while k < len(layers):
-            layer = layers[k]
-            bn = layers[k + 1] if k + 1 < len(layers) else None
-            if isinstance(layer, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
-                w, b = fuse_conv_bn_weights(layer.weight, layer.bias, bn.running_mean,
-                                            bn.running_var, bn.eps, bn.weight, bn.bias)
-                x = layer._conv_forward(x, w, b)
-                k += 2
-            else:
-                x = layer(x)
-                k += 1
+        x = obs
+        for convolve, conv, bn, relu, pool in self._blocks():
+            w, b = fuse_conv_bn_weights(conv.weight, conv.bias, bn.running_mean,
+                                        bn.running_var, bn.eps, bn.weight, bn.bias)
+            x = relu(pool(convolve(x, w, b)))
         return F.relu(self.fc(x.flatten(1)))
 
 
