@@ -301,8 +301,9 @@ def in_process_episode(preset, seed, case_index, variant, model, time_limit, cfg
     """Roll the same case out in-process, timing each ``Planner.step``.
 
     Timed ``in_process_repeats`` times, each with a fresh policy and ``Planner`` (the
-    same work: its caches start empty, as the fleet's do); the repeat of median
-    steps/s is reported.
+    same work: its embedding caches start empty, as the fleet's do); the BFS
+    distance fields are shared between the repeats, as the fleet makes its own
+    before step 0, outside the timed steps.  The repeat of median steps/s is reported.
     """
     from gatgs_ros.core.astar import DistanceCache
     from gatgs_ros.core.cases import generate_cases
