@@ -842,12 +842,12 @@ class RobotAgent(Node):
                     if f not in done[:1]:
                         clients[j].remove_pending_request(f)
                 reply = done[0].result() if done else None
-                if reply is not None:
-                    self.shared.answered.add(j)
                 if reply is None:
                     failed += 1
                     timed_out += 1
-                elif reply.ok and reply.step == step:
+                    continue
+                self.shared.answered.add(j)
+                if reply.ok and reply.step == step:
                     replies[j] = list(reply.features)
                 else:
                     failed += 1
