@@ -17,6 +17,8 @@ CNN passes), on the training split of an expert dataset:
   the ECBS continuations of the failed ones) with the fresh net.
 
 ``--threads`` (default 1) sets torch's threads, so the numbers are per core.
+``--request-sets candidates --selection-loss-weight 1`` times the recipe of the
+shipped GAT-GS (no selection pass; the CNN also runs over every counterfactual).
 Output is Markdown, ready for the README.
 
     PYTHONPATH=. python bench/training.py --data data/default --variants gat_gs gat_g
@@ -41,7 +43,7 @@ from gatgs_ros.training import symmetry  # noqa: E402
 from gatgs_ros.training.online_expert import run_check, validate  # noqa: E402
 from gatgs_ros.training.timing import StageTimer  # noqa: E402
 from gatgs_ros.training.train import (  # noqa: E402
-    TrainingData, _inference_policy, _optimiser, run_epoch, train_config,
+    TrainingData, TrainingError, _checked_config, _inference_policy, _optimiser, run_epoch,
 )
 
 STAGES = ("selection", "batch", "cnn", "aggregation_mlp", "backward", "optimizer")
@@ -52,7 +54,7 @@ def bench_variant(name, data_dir, preset, batches, online_cases, overrides, repe
     t0 = time.perf_counter()
     data = TrainingData(data_dir, name)
     build_s = time.perf_counter() - t0
-    cfg = train_config(preset, {"progress": False, **overrides})
+    cfg = _checked_config(name, preset, {"progress": False, **overrides})
     net, opt, _ = _optimiser(data.variant, cfg)
     bsz = int(cfg["batch_team_steps"])
     order = np.random.default_rng(0).permutation(len(data.samples))[:batches * bsz]
@@ -76,7 +78,9 @@ def bench_variant(name, data_dir, preset, batches, online_cases, overrides, repe
     t0 = time.perf_counter()
     validate(_inference_policy(net, data.variant), val, data.distances, False)
     val_s = (time.perf_counter() - t0) / max(len(val), 1)
-    return {"variant": name, "settings": f"{cfg['batch_agents']}, {cfg['augment']}",
+    settings = f"{cfg['batch_agents']}, {cfg['augment']}, {cfg['request_sets']}, " \
+        f"{float(cfg['selection_loss_weight']):g}"
+    return {"variant": name, "settings": settings,
             "team_steps": len(data.samples),
             "build_steps_per_s": len(data.samples) / build_s,
             "decisions_per_s": decisions / loop_s, "loop_s": loop_s,
@@ -91,7 +95,8 @@ def markdown(rows, args) -> str:
              f", {os.cpu_count()} cores, torch {torch.__version__}, {args.threads} thread(s), "
              f"dataset {args.data}, {args.batches} minibatches of preset {args.preset}, "
              f"fastest of {args.repeats} passes)", "",
-             "| variant | batch agents, augment | team steps | observations (team steps/s) "
+             "| variant | batch agents, augment, request sets, selection loss | team steps "
+             "| observations (team steps/s) "
              "| epoch loop (decisions/s)"
              " | epoch (min) | " + " | ".join(STAGES) + " | online expert (s/case) "
              "| validation (s/case) |",
@@ -123,11 +128,24 @@ def main(argv=None) -> int:
                         help="training's batch_agents (default: config/training.yaml's)")
     parser.add_argument("--augment", choices=["none", "symmetries"], default=None,
                         help="training's augment (default: config/training.yaml's)")
+    parser.add_argument("--request-sets", choices=["selection", "candidates"], default=None,
+                        help="training's request_sets (default: config/training.yaml's)")
+    parser.add_argument("--selection-loss-weight", type=float, default=None,
+                        help="training's selection_loss_weight (with --request-sets "
+                        "candidates: the shipped GAT-GS's recipe)")
     args = parser.parse_args(argv)
     overrides = {k: v for k, v in (("batch_agents", args.batch_agents),
-                                   ("augment", args.augment)) if v is not None}
+                                   ("augment", args.augment),
+                                   ("request_sets", args.request_sets),
+                                   ("selection_loss_weight", args.selection_loss_weight))
+                 if v is not None}
     if not (Path(args.data) / ds.CONFIG_FILE).is_file():
         parser.error(f"{args.data} holds no dataset (gatgs dataset --out {args.data})")
+    try:  # bad combinations fail here, not after the samples are built
+        for v in args.variants:
+            _checked_config(v, args.preset, overrides)
+    except (TrainingError, KeyError) as err:
+        parser.error(str(err))
     torch.set_num_threads(args.threads)
     rows = [bench_variant(v, args.data, args.preset, args.batches, args.online_cases,
                           overrides, max(1, args.repeats)) for v in args.variants]
