@@ -116,8 +116,10 @@ train:
     shield: idle
   # Validation success (and flowtime variation) with the real simulator
   # (gatgs_ros.policy.simulator, exact engine) at every online-expert check,
-  # on the first `cases` solved validation cases; the best checkpoint is the
-  # one with the highest success (ties: lower f_v).  The rollouts of training
+  # on `cases` solved validation cases spread evenly over all of them, so over
+  # every validation map (runs made before that change take the first `cases`;
+  # run.json's validation_pick says which, a run keeps its own); the best
+  # checkpoint is the one with the highest success (ties: lower f_v).  The rollouts of training
   # and validation run without strategy switching (4.7 is for deployment), so
   # they measure the learned policy itself.
   validation:

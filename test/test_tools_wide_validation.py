@@ -23,12 +23,15 @@ def _solved_validation_cases(root):
     return out
 
 
-def test_it_takes_every_nth_solved_validation_case_past_the_skipped(data_dir):
+def test_it_takes_every_nth_solved_validation_case_but_those_training_validates_on(data_dir):
     every_case = _solved_validation_cases(data_dir)
-    assert every_case
+    assert len(every_case) >= 3
     taken = wide_validation.wide_cases(data_dir, every=1, skip=0)
     assert [c.map_key for c in taken] == [m for m, _ in every_case]
     assert len(wide_validation.wide_cases(data_dir, every=1, skip=1)) == len(every_case) - 1
+    # Two validation cases: the first two (older runs) or the first and the last.
+    left = [c.case.starts for c in wide_validation.wide_cases(data_dir, every=1, skip=2)]
+    assert left == [c.case.starts for c in taken[2:-1]]
     per_map = {m: sum(1 for n, _ in every_case if n == m) for m, _ in every_case}
     halves = wide_validation.wide_cases(data_dir, every=2, skip=0)
     assert len(halves) == sum((n + 1) // 2 for n in per_map.values())

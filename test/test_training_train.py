@@ -2,6 +2,7 @@
 checkpoints carry their metadata and fail clearly, training selection matches the planner."""
 
 import copy
+import json
 import shutil
 
 import numpy as np
@@ -23,6 +24,7 @@ from gatgs_ros.training import symmetry
 from gatgs_ros.training.samples import make_batch, needed_rows, training_variant
 from gatgs_ros.training.train import (
     TrainingData, dataset_loss, selection_loss, selection_targets, train, train_config,
+    validation_cases,
 )
 
 QUICK = {"progress": False}
@@ -286,8 +288,6 @@ def test_a_run_stopped_by_its_budget_resumes_elsewhere_bit_exactly(data_dir, qui
 def test_a_resume_on_other_expert_solutions_is_refused(data_dir, tmp_path):
     """Check a run refuses data whose solves differ (one case a limit ended), and that a
     run from before the digest resumes and records it."""
-    import json
-
     from gatgs_ros.training import dataset as ds
 
     data = tmp_path / "data"
@@ -319,14 +319,13 @@ def test_a_resume_on_other_expert_solutions_is_refused(data_dir, tmp_path):
 
 def test_a_run_from_before_newer_keys_resumes_with_their_old_settings(data_dir, tmp_path):
     """A run.json without the keys added since is read with the settings it was made with."""
-    import json
-
     from gatgs_ros.training.train import LEGACY_DEFAULTS
 
     out = tmp_path / "old"
     train("gat_gs", data_dir, out, "quick", {**QUICK, "epochs": 1, **LEGACY_DEFAULTS},
           log=lambda m: None)
     ident = json.loads((out / "run.json").read_text())
+    assert ident.pop("validation_pick") == "spread"
     for key in LEGACY_DEFAULTS:
         del ident["config"][key]
     (out / "run.json").write_text(json.dumps(ident))
@@ -335,6 +334,17 @@ def test_a_run_from_before_newer_keys_resumes_with_their_old_settings(data_dir, 
     done = train("gat_gs", data_dir, out, "quick", {**QUICK, "batch_agents": "all"},
                  resume=True, log=lambda m: None)
     assert done["epoch"] == 2
+    # It validated on the first cases, as it did before, and says so now.
+    assert json.loads((out / "run.json").read_text())["validation_pick"] == "first"
+
+
+def test_validation_cases_are_the_first_or_spread_over_all():
+    cases = [f"case {k}" for k in range(10)]
+    assert validation_cases(cases, 4, "first") == cases[:4]
+    assert validation_cases(cases, 4, "spread") == ["case 0", "case 3", "case 6", "case 9"]
+    assert validation_cases(cases, 1, "spread") == ["case 0"]
+    assert validation_cases(cases, 12, "spread") == cases
+    assert len(set(validation_cases(list(range(4500)), 100, "spread"))) == 100
 
 
 def _learned(net):
@@ -403,7 +413,8 @@ def test_validation_matches_the_simulator_through_the_policy_api(data_dir, quick
     out, _ = quick_run
     _, data = load_checkpoint(out / "best.pt")
     val = data["meta"]["validation"]
-    cases = TrainingData(data_dir, "gat_gs").val_cases[:val["cases"]]
+    pick = json.loads((out / "run.json").read_text())["validation_pick"]
+    cases = validation_cases(TrainingData(data_dir, "gat_gs").val_cases, val["cases"], pick)
     policy = Policy.load(out / "best.pt", training_variant("gat_gs"))
     wins = {shield: sum(simulate(c.case, policy, expert=c.reference(),
                                  sim_config=deep_update(load_config("sim"),

@@ -1,10 +1,11 @@
 """Validation success of checkpoints on cases of every validation map: the check before shipping.
 
-Training validates on the first ``validation.cases`` (100) solved validation
-cases, which on the paper's data are the cases of its first two validation maps
-(60 cases a map), so two checkpoints whose validation differs by a few cases
-may differ only on those maps.  This takes every ``--every``-th solved case of
-each validation map instead, leaving out the ones training validates on, and
+Runs made before 2026-12-18 validate on the first ``validation.cases`` (100)
+solved validation cases, which on the paper's data are the cases of its first
+two validation maps (60 cases a map), so two checkpoints whose validation
+differs by a few cases may differ only on those maps; later runs spread their
+100 over every map.  This takes every ``--every``-th solved case of each
+validation map, leaving out the ones either kind of run validates on, and
 rolls each checkpoint out on them with training's own ``validate`` (the
 paper's idle shield by default) and the variant as it is deployed (strategy
 switching on, unless the variant turns it off).  No test-split case is read.
@@ -26,19 +27,25 @@ from gatgs_ros.policy.api import Policy  # noqa: E402
 from gatgs_ros.policy.variants import load_variant  # noqa: E402
 from gatgs_ros.training import dataset as ds  # noqa: E402
 from gatgs_ros.training.online_expert import ExpertCase, validate  # noqa: E402
-from gatgs_ros.training.train import train_config  # noqa: E402
+from gatgs_ros.training.train import (  # noqa: E402
+    VALIDATION_PICKS, train_config, validation_cases,
+)
 
 
 def wide_cases(data_dir, every: int, skip: int):
-    """Every ``every``-th solved case of each validation map, past the first ``skip`` overall."""
-    out, seen = [], 0
-    for shard in ds.iter_shards(data_dir, "validation"):
-        for n, k in enumerate(shard.solved()):
-            seen += 1
-            if seen > skip and n % every == 0:
-                out.append(ExpertCase(shard.index, shard.case(k), shard.expert_paths(k),
-                                      shard.expert_actions(k)))
-    return out
+    """Every ``every``-th solved case of each validation map, but none training validates on.
+
+    Training validates on ``skip`` of the solved validation cases, in the order
+    they are read here, picked by the run's :data:`VALIDATION_PICKS` entry;
+    the cases of every pick are left out.
+    """
+    found = [(shard, n, k) for shard in ds.iter_shards(data_dir, "validation")
+             for n, k in enumerate(shard.solved())]
+    order = list(range(len(found)))
+    taken = {i for pick in VALIDATION_PICKS for i in validation_cases(order, skip, pick)}
+    return [ExpertCase(shard.index, shard.case(k), shard.expert_paths(k),
+                       shard.expert_actions(k))
+            for i, (shard, n, k) in enumerate(found) if n % every == 0 and i not in taken]
 
 
 def main(argv=None) -> int:
@@ -60,7 +67,8 @@ def main(argv=None) -> int:
         cases = wide_cases(args.data, args.every, skip)
         policies = [Policy.load(path, variant) for path in args.checkpoints]
         if not cases:
-            raise ValueError(f"{args.data} has no solved validation case past the first {skip}")
+            raise ValueError(f"{args.data} has no solved validation case that training "
+                             "does not validate on")
     except (KeyError, OSError, ValueError) as err:  # CheckpointError, DatasetError among them
         why = err.args[0] if isinstance(err, KeyError) else err  # no quotes around it
         print(f"wide_validation.py: error: {why}", file=sys.stderr)

@@ -34,7 +34,7 @@ import random
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 import torch
@@ -70,6 +70,11 @@ AUGMENT = ("none", "symmetries")
 LEGACY_DEFAULTS = {"batch_agents": "all", "augment": "none", "request_sets": "selection",
                    "skip_loss_weight": 0.0, "selection_loss_weight": 0.0,
                    "selection_positive_share": 0.9}
+# Which solved validation cases a run validates on: "first" = the first
+# validation.cases of them (runs made before 2026-12-18's change: on the paper
+# data, two of its 75 validation maps), "spread" = as many spread evenly over
+# all of them (so over every map).  New runs take the last; run.json records it.
+VALIDATION_PICKS = ("first", "spread")
 LOG_FIELDS = ("epoch", "lr", "loss", "accuracy", "team_steps", "decisions",
               "trajectories", "added_failed", "added_deviated", "online_unsolved",
               "val_success", "val_flowtime_variation", "epoch_s", "elapsed_s")
@@ -373,7 +378,7 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     device = training_device(cfg["device"])
     out = Path(out_dir)
     files = {k: out / v for k, v in cfg["files"].items()}
-    init_net = _open_run(out, variant, cfg, data_dir, resume)
+    init_net, pick = _open_run(out, variant, cfg, data_dir, resume)
     progress = bool(cfg["progress"])
     summary = ds.summarize(data_dir)
     data = TrainingData(data_dir, variant, progress, _sample_workers(cfg, summary))
@@ -411,7 +416,7 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
             # resumed trains exactly like one that never stopped); the last
             # epoch, and one that stops for the time budget, is validated in
             # any case (so best.pt exists).
-            report, metrics = _check_and_validate(net, data, variant, cfg, epoch, check)
+            report, metrics = _check_and_validate(net, data, variant, cfg, epoch, check, pick)
             added.extend(report.added)
             row.update(added_failed=report.failed - report.unsolved,
                        added_deviated=report.deviated, online_unsolved=report.unsolved,
@@ -468,11 +473,12 @@ def _checked_config(variant: str, preset: str, overrides) -> Dict[str, Any]:
 def _open_run(out: Path, variant: str, cfg: Dict[str, Any], data_dir, resume: bool):
     """Check ``out`` against the run asked for and write its ``run.json``.
 
-    Returns the warm-start net (``None`` without ``init_from``).
+    Returns the warm-start net (``None`` without ``init_from``) and the run's
+    :data:`VALIDATION_PICKS` entry (a run keeps the one it started with).
     """
     identity = {"variant": variant, "dataset": ds.identity_of(data_dir),
                 "solutions_sha256": ds.solutions_digest(data_dir),
-                "config": _identity_config(cfg)}
+                "config": _identity_config(cfg), "validation_pick": VALIDATION_PICKS[-1]}
     init_net = None
     if cfg.get("init_from"):
         init_net, init_sha = _warm_start(cfg["init_from"], variant)
@@ -491,6 +497,7 @@ def _open_run(out: Path, variant: str, cfg: Dict[str, Any], data_dir, resume: bo
             old["config"] = {**LEGACY_DEFAULTS, **old["config"]}
         # Runs from before the digest resume on what they find (and record it).
         old.setdefault("solutions_sha256", identity["solutions_sha256"])
+        identity["validation_pick"] = old.setdefault("validation_pick", VALIDATION_PICKS[0])
         if old["solutions_sha256"] != identity["solutions_sha256"]:
             raise TrainingError(
                 f"the expert solutions in {data_dir} are not those {out} trained on "
@@ -507,7 +514,7 @@ def _open_run(out: Path, variant: str, cfg: Dict[str, Any], data_dir, resume: bo
                             "leave out --resume to start a run there")
     out.mkdir(parents=True, exist_ok=True)
     run_file.write_text(json.dumps(identity, indent=2, sort_keys=True) + "\n")
-    return init_net
+    return init_net, identity["validation_pick"]
 
 
 def training_device(name: str) -> torch.device:
@@ -648,8 +655,15 @@ def selection_loss(net, feats: torch.Tensor, cf_feats: torch.Tensor, logits: tor
     return sum(w * terms[part].mean() for part, w in parts if bool(part.any()))
 
 
+def validation_cases(cases: Sequence, n: int, pick: str) -> list:
+    """The ``n`` of ``cases`` a run validates on (:data:`VALIDATION_PICKS`)."""
+    if pick == "first" or n >= len(cases):
+        return list(cases[:n])
+    return [cases[int(k)] for k in np.linspace(0, len(cases) - 1, n).round()]
+
+
 def _check_and_validate(net, data: TrainingData, variant: str, cfg: Dict[str, Any],
-                        epoch: int, check: bool):
+                        epoch: int, check: bool, pick: str):
     """Run the online expert (when ``check``) and the validation of ``epoch``.
 
     Returns ``(report, metrics)``; the report's trajectories are already in ``data``.
@@ -668,7 +682,8 @@ def _check_and_validate(net, data: TrainingData, variant: str, cfg: Dict[str, An
             data.add(traj)
     val_variant = load_variant(variant) if vcfg["strategy_switch"] else data.variant
     metrics = validate(_inference_policy(net, val_variant),
-                       data.val_cases[:int(vcfg["cases"])], data.distances, progress,
+                       validation_cases(data.val_cases, int(vcfg["cases"]), pick),
+                       data.distances, progress,
                        vcfg.get("shield", "idle"))
     metrics["epoch"] = epoch
     return report, metrics
