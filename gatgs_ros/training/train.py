@@ -656,7 +656,7 @@ def selection_loss(net, feats: torch.Tensor, cf_feats: torch.Tensor, logits: tor
 
 
 def validation_cases(cases: Sequence, n: int, pick: str) -> list:
-    """The ``n`` of ``cases`` a run validates on (:data:`VALIDATION_PICKS`)."""
+    """Return the ``n`` of ``cases`` a run validates on (:data:`VALIDATION_PICKS`)."""
     if pick == "first" or n >= len(cases):
         return list(cases[:n])
     return [cases[int(k)] for k in np.linspace(0, len(cases) - 1, n).round()]
