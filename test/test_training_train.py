@@ -334,7 +334,7 @@ def test_a_run_from_before_newer_keys_resumes_with_their_old_settings(data_dir, 
     done = train("gat_gs", data_dir, out, "quick", {**QUICK, "batch_agents": "all"},
                  resume=True, log=lambda m: None)
     assert done["epoch"] == 2
-    # It validated on the first cases, as it did before, and says so now.
+    # It keeps the pick of the runs made before the key (the first cases), recorded now.
     assert json.loads((out / "run.json").read_text())["validation_pick"] == "first"
 
 
