@@ -119,9 +119,9 @@ train:
   # on `cases` solved validation cases spread evenly over all of them, so over
   # every validation map (runs made before that change take the first `cases`;
   # run.json's validation_pick says which, a run keeps its own); the best
-  # checkpoint is the one with the highest success (ties: lower f_v).  The rollouts of training
-  # and validation run without strategy switching (4.7 is for deployment), so
-  # they measure the learned policy itself.
+  # checkpoint is the one with the highest success (ties: lower f_v).  The
+  # rollouts of training and validation run without strategy switching (4.7 is
+  # for deployment), so they measure the learned policy itself.
   validation:
     cases: 100
     strategy_switch: false
