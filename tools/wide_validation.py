@@ -73,8 +73,9 @@ def main(argv=None) -> int:
         why = err.args[0] if isinstance(err, KeyError) else err  # no quotes around it
         print(f"wide_validation.py: error: {why}", file=sys.stderr)
         return 2
+    distances = {}  # the maps' BFS fields, built once for every checkpoint
     for path, policy in zip(args.checkpoints, policies):
-        metrics = validate(policy, cases, {}, not args.no_progress, args.shield)
+        metrics = validate(policy, cases, distances, not args.no_progress, args.shield)
         print(json.dumps({"checkpoint": path, **metrics}), flush=True)
     return 0
 
