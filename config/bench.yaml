@@ -43,6 +43,7 @@ labels:
   gat_g: GAT-G
   gat_gs_nos: GAT-GS-noS
   gat_gq: GAT-GQ
+  gat_gs_detour: GAT-GS-D
   gnn: GNN
   magat_b: MAGAT-B
   pibt: PIBT (no learning)

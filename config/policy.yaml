@@ -54,6 +54,11 @@ switching:
   # had at the trigger cell.  eta = the FOV half-width, so on a straight path
   # both conditions coincide.
   eta: 3
+  # The way expert mode follows: static_path (the paper's: the static A* path)
+  # or fov_detour (not in the paper: the shortest way around the robots in the
+  # FOV, the rest of the way by the static map).  A variant may override any
+  # key here under its own switching:.
+  route: static_path
 
 # Batch-invariant ("exact") inference, see gatgs_ros/policy/exact.py.
 exact:
@@ -102,12 +107,15 @@ eval:
 #     inside the FOV: agents only know who they see)
 #   weights: which trained checkpoint the variant uses (variants that differ
 #     only at inference share one)
+#   switching: (optional) keys of the switching section above, for this variant
 # Each ablation removes one component: GAT-S keeps the strategy switch (only
 # the static-path channel and its quadrants go), GAT-G keeps path channel and
 # switch.  The published baselines (GNN, MAGAT-B) have neither path channel
 # nor switch; their observation keeps the same four channels, channel 3 empty.
 # GAT-GQ is not in the paper: GAT-GS without the counterfactual test, measured
 # because that test, not the quadrants, is where GAT-GS loses GAT-G's success.
+# GAT-GS-D is not in the paper either: GAT-GS whose expert mode walks around
+# the robots it sees (switching route fov_detour) instead of into them.
 variants:
   gat_gs:
     use_path_channel: true
@@ -137,6 +145,15 @@ variants:
     strategy_switch: true
     aggregator: gat
     weights: gat_g
+  gat_gs_detour:
+    use_path_channel: true
+    selection: quadrant_counterfactual
+    quadrants_from: goal_and_path
+    strategy_switch: true
+    aggregator: gat
+    weights: gat_gs
+    switching:
+      route: fov_detour
   gat_gs_nos:
     use_path_channel: true
     selection: quadrant_counterfactual

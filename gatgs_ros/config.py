@@ -130,7 +130,8 @@ class Entries:
 # keys every preset has and the section lacks are the presets' own).
 ENTRIES: Dict[str, Dict[str, Union[Entries, str]]] = {
     "cases": {"presets": Entries({"density": float})},
-    "policy": {"variants": Entries({"model": "model", "comm_range": float})},
+    "policy": {"variants": Entries({"model": "model", "switching": "switching",
+                                    "comm_range": float})},
     "bench": {"labels": Entries(), "shield_labels": Entries(), "paper.table2": Entries()},
     "training": {"dataset.presets": "dataset", "train.presets": "train"},
 }

@@ -56,6 +56,9 @@ def test_a_misspelled_override_is_one_line_naming_file_and_key():
         load_variant("gat_gs", {"variants": {"gat_gs": {"model": {"cnn": {"chanels": [1]}}}}})
     _one_line_naming(err, "policy", "variants.gat_gs.model.cnn.chanels")
     with pytest.raises(ConfigError) as err:
+        load_variant("gat_gs", {"variants": {"gat_gs": {"switching": {"rout": "fov_detour"}}}})
+    _one_line_naming(err, "policy", "variants.gat_gs.switching.rout")
+    with pytest.raises(ConfigError) as err:
         deep_update(load_config("sim"), {"shielding": {"sheild": "idle"}})
     _one_line_naming(err, "sim", "shielding.sheild")
     with pytest.raises(ConfigError) as err:

@@ -103,6 +103,23 @@ def test_idle_shield_equals_in_process(cases, model, tmp_path):
 
 
 @pytest.mark.timeout(200)
+def test_detour_switching_equals_in_process(cases, model, tmp_path):
+    """Check GAT-GS-D (expert mode around the robots in view) matches its in-process run."""
+    case_args, case = cases["preset"]
+    limit = 20
+    expected = in_process(case, model, "gat_gs_detour", limit, shield="idle")
+    # The route matters on this case: the static one moves the robots elsewhere.
+    assert expected.paths != in_process(case, model, "gat_gs", limit, shield="idle").paths
+    code, result, fleet = _run_fleet(tmp_path, case_args, case.num_agents, "gat_gs_detour",
+                                     model, sim={"shield": "idle", "time_limit": limit})
+    try:
+        assert_same_as_in_process(result, expected, code)
+    except AssertionError:
+        print(fleet.logs())
+        raise
+
+
+@pytest.mark.timeout(200)
 @pytest.mark.parametrize("variant", ["gat_s", "gat_gs_nos", "gat_gq", "magat_b", "gnn"])
 def test_other_variants_equal_in_process(variant, cases, tmp_path):
     """Check the ablations and baselines too, the GNN's three exchange rounds included."""

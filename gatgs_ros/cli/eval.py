@@ -257,7 +257,8 @@ def run(args) -> int:
              if settings.shield == "pibt" else "")
           + (f"; the {BASELINE} baseline always runs under pibt"
              if BASELINE in variants and settings.shield != "pibt" else ""))
-    print(f"{'variant':<12} {'cases':>5} {'success':>8} {'f_v':>8} {'makespan':>9} "
+    width = max(12, *(len(v) for v in variants))
+    print(f"{'variant':<{width}} {'cases':>5} {'success':>8} {'f_v':>8} {'makespan':>9} "
           f"{'comm/ep':>9} {'wall s':>7}")
     config = bench_config()
     confidence = float(config["confidence"])
@@ -265,7 +266,7 @@ def run(args) -> int:
     scored = {v: [r for r in records[v] if r["expert_makespan"] is not None] for v in variants}
     summaries = {v: summarize("", v, scored[v], confidence) for v in variants}
     for v, s in summaries.items():
-        print(f"{v:<12} {s.cases:>5} {s.success_rate:>8.3f} {s.fv_mean:>8.4f} "
+        print(f"{v:<{width}} {s.cases:>5} {s.success_rate:>8.3f} {s.fv_mean:>8.4f} "
               f"{s.makespan_mean:>9.1f} {s.cf_mean:>9.1f} {s.wall_mean_s:>7.2f}")
     paired = []
     if args.paired_against is not None:

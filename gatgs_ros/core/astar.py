@@ -1,16 +1,19 @@
 """Single-agent planning on the static map: A* and true-distance fields.
 
-Other agents are ignored here (paper section 4.2, channel 3).  The same functions
-serve the observation's path channel, the strategy switch, and the heuristics of
-ECBS.  Written by hand because the field's graph libraries (networkx) are far
-slower on grids and cannot give the deterministic tie-break the simulator and the
-ROS agents must share.
+Other agents are ignored here (paper section 4.2, channel 3), except by
+:func:`detour_path`, which walks around the cells of the robots one sees (the
+strategy switch's ``fov_detour`` route).  The same functions serve the
+observation's path channel, the strategy switch, and the heuristics of ECBS.
+Written by hand because the field's graph libraries (networkx) are far slower
+on grids and cannot give the deterministic tie-break the simulator and the ROS
+agents must share.
 """
 
 from __future__ import annotations
 
 import heapq
-from typing import Callable, List, Optional
+from collections import deque
+from typing import Callable, Collection, List, Optional, Tuple
 
 import numpy as np
 
@@ -141,3 +144,43 @@ def path_along_field(field: np.ndarray, start: Cell) -> Optional[List[Cell]]:
                 break
         path.append(cell)
     return path
+
+
+def detour_path(gmap: GridMap, field: np.ndarray, start: Cell, blocked: Collection[Cell],
+                half: Tuple[int, int]) -> Optional[List[Cell]]:
+    """Return a shortest way from ``start`` toward ``field``'s goal around ``blocked`` cells.
+
+    Breadth-first over the free cells within ``half = (rows, cols)`` of
+    ``start`` (a robot's FOV) that are not ``blocked`` (the cells of the robots
+    it sees).  A reached cell ``c`` costs its steps from ``start`` plus
+    ``field[c]``: the rest of the way on the static map, where the robot sees
+    nobody.  Returns the path to the cheapest cell (ties: fewer steps, then
+    the first reached; moves in ``MOVE_ACTIONS`` order, so deterministic like
+    :func:`path_along_field`), or None when no other cell can be reached.
+    """
+    start = (int(start[0]), int(start[1]))
+    blocked = set(blocked)
+    parent = {start: None}
+    steps = {start: 0}
+    frontier = deque([start])
+    best, best_cost = None, None
+    while frontier:
+        cell = frontier.popleft()
+        if cell != start and field[cell] != UNREACHABLE:
+            cost = (steps[cell] + int(field[cell]), steps[cell])
+            if best_cost is None or cost < best_cost:
+                best, best_cost = cell, cost
+        for action in MOVE_ACTIONS:
+            nxt = apply_action(cell, action)
+            if nxt in parent or nxt in blocked or not gmap.is_free(nxt) \
+                    or abs(nxt[0] - start[0]) > half[0] or abs(nxt[1] - start[1]) > half[1]:
+                continue
+            parent[nxt] = cell
+            steps[nxt] = steps[cell] + 1
+            frontier.append(nxt)
+    if best is None:
+        return None
+    path = [best]
+    while parent[path[-1]] is not None:
+        path.append(parent[path[-1]])
+    return path[::-1]

@@ -54,7 +54,7 @@ import numpy as np
 import torch
 
 from gatgs_ros.config import load_config
-from gatgs_ros.core.astar import DistanceCache, path_along_field
+from gatgs_ros.core.astar import DistanceCache, detour_path, path_along_field
 from gatgs_ros.core.grid import STAY, Cell, GridMap
 from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
 from gatgs_ros.core.preferences import (
@@ -71,7 +71,7 @@ from .selection import (
     counterfactual_observations, quadrant_candidates, request_set, selected_quadrants,
     within_range,
 )
-from .switching import EXPERT, LEARNED, StrategySwitch
+from .switching import EXPERT, FOV_DETOUR, LEARNED, StrategySwitch
 from .variants import VariantConfig, load_variant
 
 
@@ -258,6 +258,24 @@ class AgentBrain:
         if self.variant.use_path_channel or self.mode == EXPERT:
             self.path = self.static_path(self.position)
         return self.mode
+
+    def expert_path(self) -> List[Cell]:
+        """Return the way expert mode follows this step (``switching.route``, config/policy.yaml).
+
+        ``static_path`` (the paper's, section 4.7): the static A* path.
+        ``fov_detour``: the shortest way around the robots it sees
+        (:func:`detour_path` over its FOV), the static path when it sees no way.
+        Robots that meet on their static paths block each other under the idle
+        shield, expert mode included; the detour walks around them.
+        """
+        if self.variant.switching["route"] == FOV_DETOUR:
+            r, c = self.position
+            detour = detour_path(self.gmap, self.distances.field(self.goal), self.position,
+                                 [(r + dr, c + dc) for _, dr, dc in self.neighbours],
+                                 half_widths(self.fov))
+            if detour:
+                return detour
+        return self.path
 
     @property
     def deciding(self) -> bool:
@@ -467,8 +485,8 @@ def _decide(policy: Policy, brains: Sequence[AgentBrain]) -> List[int]:
     """
     for b in brains:
         b.logits = None
-        b.action = b.switch.expert_action(b.path) if b.mode == EXPERT and not b.at_goal \
-            else STAY
+        b.action = b.switch.expert_action(b.expert_path()) \
+            if b.mode == EXPERT and not b.at_goal else STAY
     group = [b for b in brains if b.deciding]
     if group:
         engine = policy.engine

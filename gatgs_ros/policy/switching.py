@@ -21,7 +21,11 @@ handing back a cell must again be visited ``delta + 1`` times before the next
 switch: the mechanism cannot re-trigger on stale counts forever.
 
 The expert action is the first move of the static A* path from the current
-cell (:func:`gatgs_ros.core.astar.path_along_field`, deterministic everywhere).
+cell (:func:`gatgs_ros.core.astar.path_along_field`, deterministic everywhere):
+route ``static_path``, the paper's.  Route ``fov_detour`` (an option, not in
+the paper) follows the shortest way around the robots in the FOV instead
+(:meth:`gatgs_ros.policy.api.AgentBrain.expert_path`); the counting and the
+hand-back rules are the same.
 """
 
 from __future__ import annotations
@@ -33,6 +37,8 @@ import numpy as np
 from gatgs_ros.core.grid import STAY, Cell, action_between
 
 LEARNED, EXPERT = "learned", "expert"
+STATIC_PATH, FOV_DETOUR = "static_path", "fov_detour"
+ROUTES = (STATIC_PATH, FOV_DETOUR)
 
 
 class StrategySwitch:

@@ -22,6 +22,7 @@ from gatgs_ros.config import deep_update, load_config
 
 from .observation import fov_shape, half_widths
 from .selection import SELECTIONS
+from .switching import ROUTES
 
 AGGREGATORS = ("gat", "graph_filter", "magat")
 QUADRANT_SOURCES = ("goal_and_path", "goal")
@@ -108,6 +109,8 @@ def _check(cfg: VariantConfig) -> None:
     sw = cfg.switching
     if int(sw["delta"]) < 0 or int(sw["eta"]) < 1:
         raise ValueError("switching needs delta >= 0 and eta >= 1")
+    if sw["route"] not in ROUTES:
+        raise ValueError(f"variant {cfg.name}: switching.route must be one of {ROUTES}")
 
 
 def load_variant(name: str, overrides: Dict[str, Any] = None) -> VariantConfig:
@@ -132,7 +135,7 @@ def load_variant(name: str, overrides: Dict[str, Any] = None) -> VariantConfig:
         comm_range=float(v.get("comm_range", 0)),
         weights=str(v.get("weights", name)),
         model=model,
-        switching=dict(doc["switching"]),
+        switching=deep_update(doc["switching"], v.get("switching", {})),
         exact=dict(doc["exact"]),
         inference=dict(doc.get("inference", {})),
     )
