@@ -188,12 +188,6 @@ class CNN(nn.Module):
         return F.relu(self.fc(x.flatten(1)))
 
 
-def _slots(own: torch.Tensor, neigh: torch.Tensor, mask: torch.Tensor):
-    x = torch.cat([own[:, None], neigh], 1)
-    full = torch.cat([torch.ones_like(mask[:, :1]), mask], 1)
-    return x, full
-
-
 class GATLayer(nn.Module):
     """One multi-head graph-attention layer (Eq. 4-10), ``H -> K * H'``."""
 
@@ -212,22 +206,49 @@ class GATLayer(nn.Module):
         """``K * H'``."""
         return self.heads * self.head_features
 
+    def project(self, x: torch.Tensor):
+        """Per node ``h = W x`` ``[..., K, H']`` and its two attention scores ``[..., K]``.
+
+        ``e_ij`` is ``a_self . h_i + a_neigh . h_j``, so both halves are a
+        node's own: :meth:`on_graph` computes them once per node, not per edge.
+        """
+        h = self.W(x).unflatten(-1, (self.heads, self.head_features))
+        return h, (h * self.a_self).sum(-1), (h * self.a_neigh).sum(-1)
+
+    def attend(self, own, neigh, mask: torch.Tensor, return_attention: bool = False):
+        """Eq. 4-10 from :meth:`project` of the agents (``own``) and of their slots (``neigh``)."""
+        (h_own, self_own, neigh_own), (h, _, neigh_score) = own, neigh
+        e = self_own[:, None] + torch.cat([neigh_own[:, None], neigh_score], 1)  # [Q, 1+M, K]
+        full = torch.cat([torch.ones_like(mask[:, :1]), mask], 1)
+        e = F.leaky_relu(e, self.slope).masked_fill(~full[..., None], float("-inf"))
+        alpha = torch.softmax(e, dim=1)
+        total = alpha[:, 0, :, None] * h_own + (alpha[:, 1:, :, None] * h).sum(1)
+        out = torch.sigmoid(total).flatten(1)
+        if return_attention:
+            return out, alpha.permute(0, 2, 1)
+        return out
+
     def forward(self, own: torch.Tensor, neigh: torch.Tensor, mask: torch.Tensor,
                 return_attention: bool = False):
         """``own [Q, H]``, ``neigh [Q, M, H]``, ``mask [Q, M]`` -> ``[Q, K H']``.
 
         With ``return_attention`` also ``alpha [Q, K, 1 + M]`` (slot 0: the agent).
         """
-        x, full = _slots(own, neigh, mask)
-        q, m = x.shape[0], x.shape[1]
-        h = self.W(x).view(q, m, self.heads, self.head_features)
-        e = (h[:, :1] * self.a_self).sum(-1) + (h * self.a_neigh).sum(-1)  # [Q, 1+M, K]
-        e = F.leaky_relu(e, self.slope).masked_fill(~full[..., None], float("-inf"))
-        alpha = torch.softmax(e, dim=1)
-        out = torch.sigmoid((alpha[..., None] * h).sum(1)).reshape(q, -1)
-        if return_attention:
-            return out, alpha.permute(0, 2, 1)
-        return out
+        return self.attend(self.project(own), self.project(neigh), mask, return_attention)
+
+    def on_graph(self, feats: torch.Tensor, idx: torch.Tensor, mask: torch.Tensor,
+                 rows: torch.Tensor = None) -> torch.Tensor:
+        """``forward(feats[rows], feats[idx], mask)``, each node projected once.
+
+        ``idx [Q, M]`` rows of ``feats`` (any value where ``mask`` is false),
+        ``rows`` the agents (default every row).  The same function: in
+        training most of the layer's work was ``W`` on the ``1 + M`` slots of
+        every agent, repeating each node's product for every agent that hears it.
+        """
+        h, self_score, neigh_score = self.project(feats)
+        own = (h, self_score, neigh_score) if rows is None else \
+            (h[rows], self_score[rows], neigh_score[rows])
+        return self.attend(own, (h[idx], None, neigh_score[idx]), mask)
 
 
 class GraphFilter(nn.Module):
@@ -267,22 +288,38 @@ class MagatLayer(nn.Module):
         """``H + K d``: own feature ++ attention output."""
         return self.in_features + self.heads * self.head_features
 
-    def forward(self, own: torch.Tensor, neigh: torch.Tensor, mask: torch.Tensor,
-                return_attention: bool = False):
-        """``own [Q, H]``, ``neigh [Q, M, H]``, ``mask [Q, M]`` -> ``[Q, H + K d]``."""
-        x, full = _slots(own, neigh, mask)
-        q, m = x.shape[0], x.shape[1]
-        query = self.q(own).view(q, 1, self.heads, self.head_features)
-        key = self.k(x).view(q, m, self.heads, self.head_features)
-        value = self.v(x).view(q, m, self.heads, self.head_features)
+    def project(self, x: torch.Tensor):
+        """Per node key and value ``[..., K, d]`` (:meth:`GATLayer.project`'s role)."""
+        shape = (self.heads, self.head_features)
+        return self.k(x).unflatten(-1, shape), self.v(x).unflatten(-1, shape)
+
+    def attend(self, own: torch.Tensor, own_kv, neigh_kv, mask: torch.Tensor,
+               return_attention: bool = False):
+        """Attention of ``own [Q, H]`` over itself (``own_kv``) and its slots (``neigh_kv``)."""
+        query = self.q(own).unflatten(-1, (self.heads, self.head_features))[:, None]
+        key, value = (torch.cat([a[:, None], b], 1) for a, b in zip(own_kv, neigh_kv))
+        full = torch.cat([torch.ones_like(mask[:, :1]), mask], 1)
         e = (query * key).sum(-1) / math.sqrt(self.head_features)
         e = e.masked_fill(~full[..., None], float("-inf"))
         alpha = torch.softmax(e, dim=1)
-        out = F.relu((alpha[..., None] * value).sum(1)).reshape(q, -1)
+        out = F.relu((alpha[..., None] * value).sum(1)).flatten(1)
         out = torch.cat([own, out], -1)
         if return_attention:
             return out, alpha.permute(0, 2, 1)
         return out
+
+    def forward(self, own: torch.Tensor, neigh: torch.Tensor, mask: torch.Tensor,
+                return_attention: bool = False):
+        """``own [Q, H]``, ``neigh [Q, M, H]``, ``mask [Q, M]`` -> ``[Q, H + K d]``."""
+        return self.attend(own, self.project(own), self.project(neigh), mask, return_attention)
+
+    def on_graph(self, feats: torch.Tensor, idx: torch.Tensor, mask: torch.Tensor,
+                 rows: torch.Tensor = None) -> torch.Tensor:
+        """``forward(feats[rows], feats[idx], mask)``, each node projected once."""
+        key, value = self.project(feats)
+        own = (key, value) if rows is None else (key[rows], value[rows])
+        return self.attend(feats if rows is None else feats[rows], own,
+                           (key[idx], value[idx]), mask)
 
 
 class MLP(nn.Module):
@@ -347,7 +384,7 @@ class PolicyNet(nn.Module):
             for _ in range(self.aggregator.taps):
                 taps.append(self.aggregator.shift(taps[-1][idx], mask))
             return self.mlp(self.aggregator(taps))
-        return self.mlp(self.aggregator(feats, feats[idx], mask))
+        return self.mlp(self.aggregator.on_graph(feats, idx, mask))
 
 
 def build_net(architecture: Dict[str, Any], seed: int = None, gain: float = 1.0) -> PolicyNet:

@@ -630,7 +630,7 @@ def selection_targets(net, feats: torch.Tensor, logits: torch.Tensor, batch) -> 
         f = feats.detach()
         but_j = neigh >= 0
         but_j[torch.arange(len(owner)), batch.cf_slot] = False
-        without = net.mlp(net.aggregator(f[owner], f[neigh.clamp(min=0)], but_j))
+        without = net.mlp(net.aggregator.on_graph(f, neigh.clamp(min=0), but_j, owner))
         return without.argmax(1) != logits.detach()[owner].argmax(1)
 
 
