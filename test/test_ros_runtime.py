@@ -84,14 +84,18 @@ def test_ros_run_equals_in_process(variant, cases, model, tmp_path):
 
 
 @pytest.mark.timeout(200)
-def test_idle_shield_equals_in_process(cases, model, tmp_path):
-    """Check grid_sim's shield:=idle (the paper's shield) matches the in-process idle run."""
+@pytest.mark.parametrize("variant, contrast", [("gat_gs", ("gat_gs", "pibt")),
+                                               ("gat_gs_detour", ("gat_gs", "idle"))])
+def test_idle_shield_equals_in_process(variant, contrast, cases, model, tmp_path):
+    """Check grid_sim's shield:=idle (the paper's) matches the in-process run, GAT-GS-D's too."""
     case_args, case = cases["preset"]
     limit = 20
-    expected = in_process(case, model, "gat_gs", limit, shield="idle")
-    # The shield matters on this case: PIBT moves the robots elsewhere.
-    assert expected.paths != in_process(case, model, "gat_gs", limit, shield="pibt").paths
-    code, result, fleet = _run_fleet(tmp_path, case_args, case.num_agents, "gat_gs", model,
+    expected = in_process(case, model, variant, limit, shield="idle")
+    # What differs matters on this case: PIBT, or the static route of the paper's
+    # switching instead of GAT-GS-D's detour, moves the robots elsewhere.
+    other, shield = contrast
+    assert expected.paths != in_process(case, model, other, limit, shield=shield).paths
+    code, result, fleet = _run_fleet(tmp_path, case_args, case.num_agents, variant, model,
                                      sim={"shield": "idle", "time_limit": limit})
     try:
         assert result["shield"]["shield"] == "idle"
@@ -100,23 +104,6 @@ def test_idle_shield_equals_in_process(cases, model, tmp_path):
         print(fleet.logs())
         raise
     assert expected.comm_frequency > 0
-
-
-@pytest.mark.timeout(200)
-def test_detour_switching_equals_in_process(cases, model, tmp_path):
-    """Check GAT-GS-D (expert mode around the robots in view) matches its in-process run."""
-    case_args, case = cases["preset"]
-    limit = 20
-    expected = in_process(case, model, "gat_gs_detour", limit, shield="idle")
-    # The route matters on this case: the static one moves the robots elsewhere.
-    assert expected.paths != in_process(case, model, "gat_gs", limit, shield="idle").paths
-    code, result, fleet = _run_fleet(tmp_path, case_args, case.num_agents, "gat_gs_detour",
-                                     model, sim={"shield": "idle", "time_limit": limit})
-    try:
-        assert_same_as_in_process(result, expected, code)
-    except AssertionError:
-        print(fleet.logs())
-        raise
 
 
 @pytest.mark.timeout(200)
