@@ -135,7 +135,7 @@ def load_variant(name: str, overrides: Dict[str, Any] = None) -> VariantConfig:
         comm_range=float(v.get("comm_range", 0)),
         weights=str(v.get("weights", name)),
         model=model,
-        switching=deep_update(doc["switching"], v.get("switching", {})),
+        switching=dict(deep_update(doc["switching"], v.get("switching", {}))),
         exact=dict(doc["exact"]),
         inference=dict(doc.get("inference", {})),
     )
