@@ -167,8 +167,8 @@ def detour_path(gmap: GridMap, field: np.ndarray, start: Cell, blocked: Collecti
     while frontier:
         cell = frontier.popleft()
         if cell != start and field[cell] != UNREACHABLE:
-            cost = (steps[cell] + int(field[cell]), steps[cell])
-            if best_cost is None or cost < best_cost:
+            cost = steps[cell] + int(field[cell])
+            if best_cost is None or cost < best_cost:  # BFS order: ties go to fewer steps
                 best, best_cost = cell, cost
         for action in MOVE_ACTIONS:
             nxt = apply_action(cell, action)
