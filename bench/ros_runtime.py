@@ -41,7 +41,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from gatgs_ros.config import load_config  # noqa: E402
+from gatgs_ros.config import load_config, load_node_config  # noqa: E402
 from gatgs_ros.core.metrics import percentile  # noqa: E402
 from gatgs_ros.ros.domains import take_free_domain  # noqa: E402
 from gatgs_ros.ros.node_runtime import EXECUTORS  # noqa: E402
@@ -217,73 +217,104 @@ def ros_episode(preset, seed, case_index, variant, model, per_process, time_limi
             "peak_pss_gib": sampler.peak_pss / 2 ** 20, "result": result}
 
 
-def _echo(domain: str, stop) -> None:
-    """Answer every ``/floor/sense`` with a ``/floor/action`` of its step (a child process)."""
+def _echo(domain: str, stop, burst: int, kind: str) -> None:
+    """Answer every ``/floor/sense_<i>`` with a ``/floor/action_<i>`` of its step (a child)."""
     os.environ["ROS_DOMAIN_ID"] = domain
     import rclpy  # noqa: PLC0415 (the bench itself needs rclpy only for the floor)
     from gatgs_msgs.msg import RobotAction, RobotSense  # noqa: PLC0415
+    from rclpy.task import Future  # noqa: PLC0415
 
     from gatgs_ros.ros import protocol  # noqa: PLC0415
+    from gatgs_ros.ros.node_runtime import make_executor  # noqa: PLC0415
 
     rclpy.init()
     node = rclpy.create_node("floor_echo")
     qos = protocol.step_qos(10)
-    pub = node.create_publisher(RobotAction, "/floor/action", qos)
-    node.create_subscription(RobotSense, "/floor/sense",
-                             lambda msg: pub.publish(RobotAction(step=msg.step)), qos)
-    executor = rclpy.executors.SingleThreadedExecutor()
+    for i in range(burst):
+        pub = node.create_publisher(RobotAction, f"/floor/action_{i}", qos)
+        node.create_subscription(RobotSense, f"/floor/sense_{i}",
+                                 lambda msg, pub=pub: pub.publish(RobotAction(step=msg.step)),
+                                 qos)
+    executor = make_executor(kind)
     executor.add_node(node)
+    never = Future()
     while not stop.is_set():
-        executor.spin_once(timeout_sec=0.05)
+        executor.spin_until_future_complete(never, timeout_sec=0.05)
     node.destroy_node()
     rclpy.try_shutdown()
 
 
-def loopback_floor(rounds: int, domain: str) -> dict:
-    """Time ``rounds`` RobotSense -> RobotAction round trips to another process (ms).
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system, every thread) process ``pid`` has used so far."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rpartition(")")[2].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
-    The least a lock-step ROS step can cost: one sense out, one action back, over
-    loopback DDS, rclpy's classic executor on both sides and nothing computed.
-    The sense carries a 7 x 7 window, as the robots' do.
+
+def loopback_floor(rounds: int, domain: str, burst: int = 1, kind: str = "events") -> dict:
+    """Time ``rounds`` lock-step rounds with another process over loopback DDS (ms).
+
+    A round is ``burst`` RobotSense messages out (one topic each, as grid_sim's to
+    ``burst`` robots) and the ``burst`` RobotAction answers back, nothing computed,
+    on executor ``kind`` on both sides: the least a lock-step step of ``burst``
+    robots costs.  The senses carry a 7 x 7 window, as the robots' do.  Also the
+    CPU both processes spend per round (every thread, DDS's included).
     """
     import multiprocessing  # noqa: PLC0415
 
     import rclpy  # noqa: PLC0415
     from gatgs_msgs.msg import RobotAction, RobotSense  # noqa: PLC0415
+    from rclpy.task import Future  # noqa: PLC0415
 
     from gatgs_ros.ros import protocol  # noqa: PLC0415
+    from gatgs_ros.ros.node_runtime import make_executor  # noqa: PLC0415
 
     saved = os.environ.get("ROS_DOMAIN_ID")
     os.environ["ROS_DOMAIN_ID"] = domain
     context = multiprocessing.get_context("spawn")
     stop = context.Event()
-    child = context.Process(target=_echo, args=(domain, stop), daemon=True)
+    child = context.Process(target=_echo, args=(domain, stop, burst, kind), daemon=True)
     child.start()
     rclpy.init()
     try:
         node = rclpy.create_node("floor_probe")
         qos = protocol.step_qos(10)
-        pub = node.create_publisher(RobotSense, "/floor/sense", qos)
-        answered = []
-        node.create_subscription(RobotAction, "/floor/action",
-                                 lambda msg: answered.append(msg.step), qos)
-        executor = rclpy.executors.SingleThreadedExecutor()
+        pubs = [node.create_publisher(RobotSense, f"/floor/sense_{i}", qos)
+                for i in range(burst)]
+        round_ = {"step": -1, "answers": 0, "done": Future()}
+
+        def answered(msg):
+            if msg.step == round_["step"]:
+                round_["answers"] += 1
+                if round_["answers"] == burst:
+                    round_["done"].set_result(True)
+
+        for i in range(burst):
+            node.create_subscription(RobotAction, f"/floor/action_{i}", answered, qos)
+        executor = make_executor(kind)
         executor.add_node(node)
         give_up = time.monotonic() + 60
-        while (pub.get_subscription_count() == 0 or node.count_publishers("/floor/action") == 0) \
+        while not all(p.get_subscription_count() and node.count_publishers(
+                f"/floor/action_{i}") for i, p in enumerate(pubs)) \
                 and time.monotonic() < give_up:
-            executor.spin_once(timeout_sec=0.05)
-        if pub.get_subscription_count() == 0:
+            executor.spin_until_future_complete(Future(), timeout_sec=0.05)
+        if not all(p.get_subscription_count() for p in pubs):
             raise RuntimeError("the floor's echo process was not discovered in 60 s")
         window = bytes(49)
         trips = []
         for k in range(rounds + 20):  # the first 20 warm up
+            if k == 20:
+                cpu = (time.process_time(), _cpu_s(child.pid))
+            round_.update(step=k, answers=0, done=Future())
             began = time.perf_counter()
-            pub.publish(RobotSense(step=k, fov_height=7, fov_width=7, fov_obstacles=window))
-            while k not in answered and time.perf_counter() - began < 5.0:
-                executor.spin_once(timeout_sec=0.05)
+            for i, pub in enumerate(pubs):
+                pub.publish(RobotSense(step=k, robot_id=i, fov_height=7, fov_width=7,
+                                       fov_obstacles=window))
+            executor.spin_until_future_complete(round_["done"], timeout_sec=5.0)
             if k >= 20:
                 trips.append(time.perf_counter() - began)
+        cpu_ms = [1e3 * (time.process_time() - cpu[0]) / rounds,
+                  1e3 * (_cpu_s(child.pid) - cpu[1]) / rounds]
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
@@ -293,8 +324,10 @@ def loopback_floor(rounds: int, domain: str) -> dict:
             os.environ.pop("ROS_DOMAIN_ID", None)
         else:
             os.environ["ROS_DOMAIN_ID"] = saved
-    return {"rounds": rounds, "median_ms": 1e3 * statistics.median(trips),
-            "p95_ms": 1e3 * percentile(trips, 0.95)}
+    return {"rounds": rounds, "burst": burst, "executor": kind,
+            "median_ms": 1e3 * statistics.median(trips),
+            "p95_ms": 1e3 * percentile(trips, 0.95),
+            "cpu_ms": {"probe": cpu_ms[0], "echo": cpu_ms[1]}}
 
 
 def in_process_episode(preset, seed, case_index, variant, model, time_limit, cfg):
@@ -390,12 +423,18 @@ def main(argv=None) -> int:
           f"(untrained: seed {cfg['untrained_seed']}, gain {cfg['untrained_gain']}), "
           f"executor {args.executor or 'the nodes default'}; in-process: the median of "
           f"{cfg['in_process_repeats']} roll-outs\n")
+    kind = args.executor or load_node_config("agent")["executor"]
     domain, domain_lock = take_free_domain()
     with domain_lock:
-        floor = loopback_floor(int(cfg["floor_rounds"]), str(domain))
-    print(f"Floor: a sense -> action round trip to another process over loopback takes "
-          f"{floor['median_ms']:.2f} ms (median of {floor['rounds']}; p95 "
-          f"{floor['p95_ms']:.2f} ms)\n")
+        floors = [loopback_floor(int(cfg["floor_rounds"]), str(domain), burst, kind)
+                  for burst in (1, int(cfg["floor_burst"]))]
+    floor = floors[0]
+    for f in floors:
+        print(f"Floor ({kind} executor): {f['burst']} sense(s) out and {f['burst']} "
+              f"action(s) back, to another process over loopback: {f['median_ms']:.2f} ms "
+              f"(median of {f['rounds']} rounds; p95 {f['p95_ms']:.2f} ms); CPU per round "
+              f"{f['cpu_ms']['probe']:.2f} ms here + {f['cpu_ms']['echo']:.2f} ms there")
+    print()
     print("| preset | model | hosts | robots/process | processes | steps "
           "| ROS steps/s (after step 0) | ROS median / p95 ms | ROS step 0 ms "
           "| in-process steps/s | in-process median / p95 ms | ROS/in-process speed "
@@ -450,7 +489,8 @@ def main(argv=None) -> int:
                   f"| {ros['messages_per_step']:.0f} "
                   f"| {ros['startup_s']:.1f} | {'yes' if same else 'NO'} |", flush=True)
     if args.json:
-        Path(args.json).write_text(json.dumps({"floor": floor, "runs": rows}, indent=1) + "\n")
+        Path(args.json).write_text(json.dumps({"floor": floor, "floors": floors, "runs": rows},
+                                              indent=1) + "\n")
     return 0
 
 

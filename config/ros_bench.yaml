@@ -29,6 +29,9 @@ feature_timeout_s: 60.0
 startup_timeout_s: 600.0
 # How often the fleet's memory is sampled from /proc.
 memory_poll_s: 0.25
-# Round trips timed for the floor: one sense out, one action back between two
-# processes over loopback, nothing computed (the least a lock-step step costs).
+# Rounds timed for the floor: one sense out, one action back between two processes
+# over loopback on the nodes' executor, nothing computed (the least a lock-step step
+# costs); then floor_burst senses out and as many actions back a round (the least a
+# step of that many robots costs).
 floor_rounds: 300
+floor_burst: 10
