@@ -428,7 +428,6 @@ def main(argv=None) -> int:
     with domain_lock:
         floors = [loopback_floor(int(cfg["floor_rounds"]), str(domain), burst, kind)
                   for burst in (1, int(cfg["floor_burst"]))]
-    floor = floors[0]
     for f in floors:
         print(f"Floor ({kind} executor): {f['burst']} sense(s) out and {f['burst']} "
               f"action(s) back, to another process over loopback: {f['median_ms']:.2f} ms "
@@ -489,8 +488,7 @@ def main(argv=None) -> int:
                   f"| {ros['messages_per_step']:.0f} "
                   f"| {ros['startup_s']:.1f} | {'yes' if same else 'NO'} |", flush=True)
     if args.json:
-        Path(args.json).write_text(json.dumps({"floor": floor, "floors": floors, "runs": rows},
-                                              indent=1) + "\n")
+        Path(args.json).write_text(json.dumps({"floors": floors, "runs": rows}, indent=1) + "\n")
     return 0
 
 
