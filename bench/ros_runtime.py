@@ -293,12 +293,15 @@ def loopback_floor(rounds: int, domain: str, burst: int = 1, kind: str = "events
             node.create_subscription(RobotAction, f"/floor/action_{i}", answered, qos)
         executor = make_executor(kind)
         executor.add_node(node)
-        give_up = time.monotonic() + 60
-        while not all(p.get_subscription_count() and node.count_publishers(
-                f"/floor/action_{i}") for i, p in enumerate(pubs)) \
-                and time.monotonic() < give_up:
-            executor.spin_until_future_complete(Future(), timeout_sec=0.05)
-        if not all(p.get_subscription_count() for p in pubs):
+
+        def discovered():
+            return all(p.get_subscription_count() and node.count_publishers(
+                f"/floor/action_{i}") for i, p in enumerate(pubs))
+
+        give_up, never = time.monotonic() + 60, Future()
+        while not discovered() and time.monotonic() < give_up:
+            executor.spin_until_future_complete(never, timeout_sec=0.05)
+        if not discovered():
             raise RuntimeError("the floor's echo process was not discovered in 60 s")
         window = bytes(49)
         trips = []
