@@ -39,6 +39,11 @@ shielding:
   # 30 each of 20x20_10, 28x28_20, 40x40_40) f_v fell from 0.061/0.074/0.082 at 0
   # to 0.03-0.04/0.060/0.072 at 3-5 and stayed flat up to 30.
   distance_weight: 5.0
+  # pibt only: PIBT's swap (Okumura, LaCAM*, IJCAI 2023; gatgs_ros.core.pibt): a
+  # robot that must pass another in a corridor with no room to pass backs off and
+  # pulls the other into its cell, instead of the two pushing each other back and
+  # forth until time runs out (false: plain PIBT, as CS-PIBT publishes it).
+  swap: true
 
 # Check every finished episode with gatgs_ros.core.validate (cheap; a failed
 # check is a bug and raises).

@@ -28,10 +28,10 @@ def _greedy_preferences(gmap, positions, goals, dist):
     return [distance_preferences(dist.field(g), gmap, p) for p, g in zip(positions, goals)]
 
 
-def _run(gmap, starts, goals, shield_name, steps=40):
+def _run(gmap, starts, goals, shield_name, steps=40, **over):
     """Roll greedy distance preferences out under one shield; return the trajectories."""
     dist = DistanceCache(gmap)
-    arbiter = Arbiter(_settings(shield_name), gmap, goals, dist)
+    arbiter = Arbiter(_settings(shield_name, **over), gmap, goals, dist)
     positions, paths = list(starts), [[s] for s in starts]
     for _ in range(steps):
         if positions == list(goals):
@@ -88,6 +88,62 @@ def test_parked_robot_gives_way():
     assert any(c != (1, 2) for c in paths[1])  # robot 1 left its goal and came back
 
 
+def _grid(*rows):
+    """A map from text rows: ``#`` an obstacle, ``.`` free."""
+    return GridMap(np.array([[ch == "#" for ch in row] for row in rows], dtype=np.uint8))
+
+
+# Each scenario livelocks or deadlocks plain PIBT and is solved with swap: the map,
+# the starts, the goals.
+SWAP_SCENARIOS = {
+    # Head-on in a corridor whose far end is a dead end (robot 0's goal); the room to
+    # pass is the junction at the other end, behind robot 0: pushing sends robot 1
+    # into the dead end, swapping walks both back to the junction.
+    "two_robot_swap": (_grid("#####.", "......", "#####."), [(1, 3), (1, 2)],
+                       [(1, 0), (1, 5)]),
+    # Robot 0 must reach the bottom of a dead-end corridor that robot 1 has to leave.
+    "dead_end": (_grid(".....", "##.##", "##.##", "##.##", "##.##"), [(1, 2), (2, 2)],
+                 [(4, 2), (0, 0)]),
+    # Robot 0's goal is halfway down a dead end, robot 1's at its bottom, robot 1
+    # behind robot 0: entering first would shut robot 1 out, so robot 0 clears the way.
+    "clear": (_grid("...", "#.#", "#.#", "#.#"), [(1, 1), (0, 1)], [(2, 1), (3, 1)]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SWAP_SCENARIOS))
+def test_swap_solves_what_plain_pibt_cannot(name):
+    """Corridor, dead-end and clear scenarios: stuck without swap, home with it, all valid."""
+    gmap, starts, goals = SWAP_SCENARIOS[name]
+    _, plain_end = _run(gmap, starts, goals, "pibt", swap=False)
+    assert plain_end != goals
+    _, swap_end = _run(gmap, starts, goals, "pibt", swap=True)
+    assert swap_end == goals
+
+
+def test_swap_pulls_the_robot_behind_into_the_cell_left():
+    """The first step of a required swap: robot 0 backs off and pulls robot 1 after it."""
+    gmap, starts, goals = SWAP_SCENARIOS["two_robot_swap"]
+    dist = DistanceCache(gmap)
+    prefs = _greedy_preferences(gmap, starts, goals, dist)
+    fields = [dist.field(g) for g in goals]
+    assert prefs[0][0] == LEFT  # robot 0 wants robot 1's cell
+    assert pibt_step(gmap, starts, prefs, [0, 1]) == [LEFT, LEFT]  # plain: a push
+    assert pibt_step(gmap, starts, prefs, [0, 1], goals, fields) == [RIGHT, RIGHT]
+    # a robot that sent one action is never pulled
+    assert pibt_step(gmap, starts, [prefs[0], [STAY]], [0, 1], goals, fields) == [RIGHT, STAY]
+
+
+def test_swap_leaves_open_maps_alone():
+    """Where robots can pass, swap changes nothing: a wide-open head-on meeting pushes."""
+    gmap = GridMap(np.zeros((3, 5), dtype=np.uint8))
+    starts, goals = [(1, 1), (1, 2)], [(1, 4), (1, 0)]
+    dist = DistanceCache(gmap)
+    prefs = _greedy_preferences(gmap, starts, goals, dist)
+    fields = [dist.field(g) for g in goals]
+    assert pibt_step(gmap, starts, prefs, [0, 1], goals, fields) \
+        == pibt_step(gmap, starts, prefs, [0, 1])
+
+
 def test_random_dense_cases_always_validate():
     """Random preferences on dense random maps: every PIBT step is conflict-free."""
     rng = random.Random(7)
@@ -98,10 +154,15 @@ def test_random_dense_cases_always_validate():
         free = [(r, c) for r in range(h) for c in range(w) if grid[r, c] == 0]
         n = rng.randint(1, len(free))
         positions = rng.sample(free, n)
-        for _ in range(10):
+        goals = rng.sample(free, n)
+        dist = DistanceCache(gmap)
+        fields = [dist.field(g) for g in goals]
+        for step in range(10):
             prefs = [rng.sample(range(5), rng.randint(1, 5)) for _ in positions]
             order = rng.sample(range(n), n)
-            actions = pibt_step(gmap, positions, prefs, order)
+            swap = step % 2 == 1
+            actions = pibt_step(gmap, positions, prefs, order, goals if swap else None,
+                                fields if swap else None)
             after = apply_actions(positions, actions)
             assert first_violation(gmap, [[a, b] for a, b in zip(positions, after)]) is None
             for i, a in enumerate(actions):  # a robot moves only to an action it listed
@@ -215,7 +276,7 @@ def test_check_preferences():
     {"shield": "coin"}, {"preferences": "best"}, {"temperature": 0.0},
     {"temperature": float("nan")}, {"temperature": "hot"}, {"seed": -1}, {"seed": 1.5},
     {"vertex_tie": "coin"}, {"colour": "red"}, {"distance_weight": -1.0},
-    {"distance_weight": float("inf")},
+    {"distance_weight": float("inf")}, {"swap": "yes"}, {"swap": 1},
 ])
 def test_bad_settings_are_one_clear_error(override):
     """A bad shield, preference kind, temperature, seed or an unknown key raises ValueError."""

@@ -7,7 +7,8 @@ Two shields, chosen by the ``shielding`` section of ``config/sim.yaml``:
 * ``pibt``: CS-PIBT: every robot hands in a full preference order
   (:mod:`gatgs_ros.core.preferences`) and PIBT (:mod:`gatgs_ros.core.pibt`)
   resolves conflicts by priority inheritance, so robots give way instead of
-  freezing.
+  freezing; with ``swap`` (the default) PIBT also lets two robots pass each
+  other in a corridor instead of pushing each other back and forth.
 
 The in-process :class:`~gatgs_ros.policy.api.Planner` and the ``grid_sim`` node
 both step an :class:`Arbiter`, so both move the robots alike.
@@ -28,7 +29,7 @@ SHIELDS = ("idle", "pibt")
 # The method name of the non-learned baseline: PIBT with distance-to-goal preferences.
 BASELINE = "pibt"
 SETTING_KEYS = ("shield", "vertex_tie", "preferences", "temperature", "seed",
-                "distance_weight")
+                "distance_weight", "swap")
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,7 @@ class ShieldSettings:
     shield: str
     vertex_tie: str
     rule: PreferenceRule
+    swap: bool = True
 
     @classmethod
     def from_config(cls, cfg: Mapping, overrides: Optional[Mapping] = None) -> "ShieldSettings":
@@ -57,15 +59,18 @@ class ShieldSettings:
         if merged["vertex_tie"] not in VERTEX_TIES:
             raise ValueError(f"vertex_tie must be one of {', '.join(VERTEX_TIES)}, "
                              f"not {merged['vertex_tie']!r}")
+        if not isinstance(merged["swap"], bool):
+            raise ValueError(f"swap must be true or false, not {merged['swap']!r}")
         return cls(merged["shield"], merged["vertex_tie"],
                    PreferenceRule(merged["preferences"], merged["temperature"], merged["seed"],
-                                  merged["distance_weight"]))
+                                  merged["distance_weight"]), merged["swap"])
 
     def as_dict(self) -> dict:
         """Return the section again, for results and cache keys."""
         return {"shield": self.shield, "vertex_tie": self.vertex_tie,
                 "preferences": self.rule.kind, "temperature": self.rule.temperature,
-                "seed": self.rule.seed, "distance_weight": self.rule.distance_weight}
+                "seed": self.rule.seed, "distance_weight": self.rule.distance_weight,
+                "swap": self.swap}
 
 
 class Arbiter:
@@ -78,6 +83,7 @@ class Arbiter:
         self.goals = [(int(g[0]), int(g[1])) for g in goals]
         self.distances = distances if distances is not None else DistanceCache(gmap)
         self.priorities: Optional[Priorities] = None
+        self.fields: Optional[list] = None
 
     @property
     def kind(self) -> str:
@@ -101,4 +107,9 @@ class Arbiter:
         self.priorities.update([p == g for p, g in zip(pos, self.goals)])
         prefs = preferences if preferences is not None else [None] * len(pos)
         orders = [list(p) if p is not None else [int(a)] for p, a in zip(prefs, actions)]
-        return pibt_step(self.gmap, pos, orders, self.priorities.order())
+        if not self.settings.swap:
+            return pibt_step(self.gmap, pos, orders, self.priorities.order())
+        if self.fields is None:
+            self.fields = [self.distances.field(g) for g in self.goals]
+        return pibt_step(self.gmap, pos, orders, self.priorities.order(), self.goals,
+                         self.fields)

@@ -1,4 +1,4 @@
-"""One step of PIBT, Priority Inheritance with Backtracking (Okumura et al., 2019).
+"""One step of PIBT, Priority Inheritance with Backtracking (Okumura et al., 2019), with swap.
 
 The shield of CS-PIBT (Veerapaneni et al., ICAPS 2024): every robot hands in a
 full order of the five actions (:mod:`gatgs_ros.core.preferences`) and PIBT gives
@@ -8,6 +8,26 @@ priority: the occupant must plan now and may not take the asker's cell (no
 swaps); if it cannot move anywhere, the asker backtracks to its next choice.
 So a stuck robot tries its second, third ... choice instead of freezing, which
 is what breaks the deadlocks of the idle shield (:mod:`gatgs_ros.core.shielding`).
+
+**Swap** (Okumura, LaCAM*, IJCAI 2023; the ``swap`` setting): plain PIBT
+livelocks when two robots must pass each other in a corridor with no room to
+pass: each push sends the other back the way it came.  With the robots' goal
+distance fields given, a robot ``i`` whose first choice is the cell of an
+unplanned robot ``j`` first checks
+
+* *required*: walking from ``j``'s cell away from ``i`` along a corridor (one
+  way on at every cell; dead ends holding a robot parked on its goal count as
+  walls), ``i`` keeps getting closer to its goal until the corridor ends, and
+  at the end ``j`` would be closer to its own goal in ``i``'s place;
+* *possible*: walking from ``i``'s cell away from ``j``, a cell with two ways
+  on comes before a dead end, so there is room to let ``j`` by.
+
+When both hold, ``i`` tries its cells in reverse order (it backs off) and, once
+it has moved and its cell is still free, *pulls* ``j`` into it.  The *clear*
+case applies the same test one step ahead, to a neighbour that would follow
+``i`` into a corridor where the two would then be stuck.  A pull only moves a
+robot along an action of its own order, so a robot that sent a single action
+is never pulled.
 
 Vertex and swap conflicts cannot arise; following into a cell being vacated and
 rotations are allowed (the rules of :mod:`gatgs_ros.core.validate`).
@@ -19,7 +39,7 @@ distance to the goal (the fraction ``d_i / max d`` of the paper orders as
 steps the same episode orders the robots identically.
 
 Written by hand: PIBT is a few dozen lines and no maintained Python package
-offers a one-step PIBT over given preference orders.
+offers a one-step PIBT (with swap) over given preference orders.
 """
 
 from __future__ import annotations
@@ -27,7 +47,9 @@ from __future__ import annotations
 import sys
 from typing import Dict, List, Optional, Sequence
 
-from .grid import DELTAS, STAY, Cell, GridMap
+import numpy as np
+
+from .grid import DELTAS, STAY, Cell, GridMap, action_between
 
 
 class Priorities:
@@ -47,12 +69,15 @@ class Priorities:
 
 
 def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Sequence[int]],
-              order: Sequence[int]) -> List[int]:
+              order: Sequence[int], goals: Optional[Sequence[Cell]] = None,
+              fields: Optional[Sequence[np.ndarray]] = None) -> List[int]:
     """Return one safe action per robot: PIBT over ``preferences`` in priority ``order``.
 
     ``positions`` must be distinct free cells; ``preferences[i]`` lists robot
     ``i``'s actions best first (a shorter list, e.g. ``[STAY]``, limits it to
-    those); moves off the map or into obstacles are skipped.
+    those); moves off the map or into obstacles are skipped.  With ``goals``
+    and ``fields`` (each robot's goal-distance field,
+    :meth:`gatgs_ros.core.astar.DistanceCache.field`) PIBT swaps (module doc).
     """
     n = len(positions)
     pos = [(int(p[0]), int(p[1])) for p in positions]
@@ -61,23 +86,110 @@ def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Se
     occupant: Dict[Cell, int] = {c: i for i, c in enumerate(pos)}
     if len(occupant) != n:
         raise ValueError("two agents share a cell before shielding")
+    swap = fields is not None
+    if swap and (goals is None or len(goals) != n or len(fields) != n):
+        raise ValueError("swap needs one goal and one distance field per robot")
+    goal_of = [(int(g[0]), int(g[1])) for g in goals] if swap else []
     reserved: Dict[Cell, int] = {}
     chosen: List[Optional[int]] = [None] * n
+    target: List[Optional[Cell]] = [None] * n
+    ways: Dict[Cell, List[Cell]] = {}
+    walk_limit = int((gmap.grid == 0).sum()) + 1 if swap else 0
 
-    def plan(i: int, asker: Optional[Cell]) -> bool:
+    def neighbours(cell: Cell) -> List[Cell]:
+        got = ways.get(cell)
+        if got is None:
+            got = ways[cell] = list(gmap.neighbours(cell))
+        return got
+
+    def dist(i: int, cell: Cell) -> float:
+        d = int(fields[i][cell[0], cell[1]])
+        return d if d >= 0 else float("inf")
+
+    def onward(behind: Cell, ahead: Cell) -> List[Cell]:
+        """Return the cells to go on to from ``ahead``: not back, not into a parked dead end."""
+        out = []
+        for u in neighbours(ahead):
+            if u == behind:
+                continue
+            k = occupant.get(u)
+            if k is not None and goal_of[k] == u and len(neighbours(u)) == 1:
+                continue
+            out.append(u)
+        return out
+
+    def swap_required(pusher: int, puller: int, v_pusher: Cell, v_puller: Cell) -> bool:
+        while dist(pusher, v_puller) < dist(pusher, v_pusher):
+            on = onward(v_pusher, v_puller)
+            if len(on) >= 2:
+                return False  # room to pass: pushing works
+            if not on:
+                break
+            v_pusher, v_puller = v_puller, on[0]
+        return dist(puller, v_pusher) < dist(puller, v_puller) and (
+            dist(pusher, v_pusher) == 0 or dist(pusher, v_puller) < dist(pusher, v_pusher))
+
+    def swap_possible(v_pusher: Cell, v_puller: Cell) -> bool:
+        origin = v_pusher
+        for _ in range(walk_limit):
+            if v_puller == origin:
+                return False
+            on = onward(v_pusher, v_puller)
+            if len(on) >= 2:
+                return True
+            if not on:
+                return False
+            v_pusher, v_puller = v_puller, on[0]
+        return False
+
+    def first_cell(i: int) -> Cell:
         here = pos[i]
         for a in preferences[i]:
+            cell = (here[0] + DELTAS[a][0], here[1] + DELTAS[a][1])
+            if a == STAY or gmap.is_free(cell):
+                return cell
+        return here
+
+    def swap_partner(i: int) -> Optional[int]:
+        """Return the robot ``i`` should pull into its cell, or ``None`` (module doc)."""
+        here, best = pos[i], first_cell(i)
+        j = occupant.get(best)
+        if j is not None and j != i and chosen[j] is None \
+                and swap_required(i, j, here, best) and swap_possible(best, here):
+            return j
+        if best != here:  # clear: would a follower get stuck behind i?
+            for u in neighbours(here):
+                k = occupant.get(u)
+                if k is not None and u != best and swap_required(k, i, here, best) \
+                        and swap_possible(best, here):
+                    return k
+        return None
+
+    def plan(i: int) -> bool:
+        here = pos[i]
+        choices = preferences[i]
+        partner = swap_partner(i) if swap else None
+        if partner is not None:
+            choices = list(reversed(choices))
+        for a in choices:
             dr, dc = DELTAS[a]
             cell = (here[0] + dr, here[1] + dc)
-            if cell in reserved or cell == asker or (a != STAY and not gmap.is_free(cell)):
+            if cell in reserved or (a != STAY and not gmap.is_free(cell)):
                 continue
-            reserved[cell] = i
-            chosen[i] = a
             k = occupant.get(cell)
-            if k is not None and k != i and chosen[k] is None and not plan(k, here):
+            if k is not None and k != i and target[k] == here:
+                continue  # k is coming into my cell: no swapping places
+            reserved[cell] = i
+            chosen[i], target[i] = a, cell
+            if k is not None and k != i and chosen[k] is None and not plan(k):
                 continue  # the occupant cannot leave: backtrack to the next choice
+            if partner is not None and chosen[partner] is None and here not in reserved:
+                pull = action_between(pos[partner], here)
+                if pull in preferences[partner]:
+                    reserved[here] = partner
+                    chosen[partner], target[partner] = pull, here
             return True
-        chosen[i] = STAY
+        chosen[i], target[i] = STAY, here
         reserved[here] = i
         return False
 
@@ -85,5 +197,5 @@ def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Se
         sys.setrecursionlimit(n + 100)
     for i in order:
         if chosen[i] is None:
-            plan(int(i), None)
+            plan(int(i))
     return [STAY if a is None else a for a in chosen]

@@ -129,17 +129,19 @@ class ModelSpec:
     shield: str = "idle"
 
 
-def pibt_rule():
-    """Return ``config/sim.yaml``'s preference rule (what ``pibt`` rows run with)."""
+def pibt_settings():
+    """Return ``config/sim.yaml``'s shield settings (what ``pibt`` rows run with)."""
     from gatgs_ros.core.arbiter import ShieldSettings  # noqa: PLC0415
 
-    return ShieldSettings.from_config(load_config("sim")["shielding"]).rule
+    return ShieldSettings.from_config(load_config("sim")["shielding"], {"shield": "pibt"})
 
 
-def pibt_rule_id(rule) -> str:
-    """Return a preference rule as a cache id (``pibt:sampled:T=1:seed=0:w=5``)."""
+def pibt_rule_id(settings) -> str:
+    """Return a PIBT row's settings as a cache id (``pibt:sampled:T=1:seed=0:w=5:swap``)."""
+    rule = settings.rule
     weight = f":w={rule.distance_weight:g}" if rule.distance_weight else ""
-    return f"pibt:{rule.kind}:T={rule.temperature:g}:seed={rule.seed}{weight}"
+    swap = ":swap" if settings.swap else ""
+    return f"pibt:{rule.kind}:T={rule.temperature:g}:seed={rule.seed}{weight}{swap}"
 
 
 def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
@@ -176,19 +178,21 @@ def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
                 load_checkpoint(path, method)
             except CheckpointError as err:
                 raise BenchError(f"unusable model file for method {method}: {err}") from None
-    rule = pibt_rule() if "pibt" in shields else None
+    pibt = pibt_settings() if "pibt" in shields else None
     specs = {}
     for shield in shields:
         for method in methods:
             path, model_id = weights[method]
             row = row_name(method, shield)
             specs[row] = ModelSpec(row, path, model_id if shield == "idle"
-                                   else f"{model_id}|{pibt_rule_id(rule)}",
+                                   else f"{model_id}|{pibt_rule_id(pibt)}",
                                    untrained_seed if untrained else None, method, shield)
     if "pibt" in shields:
-        # the baseline draws its tie-breaks from the rule's seed, and uses nothing else of it
-        specs[BASELINE] = ModelSpec(BASELINE, None, f"rule:pibt:seed={rule.seed}", None, None,
-                                    "pibt")
+        # the baseline draws its tie-breaks from the rule's seed and uses the swap setting,
+        # nothing else of the settings
+        swap = ":swap" if pibt.swap else ""
+        specs[BASELINE] = ModelSpec(BASELINE, None, f"rule:pibt:seed={pibt.rule.seed}{swap}",
+                                    None, None, "pibt")
     return specs
 
 
