@@ -73,7 +73,8 @@ def test_records_cover_every_method_and_case(bench):
             sh = load_config("sim")["shielding"]
             assert r["model"] == (f"untrained:0|pibt:{sh['preferences']}:"
                                   f"T={sh['temperature']:g}:seed={sh['seed']}:"
-                                  f"w={sh['distance_weight']:g}")
+                                  f"w={sh['distance_weight']:g}"
+                                  + (":swap" if sh["swap"] else ""))
     with spec.file("summary").open() as fh:
         rows = list(csv.DictReader(fh))
     assert [r["method"] for r in rows] == [spec.expert] + _rows(spec)
