@@ -34,5 +34,17 @@ presets:
   50x50_60: {height: 50, width: 50, num_agents: 60}
   50x50_100: {height: 50, width: 50, num_agents: 100}
 
+  # Dense fleets (PIBT's livelocks; evaluated with a fixed horizon of 128 steps):
+  # `map` names a layout of gatgs_ros.core.maps instead of scattered obstacles.
+  # A 2-wide-corridor maze of 20x20 (about 200 free cells) and a 33x46 warehouse of
+  # 2x4 shelves between 2-wide aisles (1,126 free cells of 1,518).
+  dense_20x20_48: {height: 20, width: 20, num_agents: 48}
+  dense_20x20_64: {height: 20, width: 20, num_agents: 64}
+  dense_maze2_20x20_64: {height: 20, width: 20, num_agents: 64, map: maze2}
+  dense_warehouse_130: {height: 33, width: 46, num_agents: 130, map: warehouse}
+  dense_warehouse_190: {height: 33, width: 46, num_agents: 190, map: warehouse}
+
 category_1: [20x20_10, 28x28_20, 35x35_30, 40x40_40, 45x45_50, 65x65_100]
 category_2: [50x50_10, 50x50_20, 50x50_30, 50x50_40, 50x50_50, 50x50_60, 50x50_100]
+dense: [dense_20x20_48, dense_20x20_64, dense_maze2_20x20_64, dense_warehouse_130,
+        dense_warehouse_190]

@@ -129,7 +129,7 @@ class Entries:
 # or the dotted path of the section whose keys an entry overrides (a preset; the
 # keys every preset has and the section lacks are the presets' own).
 ENTRIES: Dict[str, Dict[str, Union[Entries, str]]] = {
-    "cases": {"presets": Entries({"density": float})},
+    "cases": {"presets": Entries({"density": float, "map": str})},
     "policy": {"variants": Entries({"model": "model", "switching": "switching",
                                     "comm_range": float})},
     "bench": {"labels": Entries(), "shield_labels": Entries(), "paper.table2": Entries()},

@@ -5,8 +5,8 @@ import pytest
 
 from gatgs_ros.core.astar import UNREACHABLE, DistanceCache
 from gatgs_ros.core.cases import (
-    CATEGORY_1, CATEGORY_2, PRESETS, Case, InvalidCaseError, Preset, draw_distinct_cases,
-    generate_cases, max_draws, random_case, random_map, validate_case)
+    CATEGORY_1, CATEGORY_2, DENSE, PRESETS, Case, InvalidCaseError, Preset,
+    draw_distinct_cases, generate_cases, max_draws, random_case, random_map, validate_case)
 from gatgs_ros.core.grid import GridMap
 
 
@@ -78,14 +78,50 @@ def test_allow_overlap_lifts_only_the_overlap_rule():
 
 
 def test_presets_are_table_1():
-    assert set(PRESETS) == {
+    assert set(CATEGORY_1 + CATEGORY_2) == {
         "20x20_10", "28x28_20", "35x35_30", "40x40_40", "45x45_50", "65x65_100",
         "50x50_10", "50x50_20", "50x50_30", "50x50_40", "50x50_50", "50x50_60", "50x50_100"}
+    assert set(PRESETS) == set(CATEGORY_1 + CATEGORY_2 + DENSE)
     assert CATEGORY_1 == ("20x20_10", "28x28_20", "35x35_30", "40x40_40", "45x45_50",
                           "65x65_100")
     assert CATEGORY_2[:6] == tuple(f"50x50_{m}" for m in (10, 20, 30, 40, 50, 60))
     assert PRESETS["20x20_10"] == Preset("20x20_10", 20, 20, 10, 0.1)
     assert all(p.density == 0.1 for p in PRESETS.values())
+
+
+def _two_wide(grid):
+    """Whether every free cell lies in a free 2x2 block (corridors at least 2 wide)."""
+    free = grid == 0
+    block = free[:-1, :-1] & free[1:, :-1] & free[:-1, 1:] & free[1:, 1:]
+    covered = np.zeros_like(free)
+    for dr in (0, 1):
+        for dc in (0, 1):
+            covered[dr:dr + block.shape[0], dc:dc + block.shape[1]] |= block
+    return bool((covered | ~free).all())
+
+
+def test_dense_presets_draw_their_layouts():
+    """Dense presets: random 20x20 with 48/64 robots, a 2-wide maze, a ~1,500-cell warehouse."""
+    sizes = {PRESETS[p].num_agents for p in DENSE if PRESETS[p].map == "random"}
+    assert sizes == {48, 64}
+    for name in DENSE:
+        preset = PRESETS[name]
+        cases = generate_cases(name, 3, seed=5)
+        assert cases == generate_cases(name, 3, seed=5)
+        for case in cases:
+            validate_case(case)
+            grid = case.gmap.grid
+            assert grid.shape == (preset.height, preset.width)
+            assert case.num_agents == preset.num_agents
+            if preset.map == "maze2":
+                assert _two_wide(grid) and (grid == 1).mean() > 0.3  # corridors, not a room
+            if preset.map == "warehouse":
+                assert 1400 <= grid.size <= 1600 and _two_wide(grid)
+                # shelves: obstacle blocks of 2 rows x 4 columns, none touching another
+                rows, cols = np.nonzero(grid)
+                assert len(rows) % 8 == 0 and grid[0].sum() == 0 and grid[:, 0].sum() == 0
+    mazes = [c.gmap.grid for c in generate_cases("dense_maze2_20x20_64", 3, seed=5)]
+    assert not np.array_equal(mazes[0], mazes[1])  # a fresh maze per case
 
 
 def test_generate_cases_is_reproducible_and_valid():

@@ -3,13 +3,15 @@
 A case is a map plus ``M`` start and goal cells.  The paper's rules: starts are
 distinct, goals are distinct, no cell is used twice among the ``2M``, and each
 goal is reachable from its start.  Random maps place ``round(density * h * w)``
-obstacles uniformly.  Everything is drawn from a caller-supplied numpy
+obstacles uniformly; a preset may name a structured layout of
+:mod:`gatgs_ros.core.maps` instead (the dense presets).  Everything is drawn from a caller-supplied numpy
 ``Generator`` so a seed reproduces maps and cases exactly.  The Table 1 ladder
-is read from ``config/cases.yaml``.
+and the dense presets are read from ``config/cases.yaml``.
 """
 
 from __future__ import annotations
 
+import random
 from dataclasses import dataclass
 from typing import Callable, Dict, List, Tuple, Union
 
@@ -19,6 +21,9 @@ from gatgs_ros.config import load_config
 
 from .astar import UNREACHABLE, DistanceCache
 from .grid import Cell, GridMap
+from .maps import GENERATORS
+
+RANDOM_MAP = "random"  # a preset's map kind: scattered obstacles (the paper's maps)
 
 
 class InvalidCaseError(ValueError):
@@ -178,13 +183,18 @@ def random_case(gmap: GridMap, num_agents: int, rng: np.random.Generator, name: 
 
 @dataclass(frozen=True)
 class Preset:
-    """A named map size, agent count and obstacle density (one row of Table 1)."""
+    """A named map kind and size, agent count and obstacle density (e.g. one row of Table 1).
+
+    ``map`` is ``random`` (scattered obstacles at ``density``) or a generator of
+    :mod:`gatgs_ros.core.maps` (``maze2``, ``warehouse``, ...; ``density`` unused).
+    """
 
     name: str
     height: int
     width: int
     num_agents: int
     density: float
+    map: str = RANDOM_MAP
 
 
 def _load_presets() -> Tuple[Dict[str, Preset], Tuple[str, ...], Tuple[str, ...]]:
@@ -197,13 +207,19 @@ def _load_presets() -> Tuple[Dict[str, Preset], Tuple[str, ...], Tuple[str, ...]
             width=int(spec["width"]),
             num_agents=int(spec["num_agents"]),
             density=float(spec.get("density", density)),
+            map=str(spec.get("map", RANDOM_MAP)),
         )
         for name, spec in config["presets"].items()
     }
-    return presets, tuple(config["category_1"]), tuple(config["category_2"])
+    for preset in presets.values():
+        if preset.map != RANDOM_MAP and preset.map not in GENERATORS:
+            raise ValueError(f"config/cases.yaml: preset {preset.name}: unknown map "
+                             f"{preset.map!r} (known: {RANDOM_MAP}, {', '.join(GENERATORS)})")
+    return presets, tuple(config["category_1"]), tuple(config["category_2"]), \
+        tuple(config["dense"])
 
 
-PRESETS, CATEGORY_1, CATEGORY_2 = _load_presets()
+PRESETS, CATEGORY_1, CATEGORY_2, DENSE = _load_presets()
 
 
 def get_preset(preset: Union[str, Preset]) -> Preset:
@@ -230,7 +246,11 @@ def generate_cases(preset: Union[str, Preset], count: int, seed: int) -> List[Ca
     rng = np.random.default_rng(seed)
 
     def draw(index: int) -> Case:
-        gmap = random_map(preset.height, preset.width, preset.density, rng)
+        if preset.map == RANDOM_MAP:
+            gmap = random_map(preset.height, preset.width, preset.density, rng)
+        else:
+            layout = random.Random(int(rng.integers(1 << 62)))
+            gmap = GridMap(GENERATORS[preset.map](layout, preset.height, preset.width))
         return random_case(gmap, preset.num_agents, rng, name=f"{preset.name}_{index:04d}")
 
     cases = draw_distinct_cases(draw, count)

@@ -42,7 +42,7 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 from gatgs_ros.config import deep_update, load_config, share_dir
 from gatgs_ros.core import metrics
-from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS, Case, generate_cases
+from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, DENSE, PRESETS, Case, generate_cases
 from gatgs_ros.core.grid import GridMap
 
 from . import figures, report
@@ -53,7 +53,7 @@ from .store import JsonlWriter, encode_paths, expert_steps, latest_by, read_json
 BLOCKED_CHAR, FREE_CHAR = "@", "."
 # One thread per worker for every math library, so the cores go to parallel cases.
 BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-GROUPS = {"category_1": CATEGORY_1, "category_2": CATEGORY_2}
+GROUPS = {"category_1": CATEGORY_1, "category_2": CATEGORY_2, "dense": DENSE}
 
 
 class BenchError(ValueError):
