@@ -4,8 +4,9 @@ A case is a map plus ``M`` start and goal cells.  The paper's rules: starts are
 distinct, goals are distinct, no cell is used twice among the ``2M``, and each
 goal is reachable from its start.  Random maps place
 ``round(density * h * w)`` obstacles uniformly; a preset may name a structured
-layout of :mod:`gatgs_ros.core.maps` instead (the dense presets).  Everything is drawn from a caller-supplied numpy
-``Generator`` so a seed reproduces maps and cases exactly.  The Table 1 ladder
+layout of :mod:`gatgs_ros.core.maps` instead (the dense presets).  Everything
+is drawn from a caller-supplied numpy ``Generator`` so a seed reproduces maps
+and cases exactly.  The Table 1 ladder
 and the dense presets are read from ``config/cases.yaml``.
 """
 
