@@ -19,8 +19,14 @@
 
     # The robots' sensor [rows, cols]; [] = the FOV of config/policy.yaml.
     fov: []
-    # Episode length in steps; 0 = config/sim.yaml's rule (3 x the expert makespan).
+    # Episode length in steps (the horizon: no expert is solved for it); 0 =
+    # config/sim.yaml's rule (3 x the expert makespan).
     time_limit: 0
+    # With time_limit 0: the most wall-clock seconds the expert solve for the limit may
+    # keep the fleet waiting before step 0; past it the limit falls back to sim.yaml's
+    # lower-bound rule (the result's time_limit_source says which).  Dense cases
+    # (64 robots on 20x20) can take ECBS a minute and still fail.
+    expert_time_limit_s: 5.0
     # The shield that makes the robots' moves safe: idle (the paper's: unsafe moves
     # stay) or pibt (CS-PIBT over the robots' preference orders); "" = config/sim.yaml's
     # shielding.shield.  vertex_tie comes from config/sim.yaml.

@@ -5,7 +5,7 @@
 #                  [--variant gat_gs] [--model PATH|untrained] [--per-process K|auto]
 #                  [--shield idle|pibt] [--preferences sorted|sampled] [--temperature T]
 #                  [--distance-weight W]
-#                  [--deadline SEC] [--time-limit STEPS] [--step-period SEC]
+#                  [--deadline SEC] [--horizon STEPS] [--step-period SEC]
 #                  [--run-dir DIR] [--result FILE] [--timeout SEC] [--json]
 #                  [--fleet-key FILE]
 #                  [--sim-param KEY:=VALUE]... [--agent-param KEY:=VALUE]...
@@ -28,6 +28,9 @@
 # --shield: grid_sim's shield (default: config/sim.yaml's, pibt); --preferences,
 # --temperature and --distance-weight: how the agents turn logits into orders
 # (default: config/sim.yaml's).
+# --horizon STEPS (or --time-limit STEPS): the episode runs at most STEPS steps and
+# grid_sim solves no expert for its limit (default 0: 3 x the expert's makespan, the
+# solve bounded by grid_sim's expert_time_limit_s, else the lower-bound rule).
 # Logs and the result JSON go to --run-dir (default: a temporary folder, kept).
 # Prints a summary (--json: the whole result) and exits with grid_sim's code:
 # 0 success, 1 failed episode, 2 bad input.  Every process it started is stopped on
@@ -64,7 +67,7 @@ while [ $# -gt 0 ]; do
     --temperature) need "$@"; temperature=$2; shift 2 ;;
     --distance-weight) need "$@"; distance_weight=$2; shift 2 ;;
     --deadline) need "$@"; deadline=$2; shift 2 ;;
-    --time-limit) need "$@"; time_limit=$2; shift 2 ;;
+    --horizon|--time-limit) need "$@"; time_limit=$2; shift 2 ;;
     --step-period) need "$@"; step_period=$2; shift 2 ;;
     --run-dir) need "$@"; run_dir=$2; shift 2 ;;
     --result) need "$@"; result=$2; shift 2 ;;
@@ -88,7 +91,7 @@ done
 [ -z "$deadline" ] || { [[ $deadline =~ ^([0-9]+\.?[0-9]*|\.[0-9]+)$ ]] && [[ $deadline =~ [1-9] ]]; } \
   || die "--deadline must be a number of seconds > 0, not '$deadline'"
 [ -z "$time_limit" ] || [[ $time_limit =~ ^(0|[1-9][0-9]*)$ ]] \
-  || die "--time-limit must be an integer >= 0 (0 = the rule), not '$time_limit'"
+  || die "--horizon must be an integer >= 0 (0 = the rule), not '$time_limit'"
 [ "$per_process" = auto ] || [[ $per_process =~ ^[1-9][0-9]*$ ]] \
   || die "--per-process must be auto or an integer >= 1, not '$per_process'"
 if [ -n "$result" ]; then

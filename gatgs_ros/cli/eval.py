@@ -8,9 +8,14 @@ through the in-process simulator, and prints per variant: success rate, mean
 flowtime variation (successful cases), mean makespan (successful cases) and
 communication frequency (mean feature transfers per episode).  Cases the expert
 cannot solve are still run (with the fallback limit) and written out, but left
-out of every variant's aggregates alike.  ``--out`` writes one JSON line per
-case and variant: case, variant, success, makespan, flowtime, comm count,
-paths, modes, transfers, and the expert reference.
+out of every variant's aggregates alike.  ``--horizon N`` runs every episode at
+most ``N`` steps instead (as MAPF benchmarks do); ``--no-expert`` skips the
+expert (no ``f_v``; every case is scored).  Every row also reports the sum of
+costs over its lower bound, the sum of start-goal distances (``SoC/LB``).
+A start on another robot's goal, legal in MovingAI scenarios, is accepted.
+``--out`` writes one JSON line per case and variant: case, variant, success,
+makespan, flowtime, comm count, paths, modes, transfers, and the expert
+reference.
 
 Paired comparison (the ablation of section 5.4): ``--paired-against VARIANT``
 prints, for every other variant, its success against that one's on the same
@@ -22,7 +27,8 @@ comparisons as one JSON object.
 
 Shield: ``--shield idle|pibt`` (default ``config/sim.yaml``'s ``pibt``, CS-PIBT;
 ``idle`` is the paper's), ``--preferences sorted|sampled`` and ``--temperature T``
-for how the learned logits become PIBT's preference orders.  The variant ``pibt``
+for how the learned logits become PIBT's preference orders, ``--swap on|off``
+for PIBT's swap.  The variant ``pibt``
 is the non-learned baseline (PIBT with distance-to-goal preferences, no model).
 
 Models: ``--model PATH`` (a checkpoint used for every variant, or a folder
@@ -73,6 +79,8 @@ def register(subparsers):
     parser.add_argument("--distance-weight", type=finite_float, default=None,
                         help="pibt: weight of the goal-distance prior on the logits "
                         "(default sim.yaml's)")
+    parser.add_argument("--swap", choices=("on", "off"), default=None,
+                        help="pibt: PIBT's swap in corridors (default sim.yaml's)")
     parser.add_argument("--out", default=None, help="write per-case JSON lines here")
     parser.add_argument("--paired-against", default=None, metavar="VARIANT",
                         help="compare every other variant with VARIANT on the same cases "
@@ -80,6 +88,12 @@ def register(subparsers):
                         "paired f_v difference)")
     parser.add_argument("--summary-out", default=None, metavar="PATH",
                         help="write the table and the paired comparisons as one JSON object")
+    parser.add_argument("--horizon", type=int, default=None, metavar="N",
+                        help="every episode runs at most N steps (default: time_limit_factor "
+                        "x the expert's makespan, config/sim.yaml)")
+    parser.add_argument("--no-expert", action="store_true",
+                        help="solve no case with the expert: no f_v, every case scored "
+                        "(the limit is --horizon, else sim.yaml's fallback rule)")
     parser.add_argument("--limit", type=int, default=None, help="evaluate the first N cases")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -178,6 +192,8 @@ def run(args) -> int:
         raise UsageError(f"--cases: not a folder: {folder}")
     if args.limit is not None and args.limit <= 0:
         raise UsageError(f"--limit must be positive, got {args.limit}")
+    if args.horizon is not None and args.horizon <= 0:
+        raise UsageError(f"--horizon must be positive, got {args.horizon}")
     pairs = find_cases(folder)
     if not pairs:
         raise UsageError(f"--cases: no .map/.scen pairs in {folder}")
@@ -190,7 +206,8 @@ def run(args) -> int:
         raise UsageError("--paired-against needs at least one other variant")
     sim_cfg = load_config("sim")
     overrides = {"shield": args.shield, "preferences": args.preferences,
-                 "temperature": args.temperature, "distance_weight": args.distance_weight}
+                 "temperature": args.temperature, "distance_weight": args.distance_weight,
+                 "swap": None if args.swap is None else args.swap == "on"}
     try:
         settings = ShieldSettings.from_config(sim_cfg["shielding"], overrides)
     except ValueError as err:
@@ -203,7 +220,7 @@ def run(args) -> int:
     from gatgs_ros.core.astar import DistanceCache  # noqa: PLC0415
     from gatgs_ros.core.cases import InvalidCaseError  # noqa: PLC0415
     from gatgs_ros.core.movingai import load_case  # noqa: PLC0415
-    from gatgs_ros.core.reference import expert_reference  # noqa: PLC0415
+    from gatgs_ros.core.reference import expert_reference, no_expert  # noqa: PLC0415
     from gatgs_ros.evaluation.aggregation import summarize  # noqa: PLC0415
     from gatgs_ros.evaluation.bench import bench_config  # noqa: PLC0415
     from gatgs_ros.evaluation.paired import compare_all  # noqa: PLC0415
@@ -229,15 +246,15 @@ def run(args) -> int:
     try:
         for mp, scen in pairs:
             try:
-                case = load_case(mp, scen)
+                case = load_case(mp, scen, allow_overlap=True)
             except (InvalidCaseError, ValueError, OSError) as err:
                 raise UsageError(f"{scen}: {err}") from None
             distances = DistanceCache(case.gmap)
-            expert = expert_reference(case, distances)
-            unsolved += expert.makespan is None
+            expert = no_expert() if args.no_expert else expert_reference(case, distances)
+            unsolved += expert.makespan is None and not args.no_expert
             bar.set_postfix_str(case.name)
             for rollout in roll_out(case, {v: policies[v] for v in variants}, sim_cfg,
-                                    expert=expert, distances=distances):
+                                    expert=expert, distances=distances, horizon=args.horizon):
                 rec = rollout.result.to_dict()
                 rec["expert_reason"] = expert.reason
                 records[rollout.method].append(rec)
@@ -253,26 +270,34 @@ def run(args) -> int:
     rule = settings.rule
     print(f"shield {settings.shield}"
           + (f" ({rule.kind} preferences, temperature {rule.temperature:g}, "
-             f"distance weight {rule.distance_weight:g})"
+             f"distance weight {rule.distance_weight:g}, swap {'on' if settings.swap else 'off'})"
              if settings.shield == "pibt" else "")
           + (f"; the {BASELINE} baseline always runs under pibt"
              if BASELINE in variants and settings.shield != "pibt" else ""))
     width = max(12, *(len(v) for v in variants))
+    print(("no expert: " if args.no_expert else "")
+          + (f"horizon {args.horizon} steps" if args.horizon
+             else "limit: time_limit_factor x the expert's makespan"))
     print(f"{'variant':<{width}} {'cases':>5} {'success':>8} {'f_v':>8} {'makespan':>9} "
-          f"{'comm/ep':>9} {'wall s':>7}")
+          f"{'SoC/LB':>7} {'comm/ep':>9} {'wall s':>7}")
     config = bench_config()
     confidence = float(config["confidence"])
-    # the aggregates of gatgs bench, over the cases the expert solved
-    scored = {v: [r for r in records[v] if r["expert_makespan"] is not None] for v in variants}
+
+    # the aggregates of gatgs bench, over the cases the expert solved (all without one)
+    def scored_case(record):
+        return args.no_expert or record["expert_makespan"] is not None
+
+    scored = {v: [r for r in records[v] if scored_case(r)] for v in variants}
     summaries = {v: summarize("", v, scored[v], confidence) for v in variants}
     for v, s in summaries.items():
         print(f"{v:<{width}} {s.cases:>5} {s.success_rate:>8.3f} {s.fv_mean:>8.4f} "
-              f"{s.makespan_mean:>9.1f} {s.cf_mean:>9.1f} {s.wall_mean_s:>7.2f}")
+              f"{s.makespan_mean:>9.1f} {s.soc_ratio_mean:>7.3f} {s.cf_mean:>9.1f} "
+              f"{s.wall_mean_s:>7.2f}")
     paired = []
     if args.paired_against is not None:
         # paired by position (case i of every variant is the same case), whatever the names
         numbered = {v: [dict(r, position=i) for i, r in enumerate(records[v])
-                        if r["expert_makespan"] is not None] for v in variants}
+                        if scored_case(r)] for v in variants}
         paired = compare_all(numbered, args.paired_against, confidence, key="position")
         print(f"paired against {args.paired_against} on the same cases "
               f"({round(100 * confidence)}% intervals; verdict on '{args.paired_against} "
@@ -311,6 +336,7 @@ def _write_summary(args, folder, cases, unsolved, settings, confidence, summarie
         return value
 
     doc = {"cases_folder": str(folder), "cases": cases, "expert_unsolved": unsolved,
+           "expert": not args.no_expert, "horizon": args.horizon,
            "shield": settings.as_dict(), "confidence": confidence,
            "models": "untrained" if args.untrained else (args.model or "shipped"),
            "variants": [dict(s.as_dict(), variant=v) for v, s in summaries.items()],

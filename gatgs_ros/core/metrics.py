@@ -97,6 +97,15 @@ def flowtime_variation(flowtime: float, expert_flowtime: float) -> float:
     return (flowtime - expert_flowtime) / expert_flowtime
 
 
+def cost_ratio(sum_of_costs: float, lower_bound: float) -> float:
+    """Return sum of costs over its lower bound, the sum of start-goal distances (>= 1)."""
+    if lower_bound < 0 or sum_of_costs < 0:
+        raise ValueError("costs are never negative")
+    if lower_bound == 0:
+        return 1.0 if sum_of_costs == 0 else float("inf")
+    return sum_of_costs / lower_bound
+
+
 def trim_paths(paths: Sequence[Sequence[Cell]], goals: Sequence[Cell]) -> List[List[Cell]]:
     """Return copies of ``paths`` ending at each arrival step (trailing goal waits dropped).
 

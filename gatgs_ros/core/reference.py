@@ -27,6 +27,19 @@ class ExpertReference:
     reason: str
 
 
+NOT_RUN = "not run"  # the reason of a reference no one solved for (``--no-expert``)
+
+
+def no_expert() -> ExpertReference:
+    """Return the reference of an episode run without an expert: no ``f_v``, no limit from it."""
+    return ExpertReference(None, None, NOT_RUN)
+
+
+def lower_bound(case, distances: DistanceCache) -> int:
+    """Return the sum of the start-goal distances: no solution's sum of costs is lower."""
+    return sum(distances.distance(s, g) for s, g in zip(case.starts, case.goals))
+
+
 def expert_reference(case, distances: Optional[DistanceCache] = None,
                      time_limit: Optional[float] = None) -> ExpertReference:
     """Solve ``case`` with ECBS (limits from config) for its makespan and flowtime."""

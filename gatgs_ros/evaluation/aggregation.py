@@ -15,7 +15,9 @@ A record is one ``(preset, method, case)`` line of ``cases.jsonl`` (see
   steps and agents; the mean over **all** cases (a failed case communicates
   until the time limit, which is what the robots spend), and over the
   successful ones separately.
-* **makespan**: mean over the successful cases; **wall time**: total and mean
+* **makespan**, and the **sum of costs over its lower bound** (the flowtime
+  over the sum of start-goal distances: no expert needed): means over the
+  successful cases; **wall time**: total and mean
   per case of the rollout (the expert row: of the solve), and the total CPU
   time, which a busy machine does not inflate.
 """
@@ -74,6 +76,7 @@ class Summary:
     cf_mean: float
     cf_mean_success: float
     makespan_mean: float
+    soc_ratio_mean: float
     wall_total_s: float
     wall_mean_s: float
     cpu_total_s: float
@@ -104,6 +107,8 @@ def summarize(preset: str, method: str, records: Sequence[dict],
         fv_n=len(fv), fv_mean=_mean(fv), fv_std=_std(fv),
         cf_mean=_mean(cf), cf_mean_success=_mean(cf_won),
         makespan_mean=_mean([float(r["makespan"]) for r in won]),
+        soc_ratio_mean=_mean([float(r["soc_ratio"]) for r in won
+                              if r.get("soc_ratio") is not None]),
         wall_total_s=math.fsum(wall), wall_mean_s=_mean(wall),
         cpu_total_s=math.fsum(cpu) if cpu else math.nan)
 

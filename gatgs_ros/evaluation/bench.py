@@ -229,7 +229,9 @@ def expert_settings(time_limit: Optional[float]) -> dict:
 
 def solve_expert(task: Tuple[str, int, int, Case, dict]) -> dict:
     """Solve one case with ECBS; return its ``experts.jsonl`` record."""
+    from gatgs_ros.core.astar import DistanceCache  # noqa: PLC0415
     from gatgs_ros.core.ecbs import solve_ecbs  # noqa: PLC0415
+    from gatgs_ros.core.reference import lower_bound  # noqa: PLC0415
 
     preset, seed, index, case, settings = task
     cpu = time.process_time()
@@ -242,6 +244,7 @@ def solve_expert(task: Tuple[str, int, int, Case, dict]) -> dict:
               "goals": [list(c) for c in case.goals], "solved": bool(res.success),
               "reason": res.reason, "makespan": None, "flowtime": None,
               "lower_bound": res.lower_bound, "expanded": res.expanded,
+              "soc_lower_bound": lower_bound(case, DistanceCache(case.gmap)),
               "wall_time": res.wall_time, "cpu_time": time.process_time() - cpu,
               "paths": None}
     if res.success:
@@ -259,7 +262,10 @@ def expert_case_record(expert: dict, model_id: str, name: str) -> dict:
             "steps": expert["makespan"], "time_limit": None,
             "makespan": expert["makespan"], "flowtime": expert["flowtime"],
             "expert_makespan": expert["makespan"], "expert_flowtime": expert["flowtime"],
-            "flowtime_variation": 0.0, "comm_frequency": None,
+            "flowtime_variation": 0.0, "soc_lower_bound": expert.get("soc_lower_bound"),
+            "soc_ratio": metrics.cost_ratio(expert["flowtime"], expert["soc_lower_bound"])
+            if expert.get("soc_lower_bound") is not None else None,
+            "comm_frequency": None,
             "expert_guided_steps": None, "arrived": len(expert["starts"]),
             "wall_time": expert["wall_time"], "cpu_time": expert.get("cpu_time")}
 
@@ -312,6 +318,7 @@ def run_episode(task: Tuple[ModelSpec, dict, float]) -> Tuple[dict, dict]:
                   time_limit=res.time_limit, makespan=res.makespan, flowtime=res.flowtime,
                   expert_makespan=res.expert_makespan, expert_flowtime=res.expert_flowtime,
                   flowtime_variation=res.flowtime_variation,
+                  soc_lower_bound=res.lower_bound, soc_ratio=res.soc_ratio,
                   comm_frequency=res.comm_frequency,
                   expert_guided_steps=sum(len(g) for g in guided),
                   arrived=sum(a is not None for a in arrived), wall_time=res.wall_time,

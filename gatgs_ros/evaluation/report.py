@@ -25,7 +25,8 @@ CSV_COLUMNS = ("preset", "category", "agents", "method", "label") + COLUMNS[2:]
 _KIND = {"success_rate": "rate", "ci_low": "rate", "ci_high": "rate",
          "fv_mean": "flowtime_variation", "fv_std": "flowtime_variation",
          "cf_mean": "communication", "cf_mean_success": "communication",
-         "makespan_mean": "makespan", "wall_total_s": "wall_s", "wall_mean_s": "wall_s",
+         "makespan_mean": "makespan", "soc_ratio_mean": "ratio",
+         "wall_total_s": "wall_s", "wall_mean_s": "wall_s",
          "cpu_total_s": "wall_s"}
 
 
@@ -76,7 +77,7 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> List[str]:
 
 
 RESULT_HEADER = ("Preset", "Method", "Cases", "Success", "95% CI", "f_v mean", "f_v std",
-                 "f_v n", "c_f / case", "Makespan", "Wall s", "CPU s")
+                 "f_v n", "c_f / case", "Makespan", "SoC / LB", "Wall s", "CPU s")
 
 
 def result_cells(row: Dict[str, str]) -> List[str]:
@@ -84,7 +85,8 @@ def result_cells(row: Dict[str, str]) -> List[str]:
     ci = f"[{row['ci_low']}, {row['ci_high']}]" if row["ci_low"] else ""
     return [row["preset"], row["label"], row["cases"], row["success_rate"], ci,
             row["fv_mean"], row["fv_std"], row["fv_n"], row["cf_mean"],
-            row["makespan_mean"], row["wall_total_s"], row["cpu_total_s"]]
+            row["makespan_mean"], row["soc_ratio_mean"], row["wall_total_s"],
+            row["cpu_total_s"]]
 
 
 def table2_rows(summaries: Sequence[Summary], config: dict) -> List[List[str]]:

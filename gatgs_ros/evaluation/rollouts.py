@@ -29,17 +29,19 @@ class Rollout:
 
 def roll_out(case, policies: Mapping[str, Optional[Policy]], sim_config: dict,
              expert: Optional[ExpertReference] = None,
-             distances: Optional[DistanceCache] = None) -> Iterator[Rollout]:
+             distances: Optional[DistanceCache] = None,
+             horizon: Optional[int] = None) -> Iterator[Rollout]:
     """Yield one :class:`Rollout` per ``method: policy`` (``None``: the pibt baseline).
 
     Every method runs against the same ``expert`` (solved here with the limits of
-    ``config/sim.yaml`` when not given) and shares the case's ``distances``.
+    ``config/sim.yaml`` when not given) and shares the case's ``distances``;
+    ``horizon`` fixes every episode's length (else the expert's makespan sets it).
     """
     distances = distances if distances is not None else DistanceCache(case.gmap)
     if expert is None:
         expert = expert_reference(case, distances)
     for method, policy in policies.items():
         cpu = time.process_time()
-        result = simulate(case, policy, expert=expert, distances=distances,
-                          sim_config=sim_config)
+        result = simulate(case, policy, time_limit=horizon, expert=expert,
+                          distances=distances, sim_config=sim_config)
         yield Rollout(method, result, time.process_time() - cpu)

@@ -10,7 +10,10 @@ preferring the moves that bring it closer to its goal (no network, no
 communication), the yardstick of what learning adds.  The
 episode ends when every agent is at its goal (agents stay at their goals once
 there, paper section 3) or when the time limit runs out: by default
-``time_limit_factor`` (3) x the ECBS expert's makespan (section 5.3).
+``time_limit_factor`` (3) x the ECBS expert's makespan (section 5.3), or a
+fixed horizon given as ``time_limit`` (no expert solve needed then).
+``soc_ratio`` is the sum of costs (flowtime) over the sum of start-goal
+distances, the measure of benchmarks without an expert.
 
 **Communication.**  ``transfers[t][i]`` counts the features agent ``i``
 received at step ``t`` (one per ``j`` in ``S_i``; the GNN's ``K`` rounds count
@@ -35,7 +38,8 @@ from gatgs_ros.core.arbiter import BASELINE, Arbiter, ShieldSettings
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.grid import STAY, Cell
 from gatgs_ros.core.preferences import distance_preferences, uniforms
-from gatgs_ros.core.reference import ExpertReference, episode_time_limit, expert_reference
+from gatgs_ros.core.reference import (
+    ExpertReference, episode_time_limit, expert_reference, lower_bound)
 from gatgs_ros.core.shielding import apply_actions
 from gatgs_ros.core.validate import validate_paths
 
@@ -65,6 +69,8 @@ class EpisodeResult:
     flowtime_variation: Optional[float]
     wall_time: float
     shield: str = "idle"
+    lower_bound: int = 0
+    soc_ratio: Optional[float] = None
     requests: List[List[List[int]]] = field(default_factory=list, repr=False)
 
     def to_dict(self, requests: bool = False) -> Dict[str, Any]:
@@ -154,6 +160,7 @@ def simulate(case, policy: Optional[Policy], time_limit: Optional[int] = None,
     fv = None
     if ok and expert is not None and expert.flowtime is not None:
         fv = metrics.flowtime_variation(flow, expert.flowtime)
+    bound = lower_bound(case, distances)
     return EpisodeResult(
         case=case.name, variant=variant, success=ok, paths=paths,
         modes=modes, transfers=transfers,
@@ -162,4 +169,6 @@ def simulate(case, policy: Optional[Policy], time_limit: Optional[int] = None,
         time_limit=int(time_limit), time_limit_source=source,
         expert_makespan=None if expert is None else expert.makespan,
         expert_flowtime=None if expert is None else expert.flowtime,
-        flowtime_variation=fv, wall_time=wall, shield=shield_name, requests=requests)
+        flowtime_variation=fv, wall_time=wall, shield=shield_name,
+        lower_bound=bound, soc_ratio=metrics.cost_ratio(flow, bound) if ok else None,
+        requests=requests)

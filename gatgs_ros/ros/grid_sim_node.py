@@ -228,7 +228,8 @@ class GridSimNode(Node):
             if self.cfg["time_limit"] > 0:
                 self.book.time_limit, self.limit_source = int(self.cfg["time_limit"]), "given"
                 return
-            self.expert = expert_reference(self.case, self.distances)
+            self.expert = expert_reference(self.case, self.distances,
+                                           float(self.cfg["expert_time_limit_s"]))
             limit, self.limit_source = episode_time_limit(self.case, self.expert,
                                                           self.distances, self.sim_cfg)
             self.book.time_limit = int(limit)
