@@ -11,17 +11,37 @@ presets: [category_1, category_2]
 # `gatgs cases --preset P --seed S`).  The paper uses 1000.
 cases: 100
 seed: 0
-# Episode time limit = time_limit_factor x the ECBS expert's makespan (5.3).
+# Episode time limit = time_limit_factor x the ECBS expert's makespan (5.3), or a
+# fixed horizon of that many steps for every episode (null: the factor's rule).
 time_limit_factor: 3
+horizon: null
+# Solve every case with the ECBS expert (the reference of f_v and of the limit);
+# false: no expert row and no f_v, every case scored (needs a horizon, or the
+# fallback rule of config/sim.yaml sets the limit).
+expert: true
 # The learned methods of section 5.3 (and GAT-GQ, an extension), in the order
 # tables and legends list them (variants of config/policy.yaml).  The expert row
 # is always added.
 methods: [gat_gs, gat_s, gat_g, gat_gs_nos, gat_gq, gnn, magat_b]
 # The shields every learned method runs under (config/sim.yaml, gatgs_ros.core.arbiter):
-# idle (the paper's: its rows keep the method's name and reproduce the paper) and
-# pibt (CS-PIBT: rows named <method>+pibt).  With pibt the non-learned baseline row
-# `pibt` (PIBT, distance-to-goal preferences) is added.
+# idle (the paper's: its rows keep the method's name and reproduce the paper),
+# pibt (CS-PIBT with sim.yaml's swap setting: rows named <method>+pibt) and noswap
+# (CS-PIBT without PIBT's swap: <method>+noswap).  With pibt the non-learned
+# baseline row `pibt` (PIBT, distance-to-goal preferences) is added, with noswap
+# `pibt+noswap`.
 shields: [idle, pibt]
+# `gatgs bench --dense`: dense fleets, where plain PIBT livelocks in corridors, run
+# as MAPF benchmarks run them: a fixed horizon, no expert (ECBS rarely solves 64
+# robots on 20x20 in time), success and sum of costs over its lower bound.  The
+# flags override these as they override the keys above.
+dense:
+  presets: [dense]
+  methods: [gat_gs, gat_g]
+  shields: [pibt, noswap]
+  cases: 50
+  seed: 0
+  horizon: 128
+  expert: false
 # Parallel workers; 0 = every CPU core.
 workers: 0
 # Seed of the random weights of --untrained (smoke runs only).
@@ -47,9 +67,11 @@ labels:
   gnn: GNN
   magat_b: MAGAT-B
   pibt: PIBT (no learning)
+  pibt+noswap: PIBT without swap (no learning)
 # A row <method>+<shield> is labelled "<method's label> + <shield's label>".
 shield_labels:
   pibt: CS-PIBT
+  noswap: CS-PIBT without swap
 
 # Files of a results folder.
 files:

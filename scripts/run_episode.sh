@@ -47,7 +47,7 @@ need() { [ $# -ge 2 ] || die "$1 needs a value (--help lists the options)"; }
 
 here=$(cd "$(dirname "$0")" && pwd)
 preset="" seed=0 case_index=0 map="" scen="" agents=0 variant=gat_gs model=""
-per_process=auto deadline="" time_limit="" step_period="" run_dir="" result=""
+per_process=auto deadline="" time_limit="" limit_flag="" step_period="" run_dir="" result=""
 timeout=0 json=0 sim_netns="" agent_netns="" shield="" preferences="" temperature="" distance_weight=""
 fleet_key=""
 sim_args=() agent_args=()
@@ -67,7 +67,7 @@ while [ $# -gt 0 ]; do
     --temperature) need "$@"; temperature=$2; shift 2 ;;
     --distance-weight) need "$@"; distance_weight=$2; shift 2 ;;
     --deadline) need "$@"; deadline=$2; shift 2 ;;
-    --horizon|--time-limit) need "$@"; time_limit=$2; shift 2 ;;
+    --horizon|--time-limit) need "$@"; time_limit=$2; limit_flag=$1; shift 2 ;;
     --step-period) need "$@"; step_period=$2; shift 2 ;;
     --run-dir) need "$@"; run_dir=$2; shift 2 ;;
     --result) need "$@"; result=$2; shift 2 ;;
@@ -91,7 +91,7 @@ done
 [ -z "$deadline" ] || { [[ $deadline =~ ^([0-9]+\.?[0-9]*|\.[0-9]+)$ ]] && [[ $deadline =~ [1-9] ]]; } \
   || die "--deadline must be a number of seconds > 0, not '$deadline'"
 [ -z "$time_limit" ] || [[ $time_limit =~ ^(0|[1-9][0-9]*)$ ]] \
-  || die "--horizon must be an integer >= 0 (0 = the rule), not '$time_limit'"
+  || die "$limit_flag must be an integer >= 0 (0 = the rule), not '$time_limit'"
 [ "$per_process" = auto ] || [[ $per_process =~ ^[1-9][0-9]*$ ]] \
   || die "--per-process must be auto or an integer >= 1, not '$per_process'"
 if [ -n "$result" ]; then

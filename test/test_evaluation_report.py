@@ -27,6 +27,7 @@ def _records():
                                                    else 0.01 * (i + m_i + p_i)) if ok else None,
                             "comm_frequency": None if method == "expert"
                             else 100.0 * (m_i * 3 + 1) * (p_i + 1) + i,
+                            "soc_ratio": 1.0 + 0.05 * (i + m_i) if ok else None,
                             "makespan": 20 + i + p_i, "wall_time": 0.5 + 0.1 * i})
     return out
 
@@ -108,6 +109,8 @@ def _expected(config):
                 "cf": sum(cf) / len(cf) if cf else None,
                 "makespan_mean": text(sum(r["makespan"] for r in won) / k if k else None,
                                       "makespan"),
+                "soc_ratio_mean": text(sum(r["soc_ratio"] for r in won) / k if k else None,
+                                       "ratio"),
                 "wall_total_s": text(sum(r["wall_time"] for r in rs), "wall_s")}
     return out
 
@@ -135,7 +138,7 @@ def test_report_tables_hold_the_numbers_of_the_records(outputs):
     for (preset, method), want in _expected(config).items():
         cells = [preset, want["label"], want["cases"], want["success_rate"], want["ci"],
                  want["fv_mean"], want["fv_std"], want["fv_n"], want["cf_mean"],
-                 want["makespan_mean"], want["wall_total_s"], ""]
+                 want["makespan_mean"], want["soc_ratio_mean"], want["wall_total_s"], ""]
         assert [c or MISSING for c in cells] in rows, f"{preset} {method} not in the report"
 
 

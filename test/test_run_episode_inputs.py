@@ -91,6 +91,7 @@ def test_a_crafted_path_runs_no_code(case_dir, tmp_path):
     ("--deadline", "soon", ["--deadline"]),
     ("--time-limit", "-5", ["--time-limit", ">= 0"]),
     ("--time-limit", "1.5", ["--time-limit"]),
+    ("--horizon", "-5", ["--horizon", ">= 0"]),
     ("--per-process", "0", ["--per-process", ">= 1"]),
     ("--per-process", "many", ["--per-process"]),
     ("--agents", "1); print('INJECTED')#", ["--agents"]),

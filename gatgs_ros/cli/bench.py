@@ -25,14 +25,24 @@ def register(subparsers):
                         help=f"learned methods (default: {' '.join(cfg['methods'])}); "
                         "the expert row is always added")
     parser.add_argument("--shields", nargs="+", metavar="SHIELD",
-                        help="shields every method runs under: idle (the paper's) and/or "
+                        help="shields every method runs under: idle (the paper's), "
+                        "noswap (CS-PIBT without swap) and/or "
                         f"pibt (CS-PIBT, adds the PIBT baseline row; default: "
                         f"{' '.join(cfg['shields'])})")
+    parser.add_argument("--dense", action="store_true",
+                        help="the dense-fleet section of config/bench.yaml: presets "
+                        f"{' '.join(cfg['dense']['presets'])}, horizon "
+                        f"{cfg['dense']['horizon']}, no expert (the other flags override it)")
     parser.add_argument("--cases", type=int, help=f"cases per preset (default {cfg['cases']})")
     parser.add_argument("--seed", type=int, help=f"case seed (default {cfg['seed']})")
     parser.add_argument("--time-limit-factor", type=float,
                         help="episode limit = factor x expert makespan "
                         f"(default {cfg['time_limit_factor']})")
+    parser.add_argument("--horizon", type=int, metavar="N",
+                        help="every episode runs at most N steps (default: the factor's "
+                        "rule)")
+    parser.add_argument("--no-expert", action="store_true",
+                        help="solve no case with the expert: no f_v, every case scored")
     parser.add_argument("--out", required=True, help="results folder (created; reused to resume)")
     parser.add_argument("--workers", type=int,
                         help="parallel processes (default: every core)")
@@ -53,9 +63,10 @@ def run(args) -> int:
     output_folder("--out", args.out)
     try:
         spec = BenchSpec.from_config(
-            args.out, presets=args.presets, methods=args.methods, shields=args.shields,
-            cases=args.cases,
-            seed=args.seed, workers=args.workers, time_limit_factor=args.time_limit_factor,
+            args.out, dense=args.dense, horizon=args.horizon,
+            solve_expert=False if args.no_expert else None, presets=args.presets,
+            methods=args.methods, shields=args.shields, cases=args.cases, seed=args.seed,
+            workers=args.workers, time_limit_factor=args.time_limit_factor,
             untrained=args.untrained or None, models_dir=args.models,
             progress=False if args.no_progress else None)
         result = run_bench(spec)

@@ -47,7 +47,7 @@ from gatgs_ros.core.grid import GridMap
 
 from . import figures, report
 from .aggregation import Summary, aggregate, exclusions, paired_flowtime
-from .rows import BASELINE, row_label, row_name
+from .rows import BASELINE, PIBT_SHIELDS, ROW_SHIELDS, row_label, row_name
 from .store import JsonlWriter, encode_paths, expert_steps, latest_by, read_jsonl
 
 BLOCKED_CHAR, FREE_CHAR = "@", "."
@@ -79,13 +79,11 @@ def resolve_presets(names: Iterable[str]) -> List[str]:
 
 
 def resolve_shields(names: Iterable[str]) -> List[str]:
-    """Check the shield names (``idle``, ``pibt``); keep order, drop repeats."""
-    from gatgs_ros.core.arbiter import SHIELDS  # noqa: PLC0415
-
+    """Check the row shield names (``idle``, ``pibt``, ``noswap``); keep order, drop repeats."""
     out: List[str] = []
     for name in names:
-        if name not in SHIELDS:
-            raise BenchError(f"unknown shield {name!r} (known: {', '.join(SHIELDS)})")
+        if name not in ROW_SHIELDS:
+            raise BenchError(f"unknown shield {name!r} (known: {', '.join(ROW_SHIELDS)})")
         if name not in out:
             out.append(name)
     if not out:
@@ -129,11 +127,11 @@ class ModelSpec:
     shield: str = "idle"
 
 
-def pibt_settings():
-    """Return ``config/sim.yaml``'s shield settings (what ``pibt`` rows run with)."""
+def pibt_settings(shield: str = "pibt"):
+    """Return the shield settings a ``pibt`` or ``noswap`` row runs with (``config/sim.yaml``)."""
     from gatgs_ros.core.arbiter import ShieldSettings  # noqa: PLC0415
 
-    return ShieldSettings.from_config(load_config("sim")["shielding"], {"shield": "pibt"})
+    return ShieldSettings.from_config(load_config("sim")["shielding"], ROW_SHIELDS[shield])
 
 
 def pibt_rule_id(settings) -> str:
@@ -178,21 +176,24 @@ def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
                 load_checkpoint(path, method)
             except CheckpointError as err:
                 raise BenchError(f"unusable model file for method {method}: {err}") from None
-    pibt = pibt_settings() if "pibt" in shields else None
     specs = {}
     for shield in shields:
+        pibt = pibt_settings(shield) if shield in PIBT_SHIELDS else None
         for method in methods:
             path, model_id = weights[method]
             row = row_name(method, shield)
-            specs[row] = ModelSpec(row, path, model_id if shield == "idle"
+            specs[row] = ModelSpec(row, path, model_id if pibt is None
                                    else f"{model_id}|{pibt_rule_id(pibt)}",
                                    untrained_seed if untrained else None, method, shield)
-    if "pibt" in shields:
-        # the baseline draws its tie-breaks from the rule's seed and uses the swap setting,
-        # nothing else of the settings
-        swap = ":swap" if pibt.swap else ""
-        specs[BASELINE] = ModelSpec(BASELINE, None, f"rule:pibt:seed={pibt.rule.seed}{swap}",
-                                    None, None, "pibt")
+    for shield in shields:
+        if shield in PIBT_SHIELDS:
+            # the baseline draws its tie-breaks from the rule's seed and uses the swap
+            # setting, nothing else of the settings
+            pibt = pibt_settings(shield)
+            swap = ":swap" if pibt.swap else ""
+            row = row_name(None, shield)
+            specs[row] = ModelSpec(row, None, f"rule:pibt:seed={pibt.rule.seed}{swap}",
+                                   None, None, shield)
     return specs
 
 
@@ -254,6 +255,22 @@ def solve_expert(task: Tuple[str, int, int, Case, dict]) -> dict:
     return record
 
 
+def unsolved_record(task: Tuple[str, int, int, Case, dict]) -> dict:
+    """Return the ``experts.jsonl`` record of a case the expert is not asked to solve."""
+    from gatgs_ros.core.astar import DistanceCache  # noqa: PLC0415
+    from gatgs_ros.core.reference import NOT_RUN, lower_bound  # noqa: PLC0415
+
+    preset, seed, index, case, settings = task
+    return {"preset": preset, "seed": seed, "index": index, "case": case.name,
+            "fingerprint": fingerprint(case), "expert": settings,
+            "height": case.gmap.height, "width": case.gmap.width,
+            "map": map_rows(case.gmap), "starts": [list(c) for c in case.starts],
+            "goals": [list(c) for c in case.goals], "solved": False, "reason": NOT_RUN,
+            "makespan": None, "flowtime": None, "lower_bound": None, "expanded": 0,
+            "soc_lower_bound": lower_bound(case, DistanceCache(case.gmap)),
+            "wall_time": 0.0, "cpu_time": 0.0, "paths": None}
+
+
 def expert_case_record(expert: dict, model_id: str, name: str) -> dict:
     """Build the expert's reference row of ``cases.jsonl`` for one solved case."""
     return {"preset": expert["preset"], "seed": expert["seed"], "index": expert["index"],
@@ -296,24 +313,25 @@ def _policy(spec: ModelSpec):
     return _POLICIES[key]
 
 
-def run_episode(task: Tuple[ModelSpec, dict, float]) -> Tuple[dict, dict]:
+def run_episode(task: Tuple[ModelSpec, dict, float, Optional[int]]) -> Tuple[dict, dict]:
     """Roll one method out on one cached case; return its ``(cases, episodes)`` records."""
     from gatgs_ros.core.reference import ExpertReference  # noqa: PLC0415
 
     from .rollouts import roll_out  # noqa: PLC0415 (imports torch)
 
-    spec, expert, factor = task
+    spec, expert, factor, horizon = task
     case = case_from_record(expert)
     sim_cfg = deep_update(load_config("sim"), {"time_limit_factor": factor,
-                                               "shielding": {"shield": spec.shield}})
-    ref = ExpertReference(expert["makespan"], expert["flowtime"], "solved")
-    (rollout,) = roll_out(case, {spec.method: _policy(spec)}, sim_cfg, expert=ref)
+                                               "shielding": ROW_SHIELDS[spec.shield]})
+    ref = ExpertReference(expert["makespan"], expert["flowtime"], expert["reason"])
+    (rollout,) = roll_out(case, {spec.method: _policy(spec)}, sim_cfg, expert=ref,
+                          horizon=horizon)
     res, cpu = rollout.result, rollout.cpu_time
     guided = expert_steps(res.modes, case.num_agents)
     arrived = metrics.arrival_steps(res.paths, case.goals)
     key = {"preset": expert["preset"], "seed": expert["seed"], "index": expert["index"],
            "case": case.name, "method": spec.method, "model": spec.model_id,
-           "time_limit_factor": factor}
+           "time_limit_factor": factor, "horizon": horizon}
     record = dict(key, agents=case.num_agents, success=bool(res.success), steps=res.steps,
                   time_limit=res.time_limit, makespan=res.makespan, flowtime=res.flowtime,
                   expert_makespan=res.expert_makespan, expert_flowtime=res.expert_flowtime,
@@ -349,25 +367,34 @@ class BenchSpec:
     expert_time_limit_s: Optional[float] = None
     progress: bool = True
     shields: List[str] = field(default_factory=lambda: ["idle"])
+    horizon: Optional[int] = None
+    solve_expert: bool = True
     config: dict = field(default_factory=bench_config, repr=False)
 
     @classmethod
-    def from_config(cls, out, **overrides) -> "BenchSpec":
-        """Defaults of ``config/bench.yaml``; ``None`` overrides are ignored."""
+    def from_config(cls, out, dense: bool = False, **overrides) -> "BenchSpec":
+        """Defaults of ``config/bench.yaml`` (its ``dense`` section's with ``dense``).
+
+        ``None`` overrides are ignored.
+        """
         cfg = bench_config()
+        section = cfg["dense"] if dense else cfg
         given = {k: v for k, v in overrides.items() if v is not None}
         spec = cls(out=Path(out),
-                   presets=resolve_presets(given.pop("presets", cfg["presets"])),
-                   methods=resolve_methods(given.pop("methods", cfg["methods"]),
+                   presets=resolve_presets(given.pop("presets", section["presets"])),
+                   methods=resolve_methods(given.pop("methods", section["methods"]),
                                            cfg["expert_method"]),
-                   cases=int(given.pop("cases", cfg["cases"])),
-                   seed=int(given.pop("seed", cfg["seed"])),
+                   cases=int(given.pop("cases", section["cases"])),
+                   seed=int(given.pop("seed", section["seed"])),
                    workers=int(given.pop("workers", cfg["workers"])),
                    time_limit_factor=float(given.pop("time_limit_factor",
                                                      cfg["time_limit_factor"])),
                    expert_time_limit_s=cfg["expert_time_limit_s"],
                    progress=bool(cfg["progress"]),
-                   shields=resolve_shields(given.pop("shields", cfg["shields"])), config=cfg)
+                   shields=resolve_shields(given.pop("shields", section["shields"])),
+                   horizon=given.pop("horizon", section["horizon"]),
+                   solve_expert=bool(given.pop("solve_expert", section["expert"])),
+                   config=cfg)
         for key, value in given.items():
             if not hasattr(spec, key):
                 raise TypeError(f"unknown bench setting {key!r}")
@@ -381,6 +408,9 @@ class BenchSpec:
                              f"{spec.time_limit_factor}")
         if spec.workers < 0:
             raise BenchError(f"workers must be >= 0 (0: every core), got {spec.workers}")
+        if spec.horizon is not None and spec.horizon <= 0:
+            raise BenchError(f"the horizon must be a positive number of steps, got "
+                             f"{spec.horizon}")
         return spec
 
     @property
@@ -464,6 +494,7 @@ def _expert_phase(spec, runner, preset, settings, cached, writer) -> List[dict]:
 
     have = {i: usable(i) for i in range(spec.cases)}
     todo = [i for i, rec in have.items() if rec is None]
+    solve = solve_expert if spec.solve_expert else unsolved_record
     if todo:
         cases = generate_cases(preset, spec.cases, spec.seed)
         for i in range(spec.cases):  # a cache from an older case generator is stale
@@ -473,7 +504,7 @@ def _expert_phase(spec, runner, preset, settings, cached, writer) -> List[dict]:
         todo.sort()
         tasks = [(preset, spec.seed, i, cases[i], settings) for i in todo]
         with _bar(spec, spec.cases, spec.cases - len(todo), f"{preset} expert") as bar:
-            for record in runner.map(solve_expert, tasks):
+            for record in runner.map(solve, tasks):
                 writer.write(record)
                 have[record["index"]] = record
                 bar.update()
@@ -486,8 +517,9 @@ def run_bench(spec: BenchSpec) -> BenchResult:
     models = model_specs(spec.methods, spec.models_dir, spec.untrained,
                          int(spec.config["untrained_seed"]), spec.shields)
     spec.out.mkdir(parents=True, exist_ok=True)
-    settings = expert_settings(spec.expert_time_limit_s)
-    expert_id = f"ecbs:w={settings['w']}"
+    settings = expert_settings(spec.expert_time_limit_s) if spec.solve_expert \
+        else {"solver": None}
+    expert_id = f"ecbs:w={settings.get('w')}"
     done_key = _done_key
     cached = latest_by(read_jsonl(spec.file("experts")),
                        lambda r: (r["preset"], r["seed"], r["index"]))
@@ -500,20 +532,22 @@ def run_bench(spec: BenchSpec) -> BenchResult:
                 JsonlWriter(spec.file("episodes")) as episodes_out:
             for preset in spec.presets:
                 experts = _expert_phase(spec, runner, preset, settings, cached, experts_out)
-                solved = [e for e in experts if e["solved"]]
+                solved = [e for e in experts if e["solved"] or not spec.solve_expert]
                 for e in solved:
+                    if not e["solved"]:
+                        continue
                     row = expert_case_record(e, expert_id, spec.expert)
                     if done_key(row) not in finished:
                         cases_out.write(row)
                         finished[done_key(row)] = row
                 for method, model in models.items():
                     keys = {e["index"]: (preset, spec.seed, e["index"], method,
-                                         model.model_id, spec.time_limit_factor)
+                                         model.model_id, spec.time_limit_factor, spec.horizon)
                             for e in solved}
                     todo = [e for e in solved if keys[e["index"]] not in finished]
                     skipped += len(solved) - len(todo)
                     label = row_label(method, spec.config)
-                    tasks = [(model, e, spec.time_limit_factor) for e in todo]
+                    tasks = [(model, e, spec.time_limit_factor, spec.horizon) for e in todo]
                     with _bar(spec, len(solved), len(solved) - len(todo),
                               f"{preset} {label}") as bar:
                         for record, episode in runner.map(run_episode, tasks):
@@ -532,7 +566,7 @@ def run_bench(spec: BenchSpec) -> BenchResult:
 
 def _done_key(record: dict) -> tuple:
     return (record["preset"], record["seed"], record["index"], record["method"],
-            record["model"], record["time_limit_factor"])
+            record["model"], record["time_limit_factor"], record.get("horizon"))
 
 
 def selected_records(spec: BenchSpec, models: Dict[str, ModelSpec], expert_id: str
@@ -542,12 +576,14 @@ def selected_records(spec: BenchSpec, models: Dict[str, ModelSpec], expert_id: s
                         lambda r: (r["preset"], r["seed"], r["index"]))
     experts = [experts[(p, spec.seed, i)] for p in spec.presets for i in range(spec.cases)
                if (p, spec.seed, i) in experts]
-    wanted = {(e["preset"], e["index"]) for e in experts if e["solved"]}
-    ids = {m: (s.model_id, spec.time_limit_factor) for m, s in models.items()}
-    ids[spec.expert] = (expert_id, None)
+    wanted = {(e["preset"], e["index"]) for e in experts
+              if e["solved"] or not spec.solve_expert}
+    ids = {m: (s.model_id, spec.time_limit_factor, spec.horizon) for m, s in models.items()}
+    ids[spec.expert] = (expert_id, None, None)
     records = [r for r in latest_by(read_jsonl(spec.file("cases")), _done_key).values()
                if r["seed"] == spec.seed and (r["preset"], r["index"]) in wanted
-               and ids.get(r["method"]) == (r["model"], r["time_limit_factor"])]
+               and ids.get(r["method"]) == (r["model"], r["time_limit_factor"],
+                                            r.get("horizon"))]
     records.sort(key=lambda r: (r["preset"], r["method"], r["index"]))
     return records, experts
 
@@ -556,7 +592,7 @@ def _finish(spec, models, expert_id, ran, skipped, wall) -> BenchResult:
     records, experts = selected_records(spec, models, expert_id)
     methods = [spec.expert] + list(models)
     summaries = aggregate(records, float(spec.config["confidence"]), spec.presets, methods)
-    excluded = exclusions(experts)
+    excluded = exclusions(experts) if spec.solve_expert else {}
     paired = []
     if BASELINE in models:
         paired = paired_flowtime(records, BASELINE,
@@ -599,7 +635,8 @@ def _manifest(spec, models, expert_id, experts, ran, wall) -> dict:
     return {"presets": spec.presets, "methods": spec.methods, "shields": spec.shields,
             "rows": list(models), "expert": spec.expert,
             "expert_model": expert_id, "cases": spec.cases, "seed": spec.seed,
-            "time_limit_factor": spec.time_limit_factor, "untrained": spec.untrained,
+            "time_limit_factor": spec.time_limit_factor, "horizon": spec.horizon,
+            "solve_expert": spec.solve_expert, "untrained": spec.untrained,
             "models": {m: {"file": _shown_path(s.path), "id": s.model_id, "shield": s.shield}
                        for m, s in models.items()},
             "expert_cases": len(experts),

@@ -14,7 +14,7 @@ import math
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
-from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS
+from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, DENSE, PRESETS
 
 from .aggregation import COLUMNS, PairedFlowtime, Summary, communication_ratio
 from .rows import row_label
@@ -38,8 +38,10 @@ def fmt(value, decimals: int) -> str:
 
 
 def category(preset: str) -> str:
-    """``"1"``, ``"2"`` or ``""``: the Table 1 category of ``preset``."""
-    return "1" if preset in CATEGORY_1 else "2" if preset in CATEGORY_2 else ""
+    """``"1"``, ``"2"``, ``"dense"`` or ``""``: the group of ``preset`` (Table 1, dense)."""
+    if preset in CATEGORY_1 or preset in CATEGORY_2:
+        return "1" if preset in CATEGORY_1 else "2"
+    return "dense" if preset in DENSE else ""
 
 
 def format_summary(summary: Summary, config: dict) -> Dict[str, str]:
@@ -217,7 +219,9 @@ def report_markdown(rows: Sequence[Dict[str, str]], summaries: Sequence[Summary]
     lines = ["# GAT-GS benchmark: our numbers beside the paper's (section 5)", ""]
     lines += _run_lines(manifest)
     lines += ["", "## Cases the expert did not solve", ""]
-    if any(excluded.values()):
+    if not manifest.get("solve_expert", True):
+        lines.append("The expert was not run: every case is scored, f_v is left empty.")
+    elif any(excluded.values()):
         lines += _table(("Preset", "Cases left out", "Which (reason)"),
                         [[p, str(len(v)), ", ".join(f"{c} ({r})" for c, r in v)]
                          for p, v in excluded.items() if v])
@@ -225,7 +229,7 @@ def report_markdown(rows: Sequence[Dict[str, str]], summaries: Sequence[Summary]
         lines.append(f"None: the expert solved all {manifest['expert_cases']} cases.")
     sections = (("Category 1: same robot density (Fig. 7 a, c)", "1"),
                 ("Category 2: varying robot density on 50x50 (Fig. 7 b, d)", "2"),
-                ("Other presets", ""))
+                ("Dense fleets", "dense"), ("Other presets", ""))
     for title, cat in sections:
         chosen = [r for r in rows if r["category"] == cat]
         if chosen:
@@ -250,9 +254,11 @@ def report_markdown(rows: Sequence[Dict[str, str]], summaries: Sequence[Summary]
 def _run_lines(manifest: dict) -> List[str]:
     lines = [f"* Presets: {', '.join(manifest['presets'])}",
              f"* Cases per preset: {manifest['cases']}, seed {manifest['seed']}, "
-             f"time limit {manifest['time_limit_factor']:g} x expert makespan",
+             + (f"horizon {manifest['horizon']} steps" if manifest.get("horizon")
+                else f"time limit {manifest['time_limit_factor']:g} x expert makespan"),
              f"* Expert: {manifest['expert_model']} "
-             f"({manifest['expert_solved']} of {manifest['expert_cases']} cases solved)"]
+             f"({manifest['expert_solved']} of {manifest['expert_cases']} cases solved)"
+             if manifest.get("solve_expert", True) else "* Expert: not run"]
     if manifest["untrained"]:
         lines.append("* **Models: untrained (seeded random weights) - a smoke run, "
                      "not a result.**")

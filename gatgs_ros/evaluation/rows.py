@@ -2,7 +2,8 @@
 
 ``gat_gs`` is GAT-GS under the paper's ``idle`` shield (the reproduction rows),
 ``gat_gs+pibt`` the same weights under CS-PIBT, ``pibt`` the non-learned
-baseline.  Labels come from ``config/bench.yaml`` (``labels``, ``shield_labels``).
+baseline; ``gat_gs+noswap`` and ``pibt+noswap`` run CS-PIBT without PIBT's swap.
+Labels come from ``config/bench.yaml`` (``labels``, ``shield_labels``).
 """
 
 from __future__ import annotations
@@ -10,13 +11,19 @@ from __future__ import annotations
 from typing import Optional
 
 from gatgs_ros.core.arbiter import BASELINE
+
 ROW_SEP = "+"
+# The shields a row runs under, as overrides of config/sim.yaml's shielding: idle (the
+# paper's), pibt (CS-PIBT with sim.yaml's swap setting) and noswap (CS-PIBT, plain PIBT).
+ROW_SHIELDS = {"idle": {"shield": "idle"}, "pibt": {"shield": "pibt"},
+               "noswap": {"shield": "pibt", "swap": False}}
+PIBT_SHIELDS = tuple(s for s, o in ROW_SHIELDS.items() if o["shield"] == "pibt")
 
 
 def row_name(variant: Optional[str], shield: str) -> str:
     """Return the method name of a row: the variant (idle), ``variant+pibt``, or the baseline."""
     if variant is None:
-        return BASELINE
+        return BASELINE if shield == "pibt" else f"{BASELINE}{ROW_SEP}{shield}"
     return variant if shield == "idle" else f"{variant}{ROW_SEP}{shield}"
 
 
