@@ -209,3 +209,38 @@ def test_cases_the_expert_cannot_solve_are_left_out_of_every_method(tmp_path, mo
     assert [s.cases for s in result.summaries] == [1, 1, 1]
     assert {r["index"] for r in read_jsonl(spec.file("cases"))} == {0}
     assert f"{PRESET}_0001 (time_limit)" in spec.file("report").read_text()
+
+
+def test_a_fixed_horizon_without_expert_scores_every_case(tmp_path):
+    """``--horizon`` sets every limit, ``--no-expert`` drops the expert row and f_v, and the
+    noswap shield adds rows beside pibt's (the baseline too), each named in the summary."""
+    horizon = 40
+    spec = _spec(tmp_path, methods=["gat_gs"], shields=["pibt", "noswap"], horizon=horizon,
+                 solve_expert=False)
+    result = run_bench(spec)
+    rows = ["gat_gs+pibt", "gat_gs+noswap", "pibt", "pibt+noswap"]
+    assert [s.method for s in result.summaries] == rows
+    records = list(read_jsonl(spec.file("cases")))
+    assert len(records) == CASES * len(rows)
+    assert all(r["time_limit"] == horizon and r["steps"] <= horizon for r in records)
+    assert all(r["flowtime_variation"] is None and r["expert_makespan"] is None
+               for r in records)
+    models = {r["method"]: r["model"] for r in records}
+    assert models["pibt"].endswith(":swap") and not models["pibt+noswap"].endswith(":swap")
+    # PIBT brings ten robots home within 40 steps; its SoC is set over the distance bound
+    baseline = [r for r in records if r["method"].startswith("pibt")]
+    assert all(r["success"] for r in baseline)
+    for r in baseline:
+        assert r["soc_ratio"] == pytest.approx(r["flowtime"] / r["soc_lower_bound"])
+    with open(spec.file("summary")) as f:
+        summary = {row["method"]: row for row in csv.DictReader(f)}
+    assert "expert" not in summary
+    assert summary["pibt+noswap"]["label"] == "PIBT without swap (no learning)"
+    assert summary["gat_gs+noswap"]["label"] == "GAT-GS + CS-PIBT without swap"
+    ratios = [r["soc_ratio"] for r in baseline if r["method"] == "pibt"]
+    assert float(summary["pibt"]["soc_ratio_mean"]) == pytest.approx(
+        sum(ratios) / len(ratios), abs=1e-3)
+    report = spec.file("report").read_text()
+    assert f"horizon {horizon}" in report
+    with pytest.raises(BenchError, match="horizon"):
+        _spec(tmp_path, horizon=0)

@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytestmark = pytest.mark.ros
@@ -81,6 +82,37 @@ def test_ros_run_equals_in_process(variant, cases, model, tmp_path):
             raise
         total_comm += expected.comm_frequency
     assert total_comm > 0, "the cases must exercise the feature exchange"
+
+
+@pytest.mark.timeout(300)
+def test_ros_run_equals_in_process_where_pibt_swaps(model, tmp_path):
+    """A 2-wide maze packed with robots: PIBT's swap (config/sim.yaml's default) changes
+    the run, and grid_sim's arbiter swaps exactly as the in-process one does."""
+    import random
+
+    from gatgs_ros.core.cases import random_case
+    from gatgs_ros.core.grid import GridMap
+    from gatgs_ros.core.maps import maze2
+    from gatgs_ros.core.movingai import write_map, write_scen
+
+    gmap = GridMap(maze2(random.Random(0), 10, 10))
+    case = random_case(gmap, 8, np.random.default_rng(0), name="maze")
+    map_path, scen_path = tmp_path / "maze.map", tmp_path / "maze.scen"
+    write_map(gmap, map_path)
+    write_scen(case, scen_path, map_path.name)
+    limit = 30
+    expected = in_process(case, model, "gat_gs", limit, shield="pibt", swap=True)
+    assert expected.paths != in_process(case, model, "gat_gs", limit, shield="pibt",
+                                        swap=False).paths
+    code, result, fleet = _run_fleet(tmp_path / "run", {"map": map_path, "scen": scen_path},
+                                     case.num_agents, "gat_gs", model,
+                                     sim={"shield": "pibt", "time_limit": limit})
+    try:
+        assert result["shield"]["swap"] is True
+        assert_same_as_in_process(result, expected, code)
+    except AssertionError:
+        print(fleet.logs())
+        raise
 
 
 @pytest.mark.timeout(200)

@@ -336,7 +336,7 @@ def run_episode(task: Tuple[ModelSpec, dict, float, Optional[int]]) -> Tuple[dic
                   time_limit=res.time_limit, makespan=res.makespan, flowtime=res.flowtime,
                   expert_makespan=res.expert_makespan, expert_flowtime=res.expert_flowtime,
                   flowtime_variation=res.flowtime_variation,
-                  soc_lower_bound=res.lower_bound, soc_ratio=res.soc_ratio,
+                  soc_lower_bound=res.soc_lower_bound, soc_ratio=res.soc_ratio,
                   comm_frequency=res.comm_frequency,
                   expert_guided_steps=sum(len(g) for g in guided),
                   arrived=sum(a is not None for a in arrived), wall_time=res.wall_time,

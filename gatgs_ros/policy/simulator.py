@@ -69,7 +69,7 @@ class EpisodeResult:
     flowtime_variation: Optional[float]
     wall_time: float
     shield: str = "idle"
-    lower_bound: int = 0
+    soc_lower_bound: int = 0
     soc_ratio: Optional[float] = None
     requests: List[List[List[int]]] = field(default_factory=list, repr=False)
 
@@ -170,5 +170,5 @@ def simulate(case, policy: Optional[Policy], time_limit: Optional[int] = None,
         expert_makespan=None if expert is None else expert.makespan,
         expert_flowtime=None if expert is None else expert.flowtime,
         flowtime_variation=fv, wall_time=wall, shield=shield_name,
-        lower_bound=bound, soc_ratio=metrics.cost_ratio(flow, bound) if ok else None,
+        soc_lower_bound=bound, soc_ratio=metrics.cost_ratio(flow, bound) if ok else None,
         requests=requests)
