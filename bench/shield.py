@@ -5,13 +5,18 @@ Per preset (default 65x65_100, 100 robots):
 * **The shield's own cost per step**: the states and preference orders of real
   GAT-GS + CS-PIBT episodes are recorded, then every step is shielded again
   in a tight loop, by a fresh :class:`gatgs_ros.core.arbiter.Arbiter` of each
-  kind (``pibt``: priorities and PIBT; ``idle``: the paper's shield on the
-  same steps' proposed actions).  Median and 95th percentile in ms.
+  kind (``pibt``: priorities and PIBT with swap; ``noswap``: the same without
+  PIBT's swap; ``idle``: the paper's shield on the same steps' proposed
+  actions).  Median and 95th percentile in ms.
 * **Whole episodes in-process** (:func:`gatgs_ros.policy.simulator.simulate`,
-  expert solve not timed) under each shield: wall seconds per episode, steps,
-  success, so the CS-PIBT episode can be set beside today's.
+  expert solve not timed) under idle and pibt: wall seconds per episode and
+  success, so the CS-PIBT episode can be set beside the paper's.
+
+``--horizon N`` runs every episode at most N steps and solves no expert (the dense
+presets: ECBS rarely solves them).
 
     PYTHONPATH=. python bench/shield.py --presets 65x65_100 --cases 3
+    PYTHONPATH=. python bench/shield.py --presets dense_warehouse_190 --cases 2 --horizon 128
 """
 
 from __future__ import annotations
@@ -39,8 +44,13 @@ from gatgs_ros.policy.api import Planner, Policy  # noqa: E402
 from gatgs_ros.policy.simulator import simulate  # noqa: E402
 
 
-def _settings(shield: str) -> ShieldSettings:
-    return ShieldSettings.from_config(load_config("sim")["shielding"], {"shield": shield})
+# The shields timed per step: name -> (shield, swap).
+TIMED = {"pibt": ("pibt", True), "noswap": ("pibt", False), "idle": ("idle", None)}
+
+
+def _settings(shield: str, swap=None) -> ShieldSettings:
+    return ShieldSettings.from_config(load_config("sim")["shielding"],
+                                      {"shield": shield, "swap": swap})
 
 
 def record_steps(case, policy, limit, distances):
@@ -56,11 +66,11 @@ def record_steps(case, policy, limit, distances):
     return steps
 
 
-def time_shield(case, steps, shield, distances, repeat):
+def time_shield(case, steps, settings, distances, repeat):
     """Milliseconds of :meth:`Arbiter.resolve` per step, over ``repeat`` replays."""
     times = []
     for _ in range(repeat):
-        arbiter = Arbiter(_settings(shield), case.gmap, case.goals, distances)
+        arbiter = Arbiter(settings, case.gmap, case.goals, distances)
         for positions, proposed, prefs in steps:
             began = time.perf_counter()
             arbiter.resolve(positions, proposed, prefs)
@@ -76,6 +86,8 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeat", type=int, default=3, help="replays of each episode's steps")
     parser.add_argument("--model", default="models/gat_gs.pt")
+    parser.add_argument("--horizon", type=int, default=None,
+                        help="steps per episode, no expert solve (default: the expert's rule)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     policy = Policy.load(args.model)
@@ -84,29 +96,31 @@ def main() -> int:
           f"{os.cpu_count()} cores, Python {platform.python_version()}, model {args.model}, "
           f"preferences {sim['shielding']['preferences']} "
           f"(T={sim['shielding']['temperature']})\n")
-    print("| preset | robots | steps timed | PIBT ms/step median | p95 | idle ms/step median "
-          "| p95 | episode s idle | episode s pibt | success idle | success pibt |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| preset | robots | steps timed | PIBT ms/step median | p95 | PIBT without swap "
+          "median | p95 | idle ms/step median | p95 | episode s idle | episode s pibt "
+          "| success idle | success pibt |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for preset in args.presets:
-        pibt_ms, idle_ms, wall = [], [], {"idle": [], "pibt": []}
-        success = {"idle": 0, "pibt": 0}
+        ms = {name: [] for name in TIMED}
+        wall, success = {"idle": [], "pibt": []}, {"idle": 0, "pibt": 0}
         cases = generate_cases(preset, args.cases, args.seed)
         for case in cases:
             distances = DistanceCache(case.gmap)
-            expert = expert_reference(case, distances)
-            limit, _ = episode_time_limit(case, expert, distances, sim)
+            expert = None if args.horizon else expert_reference(case, distances)
+            limit = args.horizon or episode_time_limit(case, expert, distances, sim)[0]
             steps = record_steps(case, policy, limit, distances)
-            pibt_ms += time_shield(case, steps, "pibt", distances, args.repeat)
-            idle_ms += time_shield(case, steps, "idle", distances, args.repeat)
+            for name, (shield, swap) in TIMED.items():
+                ms[name] += time_shield(case, steps, _settings(shield, swap), distances,
+                                        args.repeat)
             for shield in ("idle", "pibt"):
                 cfg = deep_update(sim, {"shielding": {"shield": shield}})
-                res = simulate(case, policy, expert=expert, distances=distances,
-                               sim_config=cfg)
+                res = simulate(case, policy, time_limit=args.horizon, expert=expert,
+                               distances=distances, sim_config=cfg)
                 wall[shield].append(res.wall_time)
                 success[shield] += res.success
-        print(f"| {preset} | {cases[0].num_agents} | {len(pibt_ms)} | "
-              f"{statistics.median(pibt_ms):.3f} | {percentile(pibt_ms, 0.95):.3f} | "
-              f"{statistics.median(idle_ms):.3f} | {percentile(idle_ms, 0.95):.3f} | "
+        cells = " | ".join(f"{statistics.median(ms[n]):.3f} | {percentile(ms[n], 0.95):.3f}"
+                           for n in TIMED)
+        print(f"| {preset} | {cases[0].num_agents} | {len(ms['pibt'])} | {cells} | "
               f"{statistics.mean(wall['idle']):.2f} | {statistics.mean(wall['pibt']):.2f} | "
               f"{success['idle']}/{len(cases)} | {success['pibt']}/{len(cases)} |")
     return 0
