@@ -90,6 +90,18 @@ class Arbiter:
         """``idle`` or ``pibt``."""
         return self.settings.shield
 
+    def set_goal(self, robot: int, goal: Cell, position: Cell) -> None:
+        """Give ``robot`` (now at ``position``) a new goal, between two steps (lifelong).
+
+        As lifelong PIBT does, it starts again at the lowest priority: no waiting
+        counted, its distance to the new goal as tie-break.
+        """
+        self.goals[robot] = (int(goal[0]), int(goal[1]))
+        if self.fields is not None:
+            self.fields[robot] = self.distances.field(self.goals[robot])
+        if self.priorities is not None:
+            self.priorities.restart(robot, self.distances.distance(position, self.goals[robot]))
+
     def resolve(self, positions: Sequence[Cell], actions: Sequence[int],
                 preferences: Optional[Sequence[Optional[Sequence[int]]]] = None) -> List[int]:
         """Return the safe actions of one step.

@@ -126,7 +126,7 @@ def random_map(height: int, width: int, density: float, rng: np.random.Generator
     return GridMap(grid.reshape(height, width))
 
 
-def _component_labels(gmap: GridMap) -> np.ndarray:
+def component_labels(gmap: GridMap) -> np.ndarray:
     """Connected-component id of every free cell (-1 on obstacles)."""
     labels = np.full(gmap.grid.shape, -1, dtype=np.int32)
     cache = DistanceCache(gmap)
@@ -153,7 +153,7 @@ def random_case(gmap: GridMap, num_agents: int, rng: np.random.Generator, name: 
         raise InvalidCaseError(
             f"{num_agents} agents need {2 * num_agents} distinct free cells "
             f"but the map has only {len(free)}")
-    labels = _component_labels(gmap)
+    labels = component_labels(gmap)
     order = [free[i] for i in rng.permutation(len(free))]
     by_component: Dict[int, List[Cell]] = {}
     for cell in order:

@@ -97,6 +97,13 @@ def flowtime_variation(flowtime: float, expert_flowtime: float) -> float:
     return (flowtime - expert_flowtime) / expert_flowtime
 
 
+def throughput(reached: Sequence[Sequence], horizon: int) -> float:
+    """Goals reached per step of a lifelong episode (``reached[i]``: robot i's goals)."""
+    if horizon <= 0:
+        raise ValueError("the horizon is a positive number of steps")
+    return sum(len(r) for r in reached) / horizon
+
+
 def cost_ratio(sum_of_costs: float, lower_bound: float) -> float:
     """Return sum of costs over its lower bound, the sum of start-goal distances (>= 1)."""
     if lower_bound < 0 or sum_of_costs < 0:

@@ -63,6 +63,11 @@ class Priorities:
         """Start a step: +1 for a robot away from its goal, reset for one at it."""
         self.waiting = [0 if g else w + 1 for w, g in zip(self.waiting, at_goal)]
 
+    def restart(self, robot: int, distance: int) -> None:
+        """A robot with a new goal: no waiting, ``distance`` (to it) as its tie-break."""
+        self.waiting[robot] = 0
+        self.base[robot] = max(0, int(distance))
+
     def order(self) -> List[int]:
         """Robot ids, highest priority first."""
         return sorted(range(len(self.base)), key=lambda i: (-self.waiting[i], -self.base[i], i))

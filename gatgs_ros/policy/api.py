@@ -201,17 +201,22 @@ class AgentBrain:
         self.policy = policy
         self.variant = policy.variant
         self.gmap = gmap
-        self.goal = (int(goal[0]), int(goal[1]))
         self.agent_id = int(agent_id)
         self.fov = self.variant.fov
         self.distances = distances if distances is not None else DistanceCache(gmap)
         self.windows = windows if windows is not None else ObstacleWindows(gmap, self.fov)
+        self.set_goal(goal)
+        self.reset_step()
+
+    def set_goal(self, goal: Cell) -> None:
+        """Take a new goal between two steps (lifelong): the A* path and the strategy
+        switch (visit counts, mode) start afresh for it, as for a new episode."""
+        self.goal = (int(goal[0]), int(goal[1]))
         sw = self.variant.switching
-        self.switch = StrategySwitch(gmap.grid.shape, sw["delta"], sw["eta"],
+        self.switch = StrategySwitch(self.gmap.grid.shape, sw["delta"], sw["eta"],
                                      half_widths(self.fov), self.variant.strategy_switch)
         self._path: List[Cell] = []
         self._path_index: Dict[Cell, int] = {}
-        self.reset_step()
 
     @property
     def rounds(self) -> int:
@@ -543,6 +548,12 @@ class Planner:
                        for i, g in enumerate(self.goals)]
         self.features: Optional[np.ndarray] = None
         self.steps = 0
+
+    def set_goal(self, robot: int, goal: Cell, position: Cell) -> None:
+        """Give ``robot`` (now at ``position``) its next goal, between two steps (lifelong)."""
+        self.goals[robot] = (int(goal[0]), int(goal[1]))
+        self.brains[robot].set_goal(goal)
+        self.arbiter.set_goal(robot, goal, position)
 
     def step(self, positions: Sequence[Cell], shielding: bool = True) -> StepResult:
         """Decide one step for every agent from their current ``positions``."""

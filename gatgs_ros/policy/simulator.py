@@ -71,6 +71,10 @@ class EpisodeResult:
     shield: str = "idle"
     soc_lower_bound: int = 0
     soc_ratio: Optional[float] = None
+    # lifelong episodes only: per robot [row, col, step] of every goal reached, and
+    # goals reached per step
+    reached: Optional[List[List[List[int]]]] = None
+    throughput: Optional[float] = None
     requests: List[List[List[int]]] = field(default_factory=list, repr=False)
 
     def to_dict(self, requests: bool = False) -> Dict[str, Any]:
@@ -98,6 +102,12 @@ class BaselinePlanner:
         self.seed = settings.rule.seed
         self.steps = 0
 
+    def set_goal(self, robot: int, goal, position) -> None:
+        """Give ``robot`` its next goal, between two steps (lifelong)."""
+        self.goals[robot] = (int(goal[0]), int(goal[1]))
+        self.fields[robot] = self.arbiter.distances.field(self.goals[robot])
+        self.arbiter.set_goal(robot, goal, position)
+
     def step(self, positions) -> StepResult:
         """One step of every robot (equal moves in the order of each robot's draws)."""
         prefs = [distance_preferences(f, self.gmap, p, draws=uniforms(self.seed, i, self.steps))
@@ -107,6 +117,37 @@ class BaselinePlanner:
         return StepResult(actions=self.arbiter.resolve(positions, [STAY] * n, prefs),
                           proposed=[p[0] for p in prefs], transfers=[0] * n,
                           requests=[()] * n, modes=[BASELINE_MODE] * n, preferences=prefs)
+
+
+class _Rollout:
+    """The records of one episode as it runs: paths, modes, transfers, requests."""
+
+    def __init__(self, planner, starts):
+        self.planner = planner
+        self.positions = [(int(p[0]), int(p[1])) for p in starts]
+        self.paths = [[p] for p in self.positions]
+        self.modes: List[List[str]] = []
+        self.transfers: List[List[int]] = []
+        self.requests: List[List[List[int]]] = []
+        self.steps = 0
+
+    def step(self) -> None:
+        step = self.planner.step(self.positions)
+        self.positions = apply_actions(self.positions, step.actions)
+        for path, cell in zip(self.paths, self.positions):
+            path.append(cell)
+        self.modes.append(step.modes)
+        self.transfers.append(step.transfers)
+        self.requests.append([list(r) for r in step.requests])
+        self.steps += 1
+
+
+def _planner(case, policy: Optional[Policy], goals, distances, settings):
+    """The planner of ``policy`` (``None``: the baseline), its variant and shield names."""
+    if policy is None:
+        return BaselinePlanner(case.gmap, goals, distances, settings), BASELINE, "pibt"
+    return (Planner(policy, case.gmap, goals, distances, settings), policy.variant.name,
+            settings.shield)
 
 
 def simulate(case, policy: Optional[Policy], time_limit: Optional[int] = None,
@@ -130,32 +171,16 @@ def simulate(case, policy: Optional[Policy], time_limit: Optional[int] = None,
     else:
         source = "given"
     began = time.perf_counter()
-    if policy is None:
-        planner = BaselinePlanner(case.gmap, case.goals, distances, settings)
-        variant, shield_name = BASELINE, "pibt"
-    else:
-        planner = Planner(policy, case.gmap, case.goals, distances, settings)
-        variant, shield_name = policy.variant.name, settings.shield
+    planner, variant, shield_name = _planner(case, policy, case.goals, distances, settings)
     goals = list(case.goals)
-    positions = list(case.starts)
-    paths = [[p] for p in positions]
-    modes: List[List[str]] = []
-    transfers: List[List[int]] = []
-    requests: List[List[List[int]]] = []
-    steps = 0
-    while steps < time_limit and positions != goals:
-        step = planner.step(positions)
-        positions = apply_actions(positions, step.actions)
-        for path, cell in zip(paths, positions):
-            path.append(cell)
-        modes.append(step.modes)
-        transfers.append(step.transfers)
-        requests.append([list(r) for r in step.requests])
-        steps += 1
+    run = _Rollout(planner, case.starts)
+    while run.steps < time_limit and run.positions != goals:
+        run.step()
     wall = time.perf_counter() - began
+    paths = run.paths
     if cfg.get("validate", True):
         validate_paths(case.gmap, paths, case.starts)
-    ok = positions == goals
+    ok = run.positions == goals
     flow = metrics.flowtime(paths, goals)
     fv = None
     if ok and expert is not None and expert.flowtime is not None:
@@ -163,12 +188,68 @@ def simulate(case, policy: Optional[Policy], time_limit: Optional[int] = None,
     bound = lower_bound(case, distances)
     return EpisodeResult(
         case=case.name, variant=variant, success=ok, paths=paths,
-        modes=modes, transfers=transfers,
-        comm_frequency=int(sum(sum(t) for t in transfers)),
-        makespan=metrics.makespan(paths, goals), flowtime=flow, steps=steps,
+        modes=run.modes, transfers=run.transfers,
+        comm_frequency=int(sum(sum(t) for t in run.transfers)),
+        makespan=metrics.makespan(paths, goals), flowtime=flow, steps=run.steps,
         time_limit=int(time_limit), time_limit_source=source,
         expert_makespan=None if expert is None else expert.makespan,
         expert_flowtime=None if expert is None else expert.flowtime,
         flowtime_variation=fv, wall_time=wall, shield=shield_name,
         soc_lower_bound=bound, soc_ratio=metrics.cost_ratio(flow, bound) if ok else None,
-        requests=requests)
+        requests=run.requests)
+
+
+def simulate_lifelong(case, policy: Optional[Policy], tasks, horizon: int,
+                      distances: Optional[DistanceCache] = None,
+                      sim_config: Optional[Dict[str, Any]] = None) -> EpisodeResult:
+    """Roll ``policy`` out for ``horizon`` steps, handing out goals from ``tasks``.
+
+    ``tasks`` is a :class:`gatgs_ros.core.tasks.TaskList` or ``TaskStream`` (its
+    first goals replace the case's).  A robot on its goal at the end of a step
+    (or at step 0) has reached it: the step is recorded in ``reached`` and it
+    takes its next goal before the next step (:meth:`Planner.set_goal`).  With
+    no goal left it stays and yields.  ``throughput`` is goals reached over the
+    horizon; ``success`` means every goal of a task file was reached (never, for
+    an endless stream); ``makespan``/``flowtime`` are the step of the last goal
+    reached and the sum of each robot's.
+    """
+    if horizon <= 0:
+        raise ValueError(f"a lifelong episode needs a positive horizon, got {horizon}")
+    cfg = sim_config or load_config("sim")
+    settings = ShieldSettings.from_config(cfg["shielding"])
+    distances = distances if distances is not None else DistanceCache(case.gmap)
+    began = time.perf_counter()
+    goals = [(int(g[0]), int(g[1])) for g in tasks.first_goals()]
+    planner, variant, shield_name = _planner(case, policy, goals, distances, settings)
+    run = _Rollout(planner, case.starts)
+    reached: List[List[List[int]]] = [[] for _ in goals]
+    done = [False] * len(goals)
+
+    def arrivals():
+        for i, cell in enumerate(run.positions):
+            while not done[i] and cell == goals[i]:
+                reached[i].append([cell[0], cell[1], run.steps])
+                nxt = tasks.next_goal(i, len(reached[i]), goals[i])
+                if nxt is None:
+                    done[i] = True
+                else:
+                    goals[i] = (int(nxt[0]), int(nxt[1]))
+                    planner.set_goal(i, goals[i], cell)
+
+    arrivals()
+    while run.steps < horizon:
+        run.step()
+        arrivals()
+    wall = time.perf_counter() - began
+    if cfg.get("validate", True):
+        validate_paths(case.gmap, run.paths, case.starts)
+    last = [r[-1][2] if r else 0 for r in reached]
+    return EpisodeResult(
+        case=case.name, variant=variant, success=all(done), paths=run.paths,
+        modes=run.modes, transfers=run.transfers,
+        comm_frequency=int(sum(sum(t) for t in run.transfers)),
+        makespan=max(last, default=0), flowtime=sum(last), steps=run.steps,
+        time_limit=int(horizon), time_limit_source="given",
+        expert_makespan=None, expert_flowtime=None, flowtime_variation=None,
+        wall_time=wall, shield=shield_name, requests=run.requests,
+        reached=reached, throughput=metrics.throughput(reached, horizon))

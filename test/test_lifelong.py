@@ -1,0 +1,120 @@
+"""Lifelong episodes: task files followed in order, seeded task streams, throughput."""
+
+import json
+
+import numpy as np
+import pytest
+
+from gatgs_ros.core.cases import Case, generate_cases
+from gatgs_ros.core.grid import GridMap
+from gatgs_ros.core.pibt import Priorities
+from gatgs_ros.core.tasks import TaskError, read_task_file, task_list, task_stream
+from gatgs_ros.policy.api import Policy
+from gatgs_ros.policy.simulator import simulate_lifelong
+
+
+def _open_case():
+    grid = np.zeros((6, 6), dtype=np.uint8)
+    grid[2, 1:5] = 1
+    gmap = GridMap(grid)
+    return Case(gmap, ((0, 0), (5, 5)), ((0, 5), (5, 0)), name="open")
+
+
+def _replayed(paths, goal_lists):
+    """Walk each path and tick off its goals in order: [row, col, step] per goal reached."""
+    out = []
+    for path, goals in zip(paths, goal_lists):
+        k, hits = 0, []
+        for t, cell in enumerate(path):
+            while k < len(goals) and tuple(cell) == tuple(goals[k]):
+                hits.append([cell[0], cell[1], t])
+                k += 1
+        out.append(hits)
+    return out
+
+
+@pytest.mark.parametrize("policy", [None, "gat_gs"])
+def test_a_task_file_is_followed_in_order(policy):
+    case = _open_case()
+    goals = [[[0, 5], [5, 5], [0, 0]], [[5, 0], [3, 3], [0, 2], [5, 0]]]
+    tasks = task_list({"goals": goals}, case.gmap, case.starts)
+    pol = None if policy is None else Policy.untrained(policy, seed=1, gain=8.0)
+    res = simulate_lifelong(case, pol, tasks, horizon=80)
+    if policy is None:  # PIBT brings both robots through all their goals
+        assert res.success
+        assert [[r[:2] for r in own] for own in res.reached] == goals
+    assert res.reached == _replayed(res.paths, goals)
+    assert res.throughput == sum(len(r) for r in res.reached) / 80
+    assert res.steps == 80 and len(res.paths[0]) == 81
+
+
+def test_a_robot_past_its_last_goal_yields():
+    """Robot 0 has one goal on robot 1's way; done, it steps aside and comes back."""
+    grid = np.ones((3, 5), dtype=np.uint8)
+    grid[1, :] = 0
+    grid[0, 2] = 0
+    gmap = GridMap(grid)
+    case = Case(gmap, ((1, 2), (1, 0)), ((1, 2), (1, 4)))
+    tasks = task_list({"goals": [[[1, 2]], [[1, 4]]]}, gmap, case.starts)
+    res = simulate_lifelong(case, None, tasks, horizon=12)
+    assert res.success and res.reached[0] == [[1, 2, 0]]
+    assert res.reached[1][0][:2] == [1, 4]
+    assert res.paths[0][-1] == (1, 2)
+
+
+def test_task_streams_are_seeded_per_robot_and_goal_number():
+    case = generate_cases("20x20_10", 1, 0)[0]
+    stream = task_stream(case.gmap, case.starts, case.goals, seed=3)
+    assert stream.first_goals() == list(case.goals)
+    free = set(case.gmap.free_cells())
+    draws = [stream.next_goal(0, k, case.goals[0]) for k in range(1, 400)]
+    assert all(d in free and d != case.goals[0] for d in draws)
+    assert len(set(draws)) > 150  # spread over the map, not a few cells
+    # the same (seed, robot, number) gives the same goal, another seed another stream
+    assert draws == [stream.next_goal(0, k, case.goals[0]) for k in range(1, 400)]
+    other = task_stream(case.gmap, case.starts, case.goals, seed=4)
+    assert draws != [other.next_goal(0, k, case.goals[0]) for k in range(1, 400)]
+    # an episode's goals do not depend on how long it runs
+    short = simulate_lifelong(case, None, stream, horizon=40)
+    long = simulate_lifelong(case, None, stream, horizon=80)
+    for a, b in zip(short.reached, long.reached):
+        assert b[:len(a)] == a
+    assert long.throughput > 0
+
+
+def test_bad_task_files_name_the_fault(tmp_path):
+    case = _open_case()
+    bad = {
+        "nothing": ({}, "one key"),
+        "count": ({"goals": [[[0, 5]]]}, "one list per robot"),
+        "cell": ({"goals": [[[0, 5]], [["a", 1]]]}, "robot 1 goal 0: expected"),
+        "off": ({"goals": [[[0, 5]], [[9, 9]]]}, "off the 6x6 map"),
+        "wall": ({"goals": [[[2, 2]], [[0, 0]]]}, "is an obstacle"),
+        "empty": ({"goals": [[], [[0, 0]]]}, "non-empty list"),
+    }
+    for name, (data, message) in bad.items():
+        with pytest.raises(TaskError, match=message):
+            task_list(data, case.gmap, case.starts, name)
+    path = tmp_path / "tasks.json"
+    path.write_text("{not json")
+    with pytest.raises(TaskError, match="not JSON"):
+        read_task_file(path, case.gmap, case.starts)
+    path.write_text(json.dumps({"goals": [[[0, 5]], [[5, 0]]]}))
+    assert read_task_file(path, case.gmap, case.starts).first_goals() == [(0, 5), (5, 0)]
+
+
+def test_an_unreachable_goal_is_refused():
+    grid = np.zeros((3, 3), dtype=np.uint8)
+    grid[:, 1] = 1
+    gmap = GridMap(grid)
+    with pytest.raises(TaskError, match="cannot be reached"):
+        task_list({"goals": [[[0, 2]]]}, gmap, [(0, 0)])
+
+
+def test_a_new_goal_restarts_a_robot_at_the_lowest_priority():
+    prio = Priorities([3, 5, 1])
+    for _ in range(4):
+        prio.update([False, False, False])
+    prio.restart(1, 9)
+    prio.update([False, False, False])
+    assert prio.order() == [0, 2, 1]
