@@ -118,3 +118,61 @@ def test_a_new_goal_restarts_a_robot_at_the_lowest_priority():
     prio.restart(1, 9)
     prio.update([False, False, False])
     assert prio.order() == [0, 2, 1]
+
+
+def _cases(tmp_path):
+    from gatgs_ros.cli.main import main
+
+    folder = tmp_path / "cases"
+    assert main(["cases", "--preset", "20x20_10", "--count", "1", "--seed", "4",
+                 "--out", str(folder)]) == 0
+    return folder
+
+
+def test_eval_lifelong_follows_a_task_file_and_prints_throughput(tmp_path, capsys):
+    from gatgs_ros.cli.main import main
+    from gatgs_ros.core.movingai import load_case
+
+    folder = _cases(tmp_path)
+    case = load_case(folder / "case_0000.map", folder / "case_0000.scen")
+    goals = [[list(g), list(s)] for s, g in zip(case.starts, case.goals)]  # there and back
+    tasks = tmp_path / "tasks.json"
+    tasks.write_text(json.dumps({"goals": goals}))
+    out = tmp_path / "records.jsonl"
+    assert main(["eval", "--cases", str(folder), "--variants", "gat_gs,pibt", "--untrained",
+                 "--lifelong", "--horizon", "90", "--tasks", str(tasks), "--out", str(out),
+                 "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "lifelong: horizon 90 steps, task file" in printed and "goals/step" in printed
+    assert "x pibt's throughput" in printed
+    records = {r["variant"]: r for r in map(json.loads, out.read_text().splitlines())}
+    pibt = records["pibt"]
+    assert pibt["success"] and [[g[:2] for g in own] for own in pibt["reached"]] == goals
+    assert pibt["reached"] == _replayed(pibt["paths"], goals)
+    assert pibt["throughput"] == pytest.approx(2 * case.num_agents / 90)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--lifelong"], "--lifelong needs --horizon"),
+    (["--task-seed", "3"], "--task-seed needs --lifelong"),
+    (["--lifelong", "--horizon", "9", "--tasks", "nope.json"], "no such file"),
+    (["--lifelong", "--horizon", "9", "--tasks", "BAD", "--task-seed", "1"],
+     "exclude each other"),
+    (["--lifelong", "--horizon", "9", "--tasks", "BAD"], "is an obstacle"),
+])
+def test_eval_lifelong_refuses_bad_input_in_one_line(tmp_path, capsys, argv, message):
+    from gatgs_ros.cli.main import main
+    from gatgs_ros.core.movingai import read_map
+
+    folder = _cases(tmp_path)
+    gmap = read_map(folder / "case_0000.map")
+    wall = next((r, c) for r in range(gmap.height) for c in range(gmap.width)
+                if not gmap.is_free((r, c)))
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"goals": [[list(wall)]] * 10}))
+    argv = [str(bad) if a == "BAD" else a for a in argv]
+    capsys.readouterr()
+    assert main(["eval", "--cases", str(folder), "--variants", "pibt", "--no-progress"]
+                + argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]

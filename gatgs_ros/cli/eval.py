@@ -13,6 +13,12 @@ most ``N`` steps instead (as MAPF benchmarks do); ``--no-expert`` skips the
 expert (no ``f_v``; every case is scored).  Every row also reports the sum of
 costs over its lower bound, the sum of start-goal distances (``SoC/LB``).
 A start on another robot's goal, legal in MovingAI scenarios, is accepted.
+
+Lifelong (``--lifelong --horizon N``): a robot that reaches its goal takes its
+next one, from a seeded task stream (``--task-seed S``, default 0) or a task file
+(``--tasks FILE``, :mod:`gatgs_ros.core.tasks`); every variant runs the same
+goals, and the table gives throughput (goals reached per step, its interval),
+goals and transfers per episode, and each variant's throughput over ``pibt``'s.
 ``--out`` writes one JSON line per case and variant: case, variant, success,
 makespan, flowtime, comm count, paths, modes, transfers, and the expert
 reference.
@@ -94,6 +100,14 @@ def register(subparsers):
     parser.add_argument("--no-expert", action="store_true",
                         help="solve no case with the expert: no f_v, every case scored "
                         "(the limit is --horizon, else sim.yaml's fallback rule)")
+    parser.add_argument("--lifelong", action="store_true",
+                        help="lifelong episodes of --horizon steps: a robot that reaches its "
+                        "goal takes its next one; scored by throughput (goals per step)")
+    parser.add_argument("--tasks", default=None, metavar="FILE",
+                        help="with --lifelong: the goals of every robot from this task file "
+                        "(JSON {\"goals\": [[[row, col], ...], ...]}) instead of a stream")
+    parser.add_argument("--task-seed", type=int, default=None, metavar="S",
+                        help="with --lifelong: the seed of the task stream (default 0)")
     parser.add_argument("--limit", type=int, default=None, help="evaluate the first N cases")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -194,6 +208,17 @@ def run(args) -> int:
         raise UsageError(f"--limit must be positive, got {args.limit}")
     if args.horizon is not None and args.horizon <= 0:
         raise UsageError(f"--horizon must be positive, got {args.horizon}")
+    if args.lifelong and args.horizon is None:
+        raise UsageError("--lifelong needs --horizon N (a lifelong episode has no end)")
+    if not args.lifelong and (args.tasks is not None or args.task_seed is not None):
+        raise UsageError(f"{'--tasks' if args.tasks is not None else '--task-seed'} needs "
+                         "--lifelong")
+    if args.tasks is not None and args.task_seed is not None:
+        raise UsageError("--tasks and --task-seed exclude each other (a file or a stream)")
+    if args.lifelong and args.paired_against is not None:
+        raise UsageError("--paired-against compares success: not for --lifelong")
+    if args.tasks is not None and not Path(args.tasks).is_file():
+        raise UsageError(f"--tasks: no such file: {args.tasks}")
     pairs = find_cases(folder)
     if not pairs:
         raise UsageError(f"--cases: no .map/.scen pairs in {folder}")
@@ -224,7 +249,8 @@ def run(args) -> int:
     from gatgs_ros.evaluation.aggregation import summarize  # noqa: PLC0415
     from gatgs_ros.evaluation.bench import bench_config  # noqa: PLC0415
     from gatgs_ros.evaluation.paired import compare_all  # noqa: PLC0415
-    from gatgs_ros.evaluation.rollouts import roll_out  # noqa: PLC0415
+    from gatgs_ros.core.tasks import TaskError, read_task_file, task_stream  # noqa: PLC0415
+    from gatgs_ros.evaluation.rollouts import roll_out, roll_out_lifelong  # noqa: PLC0415
 
     threads = sim_cfg.get("torch_threads")
     if threads:
@@ -250,9 +276,24 @@ def run(args) -> int:
             except (InvalidCaseError, ValueError, OSError) as err:
                 raise UsageError(f"{scen}: {err}") from None
             distances = DistanceCache(case.gmap)
+            bar.set_postfix_str(case.name)
+            if args.lifelong:
+                try:
+                    tasks = read_task_file(args.tasks, case.gmap, case.starts) if args.tasks \
+                        else task_stream(case.gmap, case.starts, case.goals,
+                                         args.task_seed or 0)
+                except TaskError as err:
+                    raise UsageError(f"--tasks: {err} (case {case.name})") from None
+                for rollout in roll_out_lifelong(case, {v: policies[v] for v in variants},
+                                                 sim_cfg, tasks, args.horizon, distances):
+                    rec = rollout.result.to_dict()
+                    records[rollout.method].append(rec)
+                    if out:
+                        out.write(json.dumps(rec, separators=(",", ":")) + "\n")
+                    bar.update(1)
+                continue
             expert = no_expert() if args.no_expert else expert_reference(case, distances)
             unsolved += expert.makespan is None and not args.no_expert
-            bar.set_postfix_str(case.name)
             for rollout in roll_out(case, {v: policies[v] for v in variants}, sim_cfg,
                                     expert=expert, distances=distances, horizon=args.horizon):
                 rec = rollout.result.to_dict()
@@ -275,13 +316,16 @@ def run(args) -> int:
           + (f"; the {BASELINE} baseline always runs under pibt"
              if BASELINE in variants and settings.shield != "pibt" else ""))
     width = max(12, *(len(v) for v in variants))
+    config = bench_config()
+    confidence = float(config["confidence"])
+    if args.lifelong:
+        return _report_lifelong(args, folder, len(pairs), settings, records, width,
+                                confidence)
     print(("no expert: " if args.no_expert else "")
           + (f"horizon {args.horizon} steps" if args.horizon
              else "limit: time_limit_factor x the expert's makespan"))
     print(f"{'variant':<{width}} {'cases':>5} {'success':>8} {'f_v':>8} {'makespan':>9} "
           f"{'SoC/LB':>7} {'comm/ep':>9} {'wall s':>7}")
-    config = bench_config()
-    confidence = float(config["confidence"])
 
     # the aggregates of gatgs bench, over the cases the expert solved (all without one)
     def scored_case(record):
@@ -309,6 +353,39 @@ def run(args) -> int:
     if args.summary_out:
         _write_summary(args, folder, len(pairs), unsolved, settings, confidence, summaries,
                        paired)
+        print(f"wrote the summary to {args.summary_out}")
+    return EXIT_OK
+
+
+def _report_lifelong(args, folder, cases, settings, records, width, confidence) -> int:
+    """Print (and write) the throughput table of a lifelong evaluation."""
+    from gatgs_ros.evaluation.aggregation import summarize_lifelong  # noqa: PLC0415
+
+    source = f"task file {args.tasks}" if args.tasks else f"task stream seed {args.task_seed or 0}"
+    print(f"lifelong: horizon {args.horizon} steps, {source}")
+    pct = round(100 * confidence)
+    print(f"{'variant':<{width}} {'cases':>5} {'goals/step':>10} {f'{pct}% CI':>15} "
+          f"{'goals/ep':>9} {'comm/ep':>9} {'wall s':>7}")
+    summaries = {v: summarize_lifelong(v, r, confidence) for v, r in records.items()}
+    for v, s in summaries.items():
+        print(f"{v:<{width}} {s.cases:>5} {s.throughput_mean:>10.3f} "
+              f"{f'[{s.ci_low:.3f}, {s.ci_high:.3f}]':>15} {s.goals_mean:>9.1f} "
+              f"{s.cf_mean:>9.1f} {s.wall_mean_s:>7.2f}")
+    if BASELINE in summaries:
+        base = summaries[BASELINE].throughput_mean
+        for v, s in summaries.items():
+            if v != BASELINE and base > 0:
+                print(f"{v}: {s.throughput_mean / base:.3f} x {BASELINE}'s throughput")
+    if args.out:
+        print(f"wrote {sum(len(r) for r in records.values())} records to {args.out}")
+    if args.summary_out:
+        doc = {"cases_folder": str(folder), "cases": cases, "lifelong": True,
+               "horizon": args.horizon, "tasks": args.tasks,
+               "task_seed": None if args.tasks else (args.task_seed or 0),
+               "shield": settings.as_dict(), "confidence": confidence,
+               "models": "untrained" if args.untrained else (args.model or "shipped"),
+               "variants": [s.as_dict() for s in summaries.values()]}
+        Path(args.summary_out).write_text(json.dumps(doc, indent=1) + "\n")
         print(f"wrote the summary to {args.summary_out}")
     return EXIT_OK
 

@@ -20,6 +20,10 @@ A record is one ``(preset, method, case)`` line of ``cases.jsonl`` (see
   successful cases; **wall time**: total and mean
   per case of the rollout (the expert row: of the solve), and the total CPU
   time, which a busy machine does not inflate.
+
+Lifelong episodes (:func:`summarize_lifelong`) are scored by **throughput**, goals
+reached per step over the horizon: its mean over the cases with a normal interval
+(``z`` times the standard error), goals and transfers per case.
 """
 
 from __future__ import annotations
@@ -129,6 +133,38 @@ def aggregate(records: Iterable[dict], confidence: float,
         methods = list(dict.fromkeys(m for _, m in groups))
     return [summarize(p, m, groups[(p, m)], confidence)
             for p in presets for m in methods if (p, m) in groups]
+
+
+@dataclass(frozen=True)
+class LifelongSummary:
+    """Throughput of one method over lifelong episodes: mean goals a step, its interval."""
+
+    method: str
+    cases: int
+    throughput_mean: float
+    ci_low: float
+    ci_high: float
+    goals_mean: float
+    cf_mean: float
+    wall_mean_s: float
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def summarize_lifelong(method: str, records: Sequence[dict],
+                       confidence: float) -> LifelongSummary:
+    """Mean throughput over the cases, with a normal interval (mean +- z s / sqrt(n))."""
+    values = [float(r["throughput"]) for r in records]
+    mean, half = _mean(values), math.nan
+    if len(values) >= 2:
+        half = z_value(confidence) * _std(values) / math.sqrt(len(values))
+    return LifelongSummary(
+        method=method, cases=len(values), throughput_mean=mean, ci_low=mean - half,
+        ci_high=mean + half,
+        goals_mean=_mean([float(sum(len(g) for g in r["reached"])) for r in records]),
+        cf_mean=_mean([float(r["comm_frequency"]) for r in records]),
+        wall_mean_s=_mean([float(r["wall_time"]) for r in records]))
 
 
 def exclusions(expert_records: Iterable[dict]) -> Dict[str, List[Tuple[str, str]]]:

@@ -15,7 +15,7 @@ from typing import Iterator, Mapping, Optional
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.reference import ExpertReference, expert_reference
 from gatgs_ros.policy.api import Policy
-from gatgs_ros.policy.simulator import EpisodeResult, simulate
+from gatgs_ros.policy.simulator import EpisodeResult, simulate, simulate_lifelong
 
 
 @dataclass(frozen=True)
@@ -44,4 +44,16 @@ def roll_out(case, policies: Mapping[str, Optional[Policy]], sim_config: dict,
         cpu = time.process_time()
         result = simulate(case, policy, time_limit=horizon, expert=expert,
                           distances=distances, sim_config=sim_config)
+        yield Rollout(method, result, time.process_time() - cpu)
+
+
+def roll_out_lifelong(case, policies: Mapping[str, Optional[Policy]], sim_config: dict,
+                      tasks, horizon: int,
+                      distances: Optional[DistanceCache] = None) -> Iterator[Rollout]:
+    """:func:`roll_out` for lifelong episodes: every method gets the same ``tasks``."""
+    distances = distances if distances is not None else DistanceCache(case.gmap)
+    for method, policy in policies.items():
+        cpu = time.process_time()
+        result = simulate_lifelong(case, policy, tasks, horizon, distances=distances,
+                                   sim_config=sim_config)
         yield Rollout(method, result, time.process_time() - cpu)
