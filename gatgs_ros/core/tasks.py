@@ -27,6 +27,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from .cases import component_labels
 from .grid import Cell, GridMap
+from .metrics import throughput
 from .preferences import uniforms
 
 
@@ -129,3 +130,47 @@ def read_task_file(path, gmap: GridMap, starts: Sequence[Cell]) -> TaskList:
     except json.JSONDecodeError as err:
         raise TaskError(f"{path}: not JSON: {err.msg} (line {err.lineno})") from None
     return task_list(data, gmap, starts, str(path))
+
+
+class GoalTracker:
+    """Who works on which goal, and every goal reached: one lifelong episode's books.
+
+    The in-process simulator and grid_sim both call :meth:`arrivals` with the
+    robots' cells at step 0 and after every step, and hand each new goal it
+    returns to their planner or arbiter, so both give out the same goals at the
+    same steps.
+    """
+
+    def __init__(self, tasks):
+        self.tasks = tasks
+        self.goals: List[Cell] = [(int(g[0]), int(g[1])) for g in tasks.first_goals()]
+        self.reached: List[List[List[int]]] = [[] for _ in self.goals]
+        self.done = [False] * len(self.goals)
+
+    def arrivals(self, positions: Sequence[Cell], step: int) -> List[Tuple[int, Cell]]:
+        """Tick off the goals robots stand on at ``step``; return ``(robot, next goal)``.
+
+        A robot with no goal left is done: it keeps its last goal (and stays there,
+        yielding to the others).
+        """
+        given = []
+        for i, cell in enumerate(positions):
+            cell = (int(cell[0]), int(cell[1]))
+            while not self.done[i] and cell == self.goals[i]:
+                self.reached[i].append([cell[0], cell[1], int(step)])
+                nxt = self.tasks.next_goal(i, len(self.reached[i]), self.goals[i])
+                if nxt is None:
+                    self.done[i] = True
+                else:
+                    self.goals[i] = (int(nxt[0]), int(nxt[1]))
+                    given.append((i, self.goals[i]))
+        return given
+
+    @property
+    def finished(self) -> bool:
+        """Whether every robot has reached every goal of its task list (never, for a stream)."""
+        return all(self.done)
+
+    def summary(self, horizon: int) -> dict:
+        """The lifelong part of a result: goals reached and throughput."""
+        return {"reached": self.reached, "throughput": throughput(self.reached, horizon)}

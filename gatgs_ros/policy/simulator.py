@@ -41,6 +41,7 @@ from gatgs_ros.core.preferences import distance_preferences, uniforms
 from gatgs_ros.core.reference import (
     ExpertReference, episode_time_limit, expert_reference, lower_bound)
 from gatgs_ros.core.shielding import apply_actions
+from gatgs_ros.core.tasks import GoalTracker
 from gatgs_ros.core.validate import validate_paths
 
 from .api import Planner, Policy, StepResult
@@ -219,22 +220,14 @@ def simulate_lifelong(case, policy: Optional[Policy], tasks, horizon: int,
     settings = ShieldSettings.from_config(cfg["shielding"])
     distances = distances if distances is not None else DistanceCache(case.gmap)
     began = time.perf_counter()
-    goals = [(int(g[0]), int(g[1])) for g in tasks.first_goals()]
-    planner, variant, shield_name = _planner(case, policy, goals, distances, settings)
+    tracker = GoalTracker(tasks)
+    planner, variant, shield_name = _planner(case, policy, list(tracker.goals), distances,
+                                             settings)
     run = _Rollout(planner, case.starts)
-    reached: List[List[List[int]]] = [[] for _ in goals]
-    done = [False] * len(goals)
 
     def arrivals():
-        for i, cell in enumerate(run.positions):
-            while not done[i] and cell == goals[i]:
-                reached[i].append([cell[0], cell[1], run.steps])
-                nxt = tasks.next_goal(i, len(reached[i]), goals[i])
-                if nxt is None:
-                    done[i] = True
-                else:
-                    goals[i] = (int(nxt[0]), int(nxt[1]))
-                    planner.set_goal(i, goals[i], cell)
+        for i, goal in tracker.arrivals(run.positions, run.steps):
+            planner.set_goal(i, goal, run.positions[i])
 
     arrivals()
     while run.steps < horizon:
@@ -243,13 +236,13 @@ def simulate_lifelong(case, policy: Optional[Policy], tasks, horizon: int,
     wall = time.perf_counter() - began
     if cfg.get("validate", True):
         validate_paths(case.gmap, run.paths, case.starts)
-    last = [r[-1][2] if r else 0 for r in reached]
+    last = [r[-1][2] if r else 0 for r in tracker.reached]
     return EpisodeResult(
-        case=case.name, variant=variant, success=all(done), paths=run.paths,
+        case=case.name, variant=variant, success=tracker.finished, paths=run.paths,
         modes=run.modes, transfers=run.transfers,
         comm_frequency=int(sum(sum(t) for t in run.transfers)),
         makespan=max(last, default=0), flowtime=sum(last), steps=run.steps,
         time_limit=int(horizon), time_limit_source="given",
         expert_makespan=None, expert_flowtime=None, flowtime_variation=None,
         wall_time=wall, shield=shield_name, requests=run.requests,
-        reached=reached, throughput=metrics.throughput(reached, horizon))
+        **tracker.summary(horizon))
