@@ -45,7 +45,7 @@ def step_messages(preset: str):
     senses, actions, requests, replies = [], [], [], []
     for i, cell in enumerate(case.starts):
         sense = RobotSense(episode_id=episode)
-        protocol.fill_sense(sense, 7, i, cell, windows[i], seen[i], 10.0)
+        protocol.fill_sense(sense, 7, i, cell, case.goals[i], windows[i], seen[i], 10.0)
         senses.append(sense)
         peers = [j for j, _, _ in seen[i]]
         actions.append(RobotAction(

@@ -27,6 +27,14 @@
     # lower-bound rule (the result's time_limit_source says which).  Dense cases
     # (64 robots on 20x20) can take ECBS a minute and still fail.
     expert_time_limit_s: 5.0
+    # Lifelong operation: a robot that reaches its goal takes its next one, from
+    # tasks_file (JSON {"goals": [[[row, col], ...], ...]}: per robot its goals in order,
+    # the first replacing the case's; see gatgs_ros.core.tasks) or, without one, the
+    # seeded task stream of task_seed.  The episode runs time_limit steps (> 0 needed)
+    # and the result lists every goal reached and the throughput (goals per step).
+    lifelong: false
+    tasks_file: ""
+    task_seed: 0
     # The shield that makes the robots' moves safe: idle (the paper's: unsafe moves
     # stay) or pibt (CS-PIBT over the robots' preference orders); "" = config/sim.yaml's
     # shielding.shield.  vertex_tie comes from config/sim.yaml.

@@ -7,7 +7,7 @@
 #                  [--distance-weight W]
 #                  [--deadline SEC] [--horizon STEPS] [--step-period SEC]
 #                  [--run-dir DIR] [--result FILE] [--timeout SEC] [--json]
-#                  [--fleet-key FILE]
+#                  [--fleet-key FILE] [--lifelong [--tasks FILE | --task-seed S]]
 #                  [--sim-param KEY:=VALUE]... [--agent-param KEY:=VALUE]...
 #                  [--sim-netns NS] [--agent-netns NS[,NS...]]
 #
@@ -31,6 +31,9 @@
 # --horizon STEPS (or --time-limit STEPS): the episode runs at most STEPS steps and
 # grid_sim solves no expert for its limit (default 0: 3 x the expert's makespan, the
 # solve bounded by grid_sim's expert_time_limit_s, else the lower-bound rule).
+# --lifelong (needs --horizon): a robot that reaches its goal takes its next one, from
+# the task file --tasks FILE (JSON {"goals": [[[row, col], ...], ...]}) or the seeded
+# stream of --task-seed S (default 0); the summary gives the goals reached a step.
 # Logs and the result JSON go to --run-dir (default: a temporary folder, kept).
 # Prints a summary (--json: the whole result) and exits with grid_sim's code:
 # 0 success, 1 failed episode, 2 bad input.  Every process it started is stopped on
@@ -49,7 +52,7 @@ here=$(cd "$(dirname "$0")" && pwd)
 preset="" seed=0 case_index=0 map="" scen="" agents=0 variant=gat_gs model=""
 per_process=auto deadline="" time_limit="" limit_flag="" step_period="" run_dir="" result=""
 timeout=0 json=0 sim_netns="" agent_netns="" shield="" preferences="" temperature="" distance_weight=""
-fleet_key=""
+fleet_key="" lifelong=0 tasks="" task_seed=""
 sim_args=() agent_args=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -74,6 +77,9 @@ while [ $# -gt 0 ]; do
     --timeout) need "$@"; timeout=$2; shift 2 ;;
     --json) json=1; shift ;;
     --fleet-key) need "$@"; fleet_key=$2; shift 2 ;;
+    --lifelong) lifelong=1; shift ;;
+    --tasks) need "$@"; tasks=$2; shift 2 ;;
+    --task-seed) need "$@"; task_seed=$2; shift 2 ;;
     --sim-param) need "$@"; sim_args+=(-p "$2"); shift 2 ;;
     --agent-param) need "$@"; agent_args+=(-p "$2"); shift 2 ;;
     --sim-netns) need "$@"; sim_netns=$2; shift 2 ;;
@@ -92,6 +98,20 @@ done
   || die "--deadline must be a number of seconds > 0, not '$deadline'"
 [ -z "$time_limit" ] || [[ $time_limit =~ ^(0|[1-9][0-9]*)$ ]] \
   || die "$limit_flag must be an integer >= 0 (0 = the rule), not '$time_limit'"
+if [ "$lifelong" -eq 1 ]; then
+  [ -n "$time_limit" ] && [ "$time_limit" != 0 ] \
+    || die "--lifelong needs --horizon STEPS > 0 (a lifelong episode has no end)"
+else
+  [ -z "$tasks" ] && [ -z "$task_seed" ] \
+    || die "$([ -n "$tasks" ] && echo --tasks || echo --task-seed) needs --lifelong"
+fi
+[ -z "$tasks" ] || [ -z "$task_seed" ] || die "--tasks and --task-seed exclude each other"
+[ -z "$task_seed" ] || [[ $task_seed =~ ^[0-9]+$ ]] \
+  || die "--task-seed must be an integer >= 0, not '$task_seed'"
+if [ -n "$tasks" ]; then
+  [ -f "$tasks" ] && [ -r "$tasks" ] || die "cannot read the task file $tasks"
+  tasks=$(realpath "$tasks")
+fi
 [ "$per_process" = auto ] || [[ $per_process =~ ^[1-9][0-9]*$ ]] \
   || die "--per-process must be auto or an integer >= 1, not '$per_process'"
 if [ -n "$result" ]; then
@@ -192,6 +212,9 @@ sim_params=("${case_args[@]}" -p "result_file:=$result" -p "episode_id:=$episode
 [ -n "$time_limit" ] && sim_params+=(-p "time_limit:=$time_limit")
 [ -n "$step_period" ] && sim_params+=(-p "step_period_s:=$step_period")
 [ -n "$shield" ] && sim_params+=(-p "shield:=$shield")
+[ "$lifelong" -eq 1 ] && sim_params+=(-p "lifelong:=true")
+[ -n "$tasks" ] && sim_params+=(-p "tasks_file:=$tasks")
+[ -n "$task_seed" ] && sim_params+=(-p "task_seed:=$task_seed")
 agent_params=("${case_args[@]}" -p "variant:=$variant" -p "model:=$model"
               -p "episode_id:=$episode_id")
 if [ -n "$fleet_key" ]; then
@@ -309,6 +332,9 @@ print(f"{r['case']}: {'SUCCESS' if r['success'] else 'FAILED'} ({r['message']}),
 print(f"  robots {r['num_agents']}, steps {r['steps']} of {r['time_limit']}"
       f" ({r['time_limit_source']}), makespan {r['makespan']}, flowtime {r['flowtime']}"
       f" (expert {r['expert_flowtime']}), flowtime variation {r['flowtime_variation']}")
+if r.get("lifelong"):
+    print(f"  lifelong: {sum(len(g) for g in r['reached'])} goals reached,"
+          f" throughput {r['throughput']:.3f} goals a step")
 print(f"  communication frequency {r['comm_frequency']} feature transfers;"
       f" requests sent {r['requests']['sent']}, failed {r['requests']['failed']}"
       f" (timed out {r['requests']['timed_out']});"

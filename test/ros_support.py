@@ -78,6 +78,16 @@ def in_process(case, model: Path, variant: str, time_limit: int, **shielding):
     return simulate(case, Policy.load(model, variant), time_limit=time_limit, sim_config=cfg)
 
 
+def in_process_lifelong(case, model: Path, variant: str, tasks, horizon: int, **shielding):
+    """:func:`in_process` for a lifelong episode under ``tasks`` (a list or a stream)."""
+    from gatgs_ros.config import deep_update, load_config
+    from gatgs_ros.policy.api import Policy
+    from gatgs_ros.policy.simulator import simulate_lifelong
+
+    cfg = deep_update(load_config("sim"), {"shielding": shielding})
+    return simulate_lifelong(case, Policy.load(model, variant), tasks, horizon, sim_config=cfg)
+
+
 def transfers_per_agent(episode) -> List[int]:
     """Features each agent received over the whole in-process episode."""
     n = len(episode.paths)
@@ -132,7 +142,14 @@ def assert_same_as_in_process(result, expected, code):
         [t for t, step in enumerate(expected.modes) if step[i] == "expert"]
         for i in range(len(expected.paths))]
     assert result["success"] == expected.success
-    assert code == (0 if expected.success else 1)
+    lifelong = expected.reached is not None  # runs its horizon: exit 0 either way
+    assert code == (0 if expected.success or lifelong else 1)
+    assert result["lifelong"] == lifelong
+    if lifelong:
+        assert result["reached"] == expected.reached
+        assert result["throughput"] == expected.throughput
+        assert (result["makespan"], result["flowtime"]) == (expected.makespan,
+                                                            expected.flowtime)
     # A request may be sent again while a new peer is being discovered: sent >= transfers.
     assert result["requests"]["sent"] >= expected.comm_frequency
     assert result["requests"]["failed"] == result["requests"]["timed_out"] == 0

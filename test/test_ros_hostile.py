@@ -216,7 +216,8 @@ class Fuzzer:
         return self.x.RobotSense(
             episode_id=self._episode(), step=self._step(),
             robot_id=robot if self.rng.random() < 0.7 else self._u(32),
-            row=self._i32(), col=self._i32(), fov_height=self._u(16), fov_width=self._u(16),
+            row=self._i32(), col=self._i32(), goal_row=self._i32(), goal_col=self._i32(),
+            fov_height=self._u(16), fov_width=self._u(16),
             fov_obstacles=[int(v) for v in self.rng.integers(0, 256 if self.rng.random() < 0.3
                                                              else 2, size)],
             visible_ids=self._ids(), visible_drow=[self._i32() for _ in range(3)],

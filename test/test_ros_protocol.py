@@ -39,7 +39,8 @@ def test_the_signed_fields_are_every_field_of_the_message(kind):
 
 
 def _sense(**fields):
-    base = dict(episode_id="ep", step=3, robot_id=1, row=2, col=2, fov_height=3, fov_width=3,
+    base = dict(episode_id="ep", step=3, robot_id=1, row=2, col=2, goal_row=4, goal_col=0,
+                fov_height=3, fov_width=3,
                 fov_obstacles=[0] * 9, visible_ids=[0], visible_drow=[-1], visible_dcol=[1],
                 deadline_s=1.0, final=False, signature=b"")
     return SimpleNamespace(**{**base, **fields})
@@ -71,6 +72,8 @@ def _reply(**fields):
     ({"robot_id": 0}, "wrong_robot"),
     ({"row": -1}, "bad_position"),
     ({"col": 5}, "bad_position"),
+    ({"goal_row": 5}, "bad_position"),
+    ({"goal_col": -1}, "bad_position"),
     ({"fov_height": 5}, "bad_fov"),
     ({"fov_obstacles": [0] * 8}, "bad_fov"),
     ({"fov_obstacles": [0] * 8 + [7]}, "bad_fov"),

@@ -24,8 +24,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from ros_support import (  # noqa: E402
     BIN, CALM_AGENT, CALM_STEP_DEADLINE_S, HANG_GUARD_S, REPO, Fleet, alive,
-    assert_same_as_in_process, in_process, kill_leftovers, model_for_tests, pids_of_run,
-    write_case,
+    assert_same_as_in_process, in_process, in_process_lifelong, kill_leftovers,
+    model_for_tests, pids_of_run, write_case,
 )
 
 TIME_LIMIT = 40
@@ -109,6 +109,35 @@ def test_ros_run_equals_in_process_where_pibt_swaps(model, tmp_path):
                                      sim={"shield": "pibt", "time_limit": limit})
     try:
         assert result["shield"]["swap"] is True
+        assert_same_as_in_process(result, expected, code)
+    except AssertionError:
+        print(fleet.logs())
+        raise
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("source", ["tasks_file", "task_seed"])
+def test_lifelong_ros_run_equals_in_process(source, cases, model, tmp_path):
+    """A lifelong episode: grid_sim hands out the same next goals at the same steps as the
+    in-process simulator, from a task file (there and back, twice) or a seeded stream."""
+    from gatgs_ros.core.tasks import task_list, task_stream
+
+    case_args, case = cases["mid"]
+    horizon = 60
+    if source == "tasks_file":
+        goals = [[list(g), list(s), list(g)] for s, g in zip(case.starts, case.goals)]
+        path = tmp_path / "tasks.json"
+        path.write_text(json.dumps({"goals": goals}))
+        tasks, param = task_list({"goals": goals}, case.gmap, case.starts), str(path)
+    else:
+        tasks, param = task_stream(case.gmap, case.starts, case.goals, 5), 5
+    expected = in_process_lifelong(case, model, "gat_gs", tasks, horizon, shield="pibt")
+    assert max(len(r) for r in expected.reached) >= 2  # next goals were handed out
+    code, result, fleet = _run_fleet(tmp_path / "run", case_args, case.num_agents, "gat_gs",
+                                     model, sim={"shield": "pibt", "time_limit": horizon,
+                                                 "lifelong": True, source: param})
+    try:
+        assert result["steps"] == horizon
         assert_same_as_in_process(result, expected, code)
     except AssertionError:
         print(fleet.logs())
@@ -394,8 +423,8 @@ def _run_alone(exe, params, timeout=120):
 @pytest.mark.timeout(300)
 def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
     """Check a missing model, FOV mismatch, unknown robot id, bad case, shield, preference
-    rule, preconnect choice, fleet key file, episode id or result folder exit 2 with one
-    FATAL line."""
+    rule, preconnect choice, fleet key file, episode id, result folder or lifelong task
+    source exit 2 with one FATAL line."""
     base = {"preset": "20x20_10", "robot_id": 0}
     short_key = tmp_path / "short.key"
     short_key.write_text("tiny\n")
@@ -426,6 +455,10 @@ def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
         ("agent", {**base, "model": model, "episode_id": "'x/y'"}, "episode_id must be"),
         ("grid_sim", {"preset": "20x20_10", "result_file": short_key / "r.json"},
          "cannot create the result's folder"),
+        ("grid_sim", {"preset": "20x20_10", "lifelong": True}, "needs time_limit"),
+        ("grid_sim", {"preset": "20x20_10", "tasks_file": short_key}, "for lifelong:=true"),
+        ("grid_sim", {"preset": "20x20_10", "lifelong": True, "time_limit": 9,
+                      "tasks_file": short_key}, "bad tasks_file"),
     ]
     for exe, params, needle in runs:
         code, out = _run_alone(exe, params)

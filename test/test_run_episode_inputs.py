@@ -109,6 +109,23 @@ def test_bad_numbers_are_refused(tmp_path, option, value, words):
     assert "INJECTED" not in (done.stdout + done.stderr).splitlines()
 
 
+@pytest.mark.parametrize("args, words", [
+    (["--lifelong"], ["--lifelong needs --horizon"]),
+    (["--lifelong", "--horizon", "0"], ["--lifelong needs --horizon"]),
+    (["--tasks", "t.json"], ["--tasks needs --lifelong"]),
+    (["--task-seed", "3"], ["--task-seed needs --lifelong"]),
+    (["--lifelong", "--horizon", "9", "--task-seed", "x"], ["--task-seed", ">= 0"]),
+    (["--lifelong", "--horizon", "9", "--tasks", "t.json", "--task-seed", "1"],
+     ["exclude each other"]),
+    (["--lifelong", "--horizon", "9", "--tasks", "missing.json"], ["task file", "missing"]),
+])
+def test_bad_lifelong_options_are_refused(tmp_path, args, words):
+    """A lifelong run needs its horizon, one task source, and a readable task file."""
+    run_dir = tmp_path / "run"
+    done = _run("--preset", "20x20_10", *args, "--run-dir", run_dir, cwd=tmp_path)
+    _assert_refused(done, run_dir, *words)
+
+
 def test_an_unwritable_result_is_refused_up_front(tmp_path):
     """Probe 4: --result whose folder cannot be made or written stops the run at once."""
     a_file = tmp_path / "a_file"

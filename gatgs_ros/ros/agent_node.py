@@ -632,8 +632,11 @@ class RobotAgent(Node):
         """Return why this (bound, mapped) robot rejects a sense, or ``None``."""
         if msg.episode_id != self.episode:
             return "other_episode"
-        return protocol.check_sense(msg, self.robot_id, self.brain.fov,
-                                    self.brain.gmap.grid.shape, self.num_agents)
+        problem = protocol.check_sense(msg, self.robot_id, self.brain.fov,
+                                       self.brain.gmap.grid.shape, self.num_agents)
+        if problem is None and not self.brain.gmap.is_free((msg.goal_row, msg.goal_col)):
+            return "bad_goal"
+        return problem
 
     async def _on_sense(self, msg: RobotSense) -> None:
         began = time.perf_counter()
@@ -676,6 +679,9 @@ class RobotAgent(Node):
         self._enter_step(step)
         neighbours = protocol.sense_neighbours(msg)
         brain = self.brain
+        goal = (int(msg.goal_row), int(msg.goal_col))
+        if goal != brain.goal:  # a lifelong episode's next task
+            brain.set_goal(goal)
         self._sensor.update((msg.row, msg.col), protocol.sense_window(msg))
         requests, action = await self.shared.think(brain, (msg.row, msg.col), neighbours,
                                                    step)

@@ -82,8 +82,10 @@ class EpisodeBook:
 
     def __init__(self, starts: Sequence[Cell], goals: Sequence[Cell], time_limit: int,
                  advance: Callable[[List[Cell], List[int], List[Preferences]], List[Cell]],
-                 keep_rejections: int = 20, max_requests_per_peer: int = 1000):
+                 keep_rejections: int = 20, max_requests_per_peer: int = 1000,
+                 run_to_limit: bool = False):
         self.goals = [tuple(map(int, g)) for g in goals]
+        self.run_to_limit = bool(run_to_limit)
         self.positions = [tuple(map(int, s)) for s in starts]
         self.trajectories = [[p] for p in self.positions]
         self.num_robots = len(self.positions)
@@ -116,8 +118,9 @@ class EpisodeBook:
         return all(self.at_goal())
 
     def finished(self) -> bool:
-        """Whether the episode is over: success, or the time limit reached."""
-        return self.success() or self.step >= self.time_limit
+        """Whether the episode is over: success (unless it runs to its limit, as a
+        lifelong one does), or the time limit reached."""
+        return (self.success() and not self.run_to_limit) or self.step >= self.time_limit
 
     def waiting_for(self) -> Set[int]:
         """Live robots that have not reported for the current step."""

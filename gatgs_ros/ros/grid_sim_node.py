@@ -13,13 +13,19 @@ for the last step, and writes the result JSON (with the ``shield`` settings).  T
 bookkeeping (who may speak, rejections, counts, cross-check) is
 :class:`~gatgs_ros.ros.episode.EpisodeBook`; this node only moves messages.
 
+Lifelong (``lifelong:=true``, ``time_limit:=N``): a robot that reaches its goal
+takes its next one from ``tasks_file`` or the stream of ``task_seed``
+(:class:`gatgs_ros.core.tasks.GoalTracker`, as the in-process simulator does), told
+in its next sense (``goal_row``, ``goal_col``); the episode runs its horizon and the
+result lists every goal reached and the throughput.
+
 Every status and sense carries the episode id (``episode_id``; "" = a random one)
 and, with a fleet key (``fleet_key_file``), a signature; an action of another
 episode, or unsigned or wrongly signed with a key set, is rejected and counted.
 A second grid_sim running an episode on the same domain is reported by both; the
 one that started later stops with exit code 2.
 
-Exit codes: 0 every robot reached its goal, 1 a failed episode (time limit, the
+Exit codes: 0 every robot reached its goal (lifelong: the horizon was run), 1 a failed episode (time limit, the
 robots never showed up, or a signal stopped it mid-way: the partial result is
 still written), 2 bad input or another episode on the domain that started first.
 A signal before step 0 is a clean stop (0).
@@ -51,6 +57,7 @@ from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.reference import episode_time_limit, expert_reference
 from gatgs_ros.core.shielding import apply_actions
+from gatgs_ros.core.tasks import GoalTracker, TaskError, read_task_file, task_stream
 
 from . import protocol
 from .case_source import CaseInputError, describe, load_case
@@ -174,15 +181,47 @@ class GridSimNode(Node):
             raise NodeExit(EXIT_BAD_INPUT, f"bad fov {fov}: {err}")
         self.windows = ObstacleWindows(self.case.gmap, self.fov)
         self.distances = DistanceCache(self.case.gmap)
-        self.arbiter = Arbiter(self.shielding, self.case.gmap, self.case.goals,
-                               self.distances)
+        self.tracker = self._lifelong_tasks()
+        goals = self.case.goals if self.tracker is None else self.tracker.goals
+        self.arbiter = Arbiter(self.shielding, self.case.gmap, goals, self.distances)
         self.map_digest = protocol.map_digest(self.case.gmap.grid)
         self.case_digest = protocol.case_digest(self.case.gmap.grid, self.case.starts,
                                                 self.case.goals)
         # The time limit comes with the reference (given, or solved in _solve_reference).
-        self.book = EpisodeBook(self.case.starts, self.case.goals, 0, self._advance,
+        self.book = EpisodeBook(self.case.starts, goals, 0, self._advance,
                                 int(cfg["keep_rejections"]),
-                                int(cfg["max_requests_per_peer"]))
+                                int(cfg["max_requests_per_peer"]),
+                                run_to_limit=self.tracker is not None)
+        self._new_goals()
+
+    def _lifelong_tasks(self):
+        """The :class:`GoalTracker` of a lifelong episode (``None`` for a one-shot case)."""
+        cfg = self.cfg
+        if not cfg["lifelong"]:
+            if cfg["tasks_file"]:
+                raise NodeExit(EXIT_BAD_INPUT, "tasks_file is for lifelong:=true")
+            return None
+        if cfg["time_limit"] <= 0:
+            raise NodeExit(EXIT_BAD_INPUT, "lifelong:=true needs time_limit:=N > 0 (the "
+                           "horizon: a lifelong episode has no end)")
+        if cfg["tasks_file"]:
+            try:
+                tasks = read_task_file(cfg["tasks_file"], self.case.gmap, self.case.starts)
+            except TaskError as err:
+                raise NodeExit(EXIT_BAD_INPUT, f"bad tasks_file: {err}")
+        else:
+            tasks = task_stream(self.case.gmap, self.case.starts, self.case.goals,
+                                int(cfg["task_seed"]))
+        return GoalTracker(tasks)
+
+    def _new_goals(self) -> None:
+        """Lifelong: tick off the goals reached at this step, hand out the next ones."""
+        if self.tracker is None:
+            return
+        book = self.book
+        for i, goal in self.tracker.arrivals(book.positions, book.step):
+            book.goals[i] = goal
+            self.arbiter.set_goal(i, goal, book.positions[i])
 
     def _open_endpoints(self) -> None:
         """Create the publishers, subscriptions and timers of the episode."""
@@ -346,8 +385,8 @@ class GridSimNode(Node):
             else self.deadline_s
         for i, pub in enumerate(self.sense_pubs):
             msg = RobotSense(episode_id=self.episode_id)
-            protocol.fill_sense(msg, book.step, i, book.positions[i], windows[i], seen[i],
-                                deadline, book.final_round)
+            protocol.fill_sense(msg, book.step, i, book.positions[i], book.goals[i],
+                                windows[i], seen[i], deadline, book.final_round)
             protocol.sign_message(msg, "sense", self.key)
             pub.publish(msg)
         book.count("sense", book.num_robots)
@@ -419,6 +458,7 @@ class GridSimNode(Node):
             self._state = "done"
             self._write_result()
             return
+        self._new_goals()
         self._publish_world()
         self.step_wall.append(time.perf_counter() - self._step_began)
         self.sim_busy.append(self._busy + time.perf_counter() - ended)
@@ -523,6 +563,12 @@ class GridSimNode(Node):
     # -- the end ---------------------------------------------------------------
 
     def _write_result(self) -> None:
+        if self.tracker is not None:  # a lifelong episode ends well at its horizon
+            goals = sum(len(r) for r in self.tracker.reached)
+            self._finish(EpisodeStatus.STATE_SUCCESS,
+                         f"horizon {self.book.time_limit} reached: {goals} goals, "
+                         f"{goals / self.book.time_limit:.3f} a step")
+            return
         success = self.book.success()
         state = EpisodeStatus.STATE_SUCCESS if success else EpisodeStatus.STATE_FAILED
         why = "every robot at its goal" if success else \
@@ -542,8 +588,10 @@ class GridSimNode(Node):
                 publish: bool = True) -> None:
         self._state = "done"
         self.exit_code = EXIT_OK if state == EpisodeStatus.STATE_SUCCESS else EXIT_FAILED
-        self.result = self._result(state == EpisodeStatus.STATE_SUCCESS, message,
-                                   startup_missing)
+        success = state == EpisodeStatus.STATE_SUCCESS
+        if self.tracker is not None:  # as in-process: every goal of a task file reached
+            success = self.tracker.finished
+        self.result = self._result(success, message, startup_missing)
         path = self.cfg["result_file"]
         if path:
             try:
@@ -595,7 +643,15 @@ class GridSimNode(Node):
         book = self.book
         goals = book.goals
         paths = book.trajectories
-        flow = metrics.flowtime(paths, goals)
+        flow, makespan = metrics.flowtime(paths, goals), metrics.makespan(paths, goals)
+        lifelong = {"lifelong": self.tracker is not None}
+        if self.tracker is not None:  # as the in-process simulate_lifelong counts them
+            last = [r[-1][2] if r else 0 for r in self.tracker.reached]
+            flow, makespan = sum(last), max(last, default=0)
+            lifelong.update(self.tracker.summary(max(book.time_limit, 1)),
+                            tasks_file=self.cfg["tasks_file"] or None,
+                            task_seed=None if self.cfg["tasks_file"] else
+                            int(self.cfg["task_seed"]))
         expert = self.expert
         fv = None
         if success and expert is not None and expert.flowtime is not None:
@@ -613,7 +669,7 @@ class GridSimNode(Node):
             "time_limit_source": self.limit_source,
             "expert_makespan": None if expert is None else expert.makespan,
             "expert_flowtime": None if expert is None else expert.flowtime,
-            "makespan": metrics.makespan(paths, goals), "flowtime": flow,
+            "makespan": makespan, "flowtime": flow, **lifelong,
             "flowtime_variation": fv,
             "comm_frequency": sum(r.transfers for r in book.robots),
             "transfers_per_agent": [r.transfers for r in book.robots],

@@ -199,7 +199,7 @@ def check_token(value: str, what: str) -> Optional[str]:
 # and .srv files, so the two cannot drift apart.
 WIRE_FIELDS: Dict[str, Tuple[Tuple[str, str], ...]] = {
     "sense": (("episode_id", "str"), ("step", "int"), ("robot_id", "int"), ("row", "int"),
-              ("col", "int"), ("fov_height", "int"), ("fov_width", "int"),
+              ("col", "int"), ("goal_row", "int"), ("goal_col", "int"), ("fov_height", "int"), ("fov_width", "int"),
               ("fov_obstacles", "ints"), ("visible_ids", "ints"), ("visible_drow", "ints"),
               ("visible_dcol", "ints"), ("deadline_s", "f64"), ("final", "int")),
     "action": (("episode_id", "str"), ("step", "int"), ("robot_id", "int"),
@@ -355,7 +355,8 @@ def check_sense(msg, robot_id: int, fov: Tuple[int, int], map_shape: Tuple[int, 
                 num_robots: Optional[int] = None) -> Optional[str]:
     """Return why a ``RobotSense`` cannot be robot ``robot_id``'s reading, or ``None``.
 
-    Reasons: ``wrong_robot``, ``bad_position`` (off the map), ``bad_fov`` (not the
+    Reasons: ``wrong_robot``, ``bad_position`` (the robot or its goal off the map),
+    ``bad_fov`` (not the
     model's FOV, or a window that is not ``fov_height x fov_width`` zeros and ones),
     ``bad_neighbours`` (lists of unequal length, repeated ids, the robot itself, an
     id not in the case or an offset outside the FOV), ``bad_value`` (``deadline_s``
@@ -363,7 +364,8 @@ def check_sense(msg, robot_id: int, fov: Tuple[int, int], map_shape: Tuple[int, 
     """
     if int(msg.robot_id) != robot_id:
         return "wrong_robot"
-    if not (0 <= msg.row < map_shape[0] and 0 <= msg.col < map_shape[1]):
+    if not (0 <= msg.row < map_shape[0] and 0 <= msg.col < map_shape[1]
+            and 0 <= msg.goal_row < map_shape[0] and 0 <= msg.goal_col < map_shape[1]):
         return "bad_position"
     fh, fw = int(fov[0]), int(fov[1])
     if (msg.fov_height, msg.fov_width) != (fh, fw) or len(msg.fov_obstacles) != fh * fw \
@@ -475,13 +477,14 @@ class StepGate:
 # -- message contents ----------------------------------------------------------------
 
 
-def fill_sense(msg, step: int, robot_id: int, cell, fov_window: np.ndarray,
+def fill_sense(msg, step: int, robot_id: int, cell, goal, fov_window: np.ndarray,
                neighbours: Sequence[Tuple[int, int, int]], deadline_s: float,
                final: bool = False) -> None:
-    """Fill a ``RobotSense`` from one robot's sensor reading."""
+    """Fill a ``RobotSense`` from one robot's sensor reading and its current goal."""
     msg.step = int(step)
     msg.robot_id = int(robot_id)
     msg.row, msg.col = int(cell[0]), int(cell[1])
+    msg.goal_row, msg.goal_col = int(goal[0]), int(goal[1])
     msg.fov_height, msg.fov_width = (int(s) for s in fov_window.shape)
     msg.fov_obstacles = np.asarray(fov_window, dtype=np.uint8).ravel().tobytes()
     msg.visible_ids = [int(n[0]) for n in neighbours]

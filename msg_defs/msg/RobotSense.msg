@@ -7,6 +7,10 @@ uint32 step
 uint32 robot_id
 int32 row
 int32 col
+# The robot's goal now: the case's, or in a lifelong episode the task it works on
+# (a robot that reaches its goal gets the next one in the following sense).
+int32 goal_row
+int32 goal_col
 # The field of view, fov_height x fov_width, row-major, centred on the robot:
 # 0 free, 1 obstacle or off the map.  The robot's obstacle channel is this window.
 uint16 fov_height
