@@ -42,6 +42,22 @@ dense:
   seed: 0
   horizon: 128
   expert: false
+# `gatgs bench --lifelong`: lifelong operation, as lifelong MAPF benchmarks measure
+# it: every robot that reaches its goal takes its next one (the seeded task stream
+# of task_seed, gatgs_ros.core.tasks) for a fixed horizon; scored by throughput,
+# goals reached per step, against the fleet size.
+lifelong:
+  presets: [lifelong]
+  methods: [gat_gs]
+  shields: [pibt]
+  cases: 20
+  seed: 0
+  horizon: 256
+  expert: false
+  task_seed: 0
+# The task stream's seed of every run (null: one-shot episodes; the lifelong
+# section sets one).
+task_seed: null
 # Parallel workers; 0 = every CPU core.
 workers: 0
 # Seed of the random weights of --untrained (smoke runs only).
@@ -80,6 +96,8 @@ files:
   cases: cases.jsonl
   episodes: episodes.jsonl
   summary: summary.csv
+  lifelong: lifelong.csv
+  throughput: throughput.png
   table2: table2.md
   report: report.md
   fig7: fig7.png

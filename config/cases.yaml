@@ -44,7 +44,16 @@ presets:
   dense_warehouse_130: {height: 33, width: 46, num_agents: 130, map: warehouse}
   dense_warehouse_190: {height: 33, width: 46, num_agents: 190, map: warehouse}
 
+  # Lifelong fleets (`gatgs bench --lifelong`: throughput against fleet size, 256
+  # steps): random 20x20 maps with 8-64 robots (48 and 64 are the dense presets), and
+  # the warehouse with 130.
+  random_20x20_8: {height: 20, width: 20, num_agents: 8}
+  random_20x20_16: {height: 20, width: 20, num_agents: 16}
+  random_20x20_32: {height: 20, width: 20, num_agents: 32}
+
 category_1: [20x20_10, 28x28_20, 35x35_30, 40x40_40, 45x45_50, 65x65_100]
 category_2: [50x50_10, 50x50_20, 50x50_30, 50x50_40, 50x50_50, 50x50_60, 50x50_100]
 dense: [dense_20x20_48, dense_20x20_64, dense_maze2_20x20_64, dense_warehouse_130,
         dense_warehouse_190]
+lifelong: [random_20x20_8, random_20x20_16, random_20x20_32, dense_20x20_48, dense_20x20_64,
+           dense_warehouse_130]

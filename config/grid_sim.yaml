@@ -35,6 +35,12 @@
     lifelong: false
     tasks_file: ""
     task_seed: 0
+    # Serve mode: goals arrive at run time over the action /robot_<i>/navigate
+    # (gatgs_msgs/action/Navigate, with feedback every step and cancel); a robot
+    # without one stays at its cell and yields.  The case gives the map and the
+    # robots' cells (its goals are not used); the fleet runs until stopped (Ctrl-C:
+    # exit 0, the result written), or time_limit steps when > 0.
+    serve: false
     # The shield that makes the robots' moves safe: idle (the paper's: unsafe moves
     # stay) or pibt (CS-PIBT over the robots' preference orders); "" = config/sim.yaml's
     # shielding.shield.  vertex_tie comes from config/sim.yaml.

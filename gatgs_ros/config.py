@@ -105,7 +105,7 @@ def node_parameters(doc: dict, path="") -> dict:
 
 # The type of every key whose default is null (file -> dotted key -> type).
 NULL_TYPES: Dict[str, Dict[str, type]] = {
-    "bench": {"expert_time_limit_s": float, "horizon": int},
+    "bench": {"expert_time_limit_s": float, "horizon": int, "task_seed": int},
     "sim": {"expert_time_limit_s": float},
     "training": {"dataset.workers": int, "dataset.expert_node_limit": int,
                  "train.init_from": str, "train.time_budget_min": float,

@@ -9,6 +9,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RobotAction.msg"
   "msg/EpisodeStatus.msg"
   "srv/GetFeatures.srv"
+  "action/Navigate.action"
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -3,12 +3,13 @@
 <package format="3">
   <name>gatgs_msgs</name>
   <version>0.1.0</version>
-  <description>Messages and services of the GAT-GS distributed runtime: what a robot senses, the features it serves, the action it takes, the episode status.</description>
+  <description>Messages and services of the GAT-GS distributed runtime: what a robot senses, the features it serves, the action it takes, the episode status, and the Navigate action that sends a robot to a cell.</description>
   <maintainer email="maintainers@gatgs-ros.invalid">gatgs_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <buildtool_depend>ament_cmake</buildtool_depend>
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
+  <depend>action_msgs</depend>
   <exec_depend>rosidl_default_runtime</exec_depend>
   <member_of_group>rosidl_interface_packages</member_of_group>
 

@@ -7,7 +7,7 @@
 #                  [--distance-weight W]
 #                  [--deadline SEC] [--horizon STEPS] [--step-period SEC]
 #                  [--run-dir DIR] [--result FILE] [--timeout SEC] [--json]
-#                  [--fleet-key FILE] [--lifelong [--tasks FILE | --task-seed S]]
+#                  [--fleet-key FILE] [--lifelong [--tasks FILE | --task-seed S]] [--serve]
 #                  [--sim-param KEY:=VALUE]... [--agent-param KEY:=VALUE]...
 #                  [--sim-netns NS] [--agent-netns NS[,NS...]]
 #
@@ -34,6 +34,10 @@
 # --lifelong (needs --horizon): a robot that reaches its goal takes its next one, from
 # the task file --tasks FILE (JSON {"goals": [[[row, col], ...], ...]}) or the seeded
 # stream of --task-seed S (default 0); the summary gives the goals reached a step.
+# --serve: the robots wait for goals sent over /robot_<i>/navigate (gatgs_msgs/action/
+# Navigate, e.g. `ros2 action send_goal /robot_3/navigate gatgs_msgs/action/Navigate
+# "{row: 4, col: 7}" --feedback`, or gatgs_ros.fleet.FleetClient) until Ctrl-C (or
+# --horizon steps).
 # Logs and the result JSON go to --run-dir (default: a temporary folder, kept).
 # Prints a summary (--json: the whole result) and exits with grid_sim's code:
 # 0 success, 1 failed episode, 2 bad input.  Every process it started is stopped on
@@ -52,7 +56,7 @@ here=$(cd "$(dirname "$0")" && pwd)
 preset="" seed=0 case_index=0 map="" scen="" agents=0 variant=gat_gs model=""
 per_process=auto deadline="" time_limit="" limit_flag="" step_period="" run_dir="" result=""
 timeout=0 json=0 sim_netns="" agent_netns="" shield="" preferences="" temperature="" distance_weight=""
-fleet_key="" lifelong=0 tasks="" task_seed=""
+fleet_key="" lifelong=0 tasks="" task_seed="" serve=0
 sim_args=() agent_args=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -78,6 +82,7 @@ while [ $# -gt 0 ]; do
     --json) json=1; shift ;;
     --fleet-key) need "$@"; fleet_key=$2; shift 2 ;;
     --lifelong) lifelong=1; shift ;;
+    --serve) serve=1; shift ;;
     --tasks) need "$@"; tasks=$2; shift 2 ;;
     --task-seed) need "$@"; task_seed=$2; shift 2 ;;
     --sim-param) need "$@"; sim_args+=(-p "$2"); shift 2 ;;
@@ -106,6 +111,7 @@ else
     || die "$([ -n "$tasks" ] && echo --tasks || echo --task-seed) needs --lifelong"
 fi
 [ -z "$tasks" ] || [ -z "$task_seed" ] || die "--tasks and --task-seed exclude each other"
+[ "$serve" -eq 0 ] || [ "$lifelong" -eq 0 ] || die "--serve and --lifelong exclude each other"
 [ -z "$task_seed" ] || [[ $task_seed =~ ^[0-9]+$ ]] \
   || die "--task-seed must be an integer >= 0, not '$task_seed'"
 if [ -n "$tasks" ]; then
@@ -213,6 +219,7 @@ sim_params=("${case_args[@]}" -p "result_file:=$result" -p "episode_id:=$episode
 [ -n "$step_period" ] && sim_params+=(-p "step_period_s:=$step_period")
 [ -n "$shield" ] && sim_params+=(-p "shield:=$shield")
 [ "$lifelong" -eq 1 ] && sim_params+=(-p "lifelong:=true")
+[ "$serve" -eq 1 ] && sim_params+=(-p "serve:=true")
 [ -n "$tasks" ] && sim_params+=(-p "tasks_file:=$tasks")
 [ -n "$task_seed" ] && sim_params+=(-p "task_seed:=$task_seed")
 agent_params=("${case_args[@]}" -p "variant:=$variant" -p "model:=$model"
@@ -258,7 +265,11 @@ cleanup() {
   wait
 }
 trap cleanup EXIT
-trap 'echo "run_episode.sh: interrupted" >&2; exit 130' INT
+if [ "$serve" -eq 1 ]; then  # Ctrl-C ends serving: grid_sim writes its result, summary below
+  trap 'echo "run_episode.sh: stopping the fleet" >&2; kill -TERM -- "-$sim_pid" 2>/dev/null' INT
+else
+  trap 'echo "run_episode.sh: interrupted" >&2; exit 130' INT
+fi
 trap 'exit 143' TERM
 
 echo "run_episode.sh: $n robots, variant $variant, model $model," \
@@ -332,6 +343,10 @@ print(f"{r['case']}: {'SUCCESS' if r['success'] else 'FAILED'} ({r['message']}),
 print(f"  robots {r['num_agents']}, steps {r['steps']} of {r['time_limit']}"
       f" ({r['time_limit_source']}), makespan {r['makespan']}, flowtime {r['flowtime']}"
       f" (expert {r['expert_flowtime']}), flowtime variation {r['flowtime_variation']}")
+if r.get("serve"):
+    n = r["navigate"]
+    print(f"  served: {n['accepted']} goals accepted, {n['reached']} reached,"
+          f" {n['refused']} refused, {n['cancelled']} cancelled, {n['replaced']} replaced")
 if r.get("lifelong"):
     print(f"  lifelong: {sum(len(g) for g in r['reached'])} goals reached,"
           f" throughput {r['throughput']:.3f} goals a step")

@@ -33,6 +33,13 @@ def register(subparsers):
                         help="the dense-fleet section of config/bench.yaml: presets "
                         f"{' '.join(cfg['dense']['presets'])}, horizon "
                         f"{cfg['dense']['horizon']}, no expert (the other flags override it)")
+    parser.add_argument("--lifelong", action="store_true",
+                        help="the lifelong section of config/bench.yaml: presets "
+                        f"{' '.join(cfg['lifelong']['presets'])}, horizon "
+                        f"{cfg['lifelong']['horizon']}, task stream seed "
+                        f"{cfg['lifelong']['task_seed']}: throughput against fleet size")
+    parser.add_argument("--task-seed", type=int, metavar="S",
+                        help="the task stream's seed of a --lifelong run")
     parser.add_argument("--cases", type=int, help=f"cases per preset (default {cfg['cases']})")
     parser.add_argument("--seed", type=int, help=f"case seed (default {cfg['seed']})")
     parser.add_argument("--time-limit-factor", type=float,
@@ -60,10 +67,15 @@ def run(args) -> int:
 
     if args.untrained and args.models:
         raise UsageError("--untrained and --models exclude each other")
+    if args.dense and args.lifelong:
+        raise UsageError("--dense and --lifelong exclude each other")
+    if args.task_seed is not None and not args.lifelong:
+        raise UsageError("--task-seed needs --lifelong")
     output_folder("--out", args.out)
     try:
         spec = BenchSpec.from_config(
-            args.out, dense=args.dense, horizon=args.horizon,
+            args.out, section="dense" if args.dense else "lifelong" if args.lifelong else None,
+            horizon=args.horizon, task_seed=args.task_seed,
             solve_expert=False if args.no_expert else None, presets=args.presets,
             methods=args.methods, shields=args.shields, cases=args.cases, seed=args.seed,
             workers=args.workers, time_limit_factor=args.time_limit_factor,

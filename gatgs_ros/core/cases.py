@@ -198,7 +198,7 @@ class Preset:
     map: str = RANDOM_MAP
 
 
-def _load_presets() -> Tuple[Dict[str, Preset], Tuple[str, ...], Tuple[str, ...]]:
+def _load_presets() -> Tuple[Dict[str, Preset], Tuple[str, ...], ...]:
     config = load_config("cases")
     density = float(config["obstacle_density"])
     presets = {
@@ -217,10 +217,10 @@ def _load_presets() -> Tuple[Dict[str, Preset], Tuple[str, ...], Tuple[str, ...]
             raise ValueError(f"config/cases.yaml: preset {preset.name}: unknown map "
                              f"{preset.map!r} (known: {RANDOM_MAP}, {', '.join(GENERATORS)})")
     return presets, tuple(config["category_1"]), tuple(config["category_2"]), \
-        tuple(config["dense"])
+        tuple(config["dense"]), tuple(config["lifelong"])
 
 
-PRESETS, CATEGORY_1, CATEGORY_2, DENSE = _load_presets()
+PRESETS, CATEGORY_1, CATEGORY_2, DENSE, LIFELONG = _load_presets()
 
 
 def get_preset(preset: Union[str, Preset]) -> Preset:

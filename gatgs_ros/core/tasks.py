@@ -174,3 +174,24 @@ class GoalTracker:
     def summary(self, horizon: int) -> dict:
         """The lifelong part of a result: goals reached and throughput."""
         return {"reached": self.reached, "throughput": throughput(self.reached, horizon)}
+
+
+def goal_problem(gmap: GridMap, robot: int, cell: Sequence[int], start: Cell,
+                 reserved: Dict[Cell, int]) -> Optional[str]:
+    """Why ``cell`` cannot be robot ``robot``'s goal now (``None``: it can).
+
+    ``reserved`` maps the goal cells other robots are on their way to, to those
+    robots; ``start`` is a cell of the robot's region (its cell now).
+    """
+    cell = (int(cell[0]), int(cell[1]))
+    if not gmap.in_bounds(cell):
+        return f"{list(cell)} is off the {gmap.height}x{gmap.width} map"
+    if not gmap.is_free(cell):
+        return f"{list(cell)} is an obstacle"
+    owner = reserved.get(cell)
+    if owner is not None and owner != robot:
+        return f"{list(cell)} is robot {owner}'s goal"
+    labels = component_labels(gmap)
+    if labels[cell] != labels[tuple(start)]:
+        return f"{list(cell)} cannot be reached from robot {robot}'s cell {list(start)}"
+    return None

@@ -42,18 +42,22 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 from gatgs_ros.config import deep_update, load_config, share_dir
 from gatgs_ros.core import metrics
-from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, DENSE, PRESETS, Case, generate_cases
+from gatgs_ros.core.cases import (
+    CATEGORY_1, CATEGORY_2, DENSE, LIFELONG, PRESETS, Case, generate_cases)
 from gatgs_ros.core.grid import GridMap
 
 from . import figures, report
-from .aggregation import Summary, aggregate, exclusions, paired_flowtime
+from .aggregation import Summary, aggregate, exclusions, paired_flowtime, summarize_lifelong
 from .rows import BASELINE, PIBT_SHIELDS, ROW_SHIELDS, row_label, row_name
 from .store import JsonlWriter, encode_paths, expert_steps, latest_by, read_jsonl
 
 BLOCKED_CHAR, FREE_CHAR = "@", "."
 # One thread per worker for every math library, so the cores go to parallel cases.
 BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-GROUPS = {"category_1": CATEGORY_1, "category_2": CATEGORY_2, "dense": DENSE}
+GROUPS = {"category_1": CATEGORY_1, "category_2": CATEGORY_2, "dense": DENSE,
+          "lifelong": LIFELONG}
+# The sections of config/bench.yaml a run may take its defaults from (--dense, --lifelong).
+SECTIONS = ("dense", "lifelong")
 
 
 class BenchError(ValueError):
@@ -313,25 +317,35 @@ def _policy(spec: ModelSpec):
     return _POLICIES[key]
 
 
-def run_episode(task: Tuple[ModelSpec, dict, float, Optional[int]]) -> Tuple[dict, dict]:
-    """Roll one method out on one cached case; return its ``(cases, episodes)`` records."""
+def run_episode(task: Tuple[ModelSpec, dict, float, Optional[int], Optional[int]]
+                ) -> Tuple[dict, dict]:
+    """Roll one method out on one cached case; return its ``(cases, episodes)`` records.
+
+    With a task seed the episode is lifelong (the seeded task stream, ``horizon``
+    steps); its record adds the goals reached and the throughput.
+    """
     from gatgs_ros.core.reference import ExpertReference  # noqa: PLC0415
+    from gatgs_ros.core.tasks import task_stream  # noqa: PLC0415
 
-    from .rollouts import roll_out  # noqa: PLC0415 (imports torch)
+    from .rollouts import roll_out, roll_out_lifelong  # noqa: PLC0415 (imports torch)
 
-    spec, expert, factor, horizon = task
+    spec, expert, factor, horizon, task_seed = task
     case = case_from_record(expert)
     sim_cfg = deep_update(load_config("sim"), {"time_limit_factor": factor,
                                                "shielding": ROW_SHIELDS[spec.shield]})
-    ref = ExpertReference(expert["makespan"], expert["flowtime"], expert["reason"])
-    (rollout,) = roll_out(case, {spec.method: _policy(spec)}, sim_cfg, expert=ref,
-                          horizon=horizon)
+    policies = {spec.method: _policy(spec)}
+    if task_seed is None:
+        ref = ExpertReference(expert["makespan"], expert["flowtime"], expert["reason"])
+        (rollout,) = roll_out(case, policies, sim_cfg, expert=ref, horizon=horizon)
+    else:
+        tasks = task_stream(case.gmap, case.starts, case.goals, task_seed)
+        (rollout,) = roll_out_lifelong(case, policies, sim_cfg, tasks, horizon)
     res, cpu = rollout.result, rollout.cpu_time
     guided = expert_steps(res.modes, case.num_agents)
     arrived = metrics.arrival_steps(res.paths, case.goals)
     key = {"preset": expert["preset"], "seed": expert["seed"], "index": expert["index"],
            "case": case.name, "method": spec.method, "model": spec.model_id,
-           "time_limit_factor": factor, "horizon": horizon}
+           "time_limit_factor": factor, "horizon": horizon, "task_seed": task_seed}
     record = dict(key, agents=case.num_agents, success=bool(res.success), steps=res.steps,
                   time_limit=res.time_limit, makespan=res.makespan, flowtime=res.flowtime,
                   expert_makespan=res.expert_makespan, expert_flowtime=res.expert_flowtime,
@@ -341,6 +355,9 @@ def run_episode(task: Tuple[ModelSpec, dict, float, Optional[int]]) -> Tuple[dic
                   expert_guided_steps=sum(len(g) for g in guided),
                   arrived=sum(a is not None for a in arrived), wall_time=res.wall_time,
                   cpu_time=cpu)
+    if task_seed is not None:
+        record.update(goals=sum(len(r) for r in res.reached), throughput=res.throughput,
+                      reached=res.reached)
     episode = dict(key, width=case.gmap.width, steps=res.steps,
                    paths=encode_paths(res.paths, case.goals, case.gmap.width),
                    expert_steps=guided,
@@ -369,16 +386,21 @@ class BenchSpec:
     shields: List[str] = field(default_factory=lambda: ["idle"])
     horizon: Optional[int] = None
     solve_expert: bool = True
+    task_seed: Optional[int] = None
     config: dict = field(default_factory=bench_config, repr=False)
 
     @classmethod
-    def from_config(cls, out, dense: bool = False, **overrides) -> "BenchSpec":
-        """Defaults of ``config/bench.yaml`` (its ``dense`` section's with ``dense``).
+    def from_config(cls, out, section: Optional[str] = None, **overrides) -> "BenchSpec":
+        """Defaults of ``config/bench.yaml``, or of its section ``dense`` or ``lifelong``.
 
         ``None`` overrides are ignored.
         """
         cfg = bench_config()
-        section = cfg["dense"] if dense else cfg
+        if section is not None and section not in SECTIONS:
+            raise BenchError(f"unknown bench section {section!r} (known: "
+                             f"{', '.join(SECTIONS)})")
+        name = section
+        section = cfg[name] if name else cfg
         given = {k: v for k, v in overrides.items() if v is not None}
         spec = cls(out=Path(out),
                    presets=resolve_presets(given.pop("presets", section["presets"])),
@@ -394,6 +416,7 @@ class BenchSpec:
                    shields=resolve_shields(given.pop("shields", section["shields"])),
                    horizon=given.pop("horizon", section["horizon"]),
                    solve_expert=bool(given.pop("solve_expert", section["expert"])),
+                   task_seed=given.pop("task_seed", section.get("task_seed")),
                    config=cfg)
         for key, value in given.items():
             if not hasattr(spec, key):
@@ -411,7 +434,16 @@ class BenchSpec:
         if spec.horizon is not None and spec.horizon <= 0:
             raise BenchError(f"the horizon must be a positive number of steps, got "
                              f"{spec.horizon}")
+        if spec.task_seed is not None and spec.task_seed < 0:
+            raise BenchError(f"the task seed must be >= 0, got {spec.task_seed}")
+        if spec.lifelong and (spec.horizon is None or spec.solve_expert):
+            raise BenchError("a lifelong run needs a horizon and no expert")
         return spec
+
+    @property
+    def lifelong(self) -> bool:
+        """Whether episodes are lifelong (a task seed is set)."""
+        return self.task_seed is not None
 
     @property
     def expert(self) -> str:
@@ -542,12 +574,14 @@ def run_bench(spec: BenchSpec) -> BenchResult:
                         finished[done_key(row)] = row
                 for method, model in models.items():
                     keys = {e["index"]: (preset, spec.seed, e["index"], method,
-                                         model.model_id, spec.time_limit_factor, spec.horizon)
+                                         model.model_id, spec.time_limit_factor, spec.horizon,
+                                         spec.task_seed)
                             for e in solved}
                     todo = [e for e in solved if keys[e["index"]] not in finished]
                     skipped += len(solved) - len(todo)
                     label = row_label(method, spec.config)
-                    tasks = [(model, e, spec.time_limit_factor, spec.horizon) for e in todo]
+                    tasks = [(model, e, spec.time_limit_factor, spec.horizon, spec.task_seed)
+                             for e in todo]
                     with _bar(spec, len(solved), len(solved) - len(todo),
                               f"{preset} {label}") as bar:
                         for record, episode in runner.map(run_episode, tasks):
@@ -566,7 +600,8 @@ def run_bench(spec: BenchSpec) -> BenchResult:
 
 def _done_key(record: dict) -> tuple:
     return (record["preset"], record["seed"], record["index"], record["method"],
-            record["model"], record["time_limit_factor"], record.get("horizon"))
+            record["model"], record["time_limit_factor"], record.get("horizon"),
+            record.get("task_seed"))
 
 
 def selected_records(spec: BenchSpec, models: Dict[str, ModelSpec], expert_id: str
@@ -578,18 +613,21 @@ def selected_records(spec: BenchSpec, models: Dict[str, ModelSpec], expert_id: s
                if (p, spec.seed, i) in experts]
     wanted = {(e["preset"], e["index"]) for e in experts
               if e["solved"] or not spec.solve_expert}
-    ids = {m: (s.model_id, spec.time_limit_factor, spec.horizon) for m, s in models.items()}
-    ids[spec.expert] = (expert_id, None, None)
+    ids = {m: (s.model_id, spec.time_limit_factor, spec.horizon, spec.task_seed)
+           for m, s in models.items()}
+    ids[spec.expert] = (expert_id, None, None, None)
     records = [r for r in latest_by(read_jsonl(spec.file("cases")), _done_key).values()
                if r["seed"] == spec.seed and (r["preset"], r["index"]) in wanted
                and ids.get(r["method"]) == (r["model"], r["time_limit_factor"],
-                                            r.get("horizon"))]
+                                            r.get("horizon"), r.get("task_seed"))]
     records.sort(key=lambda r: (r["preset"], r["method"], r["index"]))
     return records, experts
 
 
 def _finish(spec, models, expert_id, ran, skipped, wall) -> BenchResult:
     records, experts = selected_records(spec, models, expert_id)
+    if spec.lifelong:
+        return _finish_lifelong(spec, models, expert_id, experts, records, ran, skipped, wall)
     methods = [spec.expert] + list(models)
     summaries = aggregate(records, float(spec.config["confidence"]), spec.presets, methods)
     excluded = exclusions(experts) if spec.solve_expert else {}
@@ -605,6 +643,31 @@ def _finish(spec, models, expert_id, ran, skipped, wall) -> BenchResult:
     spec.file("manifest").write_text(json.dumps(manifest, indent=2) + "\n")
     return BenchResult(summaries, ran, skipped, excluded, wall,
                        [spec.file("manifest")] + files)
+
+
+def _finish_lifelong(spec, models, expert_id, experts, records, ran, skipped, wall
+                     ) -> BenchResult:
+    """The outputs of a lifelong run: throughput per preset and method, its figure."""
+    confidence = float(spec.config["confidence"])
+    rows = lifelong_rows(records, spec.presets, list(models), confidence)
+    manifest = _manifest(spec, models, expert_id, experts, ran, wall)
+    files = report.write_lifelong(spec.out, rows, manifest, spec.config)
+    files += figures.write_throughput(spec.out, rows, spec.config)
+    spec.file("manifest").write_text(json.dumps(manifest, indent=2) + "\n")
+    return BenchResult([], ran, skipped, {}, wall, [spec.file("manifest")] + files)
+
+
+def lifelong_rows(records: Sequence[dict], presets: Sequence[str], methods: Sequence[str],
+                  confidence: float) -> List[dict]:
+    """One row per ``(preset, method)``: robots and :func:`summarize_lifelong`'s fields."""
+    rows = []
+    for preset in presets:
+        for method in methods:
+            mine = [r for r in records if r["preset"] == preset and r["method"] == method]
+            if mine:
+                summary = summarize_lifelong(method, mine, confidence).as_dict()
+                rows.append(dict(preset=preset, agents=mine[0]["agents"], **summary))
+    return rows
 
 
 def _shown_path(path: Optional[str]) -> Optional[str]:
@@ -636,7 +699,8 @@ def _manifest(spec, models, expert_id, experts, ran, wall) -> dict:
             "rows": list(models), "expert": spec.expert,
             "expert_model": expert_id, "cases": spec.cases, "seed": spec.seed,
             "time_limit_factor": spec.time_limit_factor, "horizon": spec.horizon,
-            "solve_expert": spec.solve_expert, "untrained": spec.untrained,
+            "solve_expert": spec.solve_expert, "task_seed": spec.task_seed,
+            "untrained": spec.untrained,
             "models": {m: {"file": _shown_path(s.path), "id": s.model_id, "shield": s.shield}
                        for m, s in models.items()},
             "expert_cases": len(experts),

@@ -126,3 +126,32 @@ def write_figures(out: Path, summaries: Sequence[Summary], config: dict) -> List
         plt.close(fig)
         written.append(path)
     return written
+
+
+def write_throughput(out: Path, rows: Sequence[dict], config: dict) -> List[Path]:
+    """Throughput against robots, one line per method and map kind, with its intervals."""
+    fig_cfg = config["figures"]
+    fig, ax = plt.subplots(figsize=tuple(fig_cfg["panel_size"]))
+    groups: dict = {}
+    for row in rows:
+        kind = PRESETS[row["preset"]].map if row["preset"] in PRESETS else ""
+        groups.setdefault((row["method"], kind), []).append(row)
+    for (method, kind), mine in groups.items():
+        mine = sorted(mine, key=lambda r: r["agents"])
+        xs = [r["agents"] for r in mine]
+        ys = [r["throughput_mean"] for r in mine]
+        err = [[y - r["ci_low"] for y, r in zip(ys, mine)],
+               [r["ci_high"] - y for y, r in zip(ys, mine)]]
+        ax.errorbar(xs, ys, yerr=err, marker="s" if kind == "random" else "o",
+                    markersize=fig_cfg["marker_size"], capsize=fig_cfg["capsize"],
+                    label=f"{row_label(method, config)} ({kind} maps)")
+    ax.set_xlabel("robots")
+    ax.set_ylabel("goals reached per step")
+    ax.set_title("lifelong throughput", fontsize="medium")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="x-small")
+    fig.tight_layout()
+    path = Path(out) / config["files"]["throughput"]
+    fig.savefig(path, dpi=fig_cfg["dpi"], bbox_inches="tight")
+    plt.close(fig)
+    return [path]

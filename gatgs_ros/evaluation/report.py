@@ -289,3 +289,45 @@ def write_outputs(out: Path, summaries: Sequence[Summary],
     report = out / files["report"]
     report.write_text(report_markdown(rows, summaries, excluded, manifest, config, paired))
     return [csv_path, table2, report]
+
+
+LIFELONG_COLUMNS = ("preset", "agents", "method", "label", "cases", "throughput_mean",
+                    "ci_low", "ci_high", "goals_mean", "cf_mean", "wall_mean_s")
+
+
+def write_lifelong(out: Path, rows: Sequence[dict], manifest: dict,
+                   config: dict) -> List[Path]:
+    """Write ``lifelong.csv`` and ``report.md`` of a lifelong run; return the paths."""
+    files, decimals = config["files"], config["decimals"]
+    out = Path(out)
+    text_rows = []
+    for row in rows:
+        text = {"preset": row["preset"], "agents": str(row["agents"]),
+                "method": row["method"], "label": row_label(row["method"], config),
+                "cases": str(row["cases"])}
+        for name in ("throughput_mean", "ci_low", "ci_high"):
+            text[name] = fmt(row[name], int(decimals["ratio"]))
+        text["goals_mean"] = fmt(row["goals_mean"], 1)
+        text["cf_mean"] = fmt(row["cf_mean"], int(decimals["communication"]))
+        text["wall_mean_s"] = fmt(row["wall_mean_s"], int(decimals["wall_s"]))
+        text_rows.append(text)
+    csv_path = out / files["lifelong"]
+    with csv_path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=LIFELONG_COLUMNS, lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(text_rows)
+    pct = round(100 * float(config["confidence"]))
+    lines = ["# Lifelong fleets: throughput (goals reached per step)", ""]
+    lines += _run_lines(manifest)
+    lines += [f"* Tasks: the seeded task stream, seed {manifest['task_seed']} "
+              "(gatgs_ros.core.tasks)", ""]
+    lines += _table(("Preset", "Robots", "Method", "Cases", "Goals / step", f"{pct}% CI",
+                     "Goals / case", "c_f / case", "Wall s / case"),
+                    [[r["preset"], r["agents"], r["label"], r["cases"], r["throughput_mean"],
+                      f"[{r['ci_low']}, {r['ci_high']}]" if r["ci_low"] else "",
+                      r["goals_mean"], r["cf_mean"], r["wall_mean_s"]] for r in text_rows])
+    lines += ["", f"Intervals: the mean over cases +- z x its standard error ({pct}%).",
+              f"![throughput]({files['throughput']})", ""]
+    report = out / files["report"]
+    report.write_text("\n".join(lines))
+    return [csv_path, report]

@@ -64,6 +64,9 @@ from .case_source import CaseInputError, describe, load_case
 from .episode import EpisodeBook
 from .markers import episode_markers
 from .node_runtime import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, NodeExit, run_node
+
+# Serve mode's time limit when none is given: no end (2^31 - 1 steps).
+SERVE_FOREVER = 2 ** 31 - 1
 from .params import UnknownParameterError, check_overrides, declare_config
 
 ACTION_TOPIC_RE = re.compile(r"^/robot_(\d+)/action$")
@@ -182,7 +185,13 @@ class GridSimNode(Node):
         self.windows = ObstacleWindows(self.case.gmap, self.fov)
         self.distances = DistanceCache(self.case.gmap)
         self.tracker = self._lifelong_tasks()
+        self.serve = bool(cfg["serve"])
+        if self.serve and self.tracker is not None:
+            raise NodeExit(EXIT_BAD_INPUT, "serve:=true and lifelong:=true exclude each other "
+                           "(goals over the action, or from tasks)")
         goals = self.case.goals if self.tracker is None else self.tracker.goals
+        if self.serve:  # idle until a goal arrives: each robot's goal is its own cell
+            goals = list(self.case.starts)
         self.arbiter = Arbiter(self.shielding, self.case.gmap, goals, self.distances)
         self.map_digest = protocol.map_digest(self.case.gmap.grid)
         self.case_digest = protocol.case_digest(self.case.gmap.grid, self.case.starts,
@@ -191,8 +200,9 @@ class GridSimNode(Node):
         self.book = EpisodeBook(self.case.starts, goals, 0, self._advance,
                                 int(cfg["keep_rejections"]),
                                 int(cfg["max_requests_per_peer"]),
-                                run_to_limit=self.tracker is not None)
+                                run_to_limit=self.tracker is not None or self.serve)
         self._new_goals()
+        self.navigation = None
 
     def _lifelong_tasks(self):
         """The :class:`GoalTracker` of a lifelong episode (``None`` for a one-shot case)."""
@@ -222,6 +232,15 @@ class GridSimNode(Node):
         for i, goal in self.tracker.arrivals(book.positions, book.step):
             book.goals[i] = goal
             self.arbiter.set_goal(i, goal, book.positions[i])
+
+    def _give_goal(self, robot: int, goal) -> None:
+        """Serve mode: robot ``robot``'s goal from now on (called between steps)."""
+        self.book.goals[robot] = (int(goal[0]), int(goal[1]))
+        self.arbiter.set_goal(robot, goal, self.book.positions[robot])
+
+    def _last_mode(self, robot: int) -> int:
+        modes = self.book.robots[robot].modes
+        return int(modes[-1]) if modes else RobotAction.MODE_LEARNED
 
     def _open_endpoints(self) -> None:
         """Create the publishers, subscriptions and timers of the episode."""
@@ -255,6 +274,14 @@ class GridSimNode(Node):
                                                self._on_deadline, autostart=False)
         self._scan_timer = self.create_timer(float(cfg["graph_scan_period_s"]),
                                              self._scan_graph)
+        if self.serve:
+            from .navigate import NavigateServers  # noqa: PLC0415
+
+            book = self.book
+            self.navigation = NavigateServers(
+                self, n, self.case.gmap, self._give_goal,
+                lambda i: book.positions[i], self._last_mode,
+                lambda a, b: int(self.distances.distance(a, b)))
 
     def _solve_reference(self) -> None:
         """Find the time limit (the worker thread): given, or from the expert's makespan.
@@ -266,6 +293,9 @@ class GridSimNode(Node):
                 self.distances.field(goal)
             if self.cfg["time_limit"] > 0:
                 self.book.time_limit, self.limit_source = int(self.cfg["time_limit"]), "given"
+                return
+            if self.serve:  # runs until stopped
+                self.book.time_limit, self.limit_source = SERVE_FOREVER, "serve"
                 return
             self.expert = expert_reference(self.case, self.distances,
                                            float(self.cfg["expert_time_limit_s"]))
@@ -374,6 +404,8 @@ class GridSimNode(Node):
     def _begin_step(self) -> None:
         book = self.book
         self._step_began = time.perf_counter()
+        if self.navigation is not None and not book.final_round:
+            self.navigation.between_steps(book.step)
         if not book.final_round:
             self._publish_status(EpisodeStatus.STATE_RUNNING, f"step {book.step}")
         from gatgs_ros.policy.observation import visible_neighbours
@@ -563,6 +595,9 @@ class GridSimNode(Node):
     # -- the end ---------------------------------------------------------------
 
     def _write_result(self) -> None:
+        if self.serve:
+            self._finish(EpisodeStatus.STATE_SUCCESS, f"served {self.book.time_limit} steps")
+            return
         if self.tracker is not None:  # a lifelong episode ends well at its horizon
             goals = sum(len(r) for r in self.tracker.reached)
             self._finish(EpisodeStatus.STATE_SUCCESS,
@@ -581,12 +616,18 @@ class GridSimNode(Node):
         Stopped before step 0 (still waiting for robots) it exits 0 and writes nothing.
         """
         if self._state not in ("done", "startup", "preparing"):
+            if self.serve:  # the way a serving fleet ends
+                self._finish(EpisodeStatus.STATE_SUCCESS, f"stopped at step {self.book.step}",
+                             publish=False)
+                return
             self._finish(EpisodeStatus.STATE_FAILED, f"interrupted at step {self.book.step}",
                          publish=False)
 
     def _finish(self, state: int, message: str, startup_missing=None,
                 publish: bool = True) -> None:
         self._state = "done"
+        if self.navigation is not None:
+            self.navigation.stop(self.book.step)
         self.exit_code = EXIT_OK if state == EpisodeStatus.STATE_SUCCESS else EXIT_FAILED
         success = state == EpisodeStatus.STATE_SUCCESS
         if self.tracker is not None:  # as in-process: every goal of a task file reached
@@ -644,7 +685,9 @@ class GridSimNode(Node):
         goals = book.goals
         paths = book.trajectories
         flow, makespan = metrics.flowtime(paths, goals), metrics.makespan(paths, goals)
-        lifelong = {"lifelong": self.tracker is not None}
+        lifelong = {"lifelong": self.tracker is not None, "serve": self.serve}
+        if self.navigation is not None:
+            lifelong["navigate"] = self.navigation.summary()
         if self.tracker is not None:  # as the in-process simulate_lifelong counts them
             last = [r[-1][2] if r else 0 for r in self.tracker.reached]
             flow, makespan = sum(last), max(last, default=0)
@@ -700,7 +743,7 @@ class GridSimNode(Node):
                      "sim_busy_median_s": statistics.median(self.sim_busy or [0.0]),
                      "decide_median_s": statistics.median(
                          [d for r in book.robots for d in r.decide_s] or [0.0])},
-            "exit_code": EXIT_OK if success else EXIT_FAILED,
+            "exit_code": self.exit_code,
         }
 
 

@@ -72,6 +72,11 @@ def sense_topic(robot_id: int) -> str:
     return f"{robot_namespace(robot_id)}/sense"
 
 
+def navigate_action(robot_id: int) -> str:
+    """Return the name of the action that sends the robot to a cell (grid_sim's serve mode)."""
+    return f"{robot_namespace(robot_id)}/navigate"
+
+
 def action_topic(robot_id: int) -> str:
     """Return the topic where the robot publishes its action."""
     return f"{robot_namespace(robot_id)}/action"
