@@ -244,3 +244,34 @@ def test_a_fixed_horizon_without_expert_scores_every_case(tmp_path):
     assert f"horizon {horizon}" in report
     with pytest.raises(BenchError, match="horizon"):
         _spec(tmp_path, horizon=0)
+
+
+def test_a_lifelong_run_scores_throughput_and_resumes(tmp_path):
+    """``--lifelong``: the seeded task stream for a fixed horizon, throughput per row."""
+    spec = BenchSpec.from_config(tmp_path, section="lifelong", presets=["random_20x20_8"],
+                                 cases=2, horizon=30, untrained=True, workers=1,
+                                 progress=False)
+    assert spec.lifelong and spec.task_seed == 0 and not spec.solve_expert
+    result = run_bench(spec)
+    assert result.ran == 4  # gat_gs+pibt and the pibt baseline, two cases each
+    records = list(read_jsonl(spec.file("cases")))
+    for r in records:
+        assert r["task_seed"] == 0 and r["steps"] == 30
+        assert r["goals"] == sum(len(g) for g in r["reached"])
+        assert r["throughput"] == pytest.approx(r["goals"] / 30)
+    with open(spec.file("lifelong")) as f:
+        rows = {row["method"]: row for row in csv.DictReader(f)}
+    pibt = [r["throughput"] for r in records if r["method"] == "pibt"]
+    assert float(rows["pibt"]["throughput_mean"]) == pytest.approx(sum(pibt) / 2, abs=1e-3)
+    assert rows["pibt"]["agents"] == "8"
+    assert spec.file("throughput").stat().st_size > 0
+    assert "goals reached per step" in spec.file("report").read_text()
+    assert run_bench(spec).ran == 0  # resumed: nothing left to do
+    other = BenchSpec.from_config(tmp_path, section="lifelong", presets=["random_20x20_8"],
+                                  cases=2, horizon=30, untrained=True, workers=1,
+                                  progress=False, task_seed=1)
+    assert run_bench(other).ran == 4  # another stream is another run
+    with pytest.raises(BenchError, match="horizon and no expert"):
+        BenchSpec.from_config(tmp_path, section="lifelong", horizon=None, solve_expert=True)
+    with pytest.raises(BenchError, match="unknown bench section"):
+        BenchSpec.from_config(tmp_path, section="nope")
