@@ -176,3 +176,18 @@ def test_eval_lifelong_refuses_bad_input_in_one_line(tmp_path, capsys, argv, mes
                 + argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
+
+
+def test_goal_problem_names_why_a_goal_cannot_be_taken():
+    from gatgs_ros.core.tasks import goal_problem
+
+    grid = np.zeros((4, 4), dtype=np.uint8)
+    grid[:, 2] = 1  # two regions: columns 0-1 and column 3
+    gmap = GridMap(grid)
+    reserved = {(0, 0): 1}
+    assert goal_problem(gmap, 0, (3, 1), (0, 1), reserved) is None
+    assert goal_problem(gmap, 1, (0, 0), (0, 1), reserved) is None  # its own goal
+    assert "robot 1's goal" in goal_problem(gmap, 0, (0, 0), (0, 1), reserved)
+    assert "is an obstacle" in goal_problem(gmap, 0, (1, 2), (0, 1), reserved)
+    assert "off the 4x4 map" in goal_problem(gmap, 0, (4, 0), (0, 1), reserved)
+    assert "cannot be reached" in goal_problem(gmap, 0, (0, 3), (0, 1), reserved)

@@ -109,7 +109,8 @@ class NavigateServers:
                 continue
             if robot in self.active:
                 self._finish(robot, REPLACED, step)
-            if entry.handle.is_cancel_requested:
+            if entry.handle.is_cancel_requested:  # cancelled before the robot had it
+                self.counts["cancelled"] += 1
                 _end(entry, CANCELLED, 0)
                 continue
             entry.since = step
