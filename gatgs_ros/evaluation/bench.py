@@ -639,7 +639,8 @@ def _finish(spec, models, expert_id, ran, skipped, wall) -> BenchResult:
                                  spec.presets)
     manifest = _manifest(spec, models, expert_id, experts, ran, wall)
     files = report.write_outputs(spec.out, summaries, excluded, manifest, spec.config, paired)
-    files += figures.write_figures(spec.out, summaries, spec.config)
+    if any(p in CATEGORY_1 or p in CATEGORY_2 for p in spec.presets):  # Fig. 7's presets
+        files += figures.write_figures(spec.out, summaries, spec.config)
     spec.file("manifest").write_text(json.dumps(manifest, indent=2) + "\n")
     return BenchResult(summaries, ran, skipped, excluded, wall,
                        [spec.file("manifest")] + files)

@@ -235,16 +235,20 @@ def report_markdown(rows: Sequence[Dict[str, str]], summaries: Sequence[Summary]
         if chosen:
             lines += ["", f"## {title}", ""]
             lines += _table(RESULT_HEADER, [result_cells(r) for r in chosen])
-    lines += ["", "## Against the paper", ""]
-    lines += _table(("Statement (section 5.4)", "Paper", "Ours", "Holds"),
-                    claims(summaries, config))
+    # The paper's statements, Table 2 and Fig. 7 are about Table 1's presets only.
+    paper = any(r["category"] in ("1", "2") for r in rows)
+    if paper:
+        lines += ["", "## Against the paper", ""]
+        lines += _table(("Statement (section 5.4)", "Paper", "Ours", "Holds"),
+                        claims(summaries, config))
     if paired:
         lines += ["", "## Against PIBT without learning (CS-PIBT rows)", ""]
         lines += baseline_markdown(paired, config)
-    lines += ["", "## Table 2: communication frequency", ""]
-    lines += table2_markdown(summaries, config)
-    lines += ["", "## Figures", "", f"![Fig. 7]({files['fig7']})", ""]
-    lines += [f"* [{name}]({path})" for name, path in files["fig7_panels"].items()]
+    if paper:
+        lines += ["", "## Table 2: communication frequency", ""]
+        lines += table2_markdown(summaries, config)
+        lines += ["", "## Figures", "", f"![Fig. 7]({files['fig7']})", ""]
+        lines += [f"* [{name}]({path})" for name, path in files["fig7_panels"].items()]
     lines += ["", "## Conventions", "",
               CONVENTIONS.format(confidence=float(config["confidence"]),
                                  factor=float(manifest["time_limit_factor"])).rstrip()]
@@ -271,7 +275,10 @@ def _run_lines(manifest: dict) -> List[str]:
         last = runs[-1]
         lines.append(f"* This run: {last['wall_s']:.0f} s wall on {last['workers']} "
                      f"worker(s), {last['episodes_run']} episodes run "
-                     f"({len(runs)} run(s) into this folder)")
+                     f"({len(runs)} run(s) into this folder"
+                     + (f": {sum(r['wall_s'] for r in runs):.0f} s, "
+                        f"{sum(r['episodes_run'] for r in runs)} episodes in all)"
+                        if len(runs) > 1 else ")"))
     return lines
 
 
