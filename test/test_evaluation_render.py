@@ -131,3 +131,30 @@ def test_bench_folder_and_cli(tmp_path, capsys):
     assert main(["render", str(tmp_path), "--case", "9", "--method", "gat_gs",
                  "--out", str(out)]) == EXIT_BAD_INPUT
     assert "not in" in capsys.readouterr().err
+
+
+def test_a_lifelong_episode_moves_its_goals(tmp_path, capsys):
+    """``gatgs eval --lifelong --out`` lines render: each frame shows that step's goals."""
+    cases = tmp_path / "cases"
+    assert main(["cases", "--preset", "20x20_10", "--count", "1", "--seed", "2",
+                 "--out", str(cases)]) == EXIT_OK
+    lines = tmp_path / "episodes.jsonl"
+    assert main(["eval", "--cases", str(cases), "--variants", "pibt", "--lifelong",
+                 "--horizon", "50", "--out", str(lines), "--no-progress"]) == EXIT_OK
+    record = json.loads(lines.read_text().splitlines()[0])
+    episode = load_episode(lines, hints=CaseHints(cases_dir=str(cases)))
+    hits = record["reached"][0]
+    assert len(hits) >= 2
+    (r0, c0, s0), (r1, c1, s1) = hits[:2]
+    # robot 0 heads for its first goal up to the step it reaches it, then the second
+    assert episode.goals_at(s0)[0] == (r0, c0) and episode.goals_at(s0 + 1)[0] == (r1, c1)
+    assert episode.paths[0][s0] == (r0, c0)
+    assert episode.goals_at(50) == [tuple(g) for g in record["final_goals"]]
+    assert episode.reached_by(50) == sum(len(h) for h in record["reached"])
+    assert episode.reached_by(0) == 0
+    gif = write_gif(episode, tmp_path / "lifelong.gif")
+    assert Image.open(gif).n_frames == 51
+    capsys.readouterr()
+    assert main(["render", str(lines), "--cases-dir", str(cases), "--out",
+                 str(tmp_path / "r"), "--no-gif"]) == EXIT_OK
+    assert "goals reached (lifelong)" in capsys.readouterr().out

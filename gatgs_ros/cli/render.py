@@ -55,7 +55,9 @@ def run(args) -> int:
     if not args.no_gif:
         written.append(write_gif(episode, out / f"{stem}.gif"))
     print(f"rendered {episode.title}: {episode.steps} steps, "
-          f"{'success' if episode.success else 'not all at goal'}")
+          + (f"{episode.reached_by(episode.steps)} goals reached (lifelong)"
+             if episode.goal_track is not None
+             else 'success' if episode.success else 'not all at goal'))
     for path in written:
         print(f"  {path}")
     return EXIT_OK

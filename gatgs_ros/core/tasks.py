@@ -172,8 +172,9 @@ class GoalTracker:
         return all(self.done)
 
     def summary(self, horizon: int) -> dict:
-        """The lifelong part of a result: goals reached and throughput."""
-        return {"reached": self.reached, "throughput": throughput(self.reached, horizon)}
+        """The lifelong part of a result: goals reached, throughput, the goals still open."""
+        return {"reached": self.reached, "throughput": throughput(self.reached, horizon),
+                "final_goals": [list(g) for g in self.goals]}
 
 
 def goal_problem(gmap: GridMap, robot: int, cell: Sequence[int], start: Cell,

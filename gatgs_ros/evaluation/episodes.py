@@ -28,7 +28,7 @@ import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import List, Optional, Sequence, Set
+from typing import List, Optional, Sequence, Set, Tuple
 
 from gatgs_ros.core.cases import PRESETS, Case, generate_cases
 from gatgs_ros.core.grid import Cell, GridMap
@@ -55,6 +55,21 @@ class Episode:
     paths: List[List[Cell]]
     expert: List[Set[int]]
     title: str
+    # A lifelong episode: per robot its goals in order, each with the step it was
+    # reached (None: still open at the end).
+    goal_track: Optional[List[List[Tuple[Cell, Optional[int]]]]] = None
+
+    def goals_at(self, t: int) -> List[Cell]:
+        """Each robot's goal at step ``t`` (a lifelong robot's changes once it is reached)."""
+        if self.goal_track is None:
+            return list(self.goals)
+        return [next((g for g, s in track if s is None or s >= t), track[-1][0])
+                for track in self.goal_track]
+
+    def reached_by(self, t: int) -> int:
+        """Goals reached at steps ``<= t`` (lifelong; 0 otherwise)."""
+        return sum(1 for track in self.goal_track or () for _, s in track
+                   if s is not None and s <= t)
 
     @property
     def steps(self) -> int:
@@ -290,6 +305,20 @@ def _from_records(source: Path, records: Sequence[dict], case: Optional[str],
         raise EpisodeError(f"the episode has {len(paths)} agents but its case "
                            f"{len(c.goals)}")
     label = record.get("variant", record.get("method", ""))
-    return Episode(c.gmap, [p[0] for p in paths], list(c.goals), paths,
+    track = _goal_track(record, paths) if record.get("reached") is not None else None
+    goals = [t[-1][0] for t in track] if track else list(c.goals)
+    return Episode(c.gmap, [p[0] for p in paths], goals, paths,
                    _expert_of(record, len(paths)),
-                   f"{record.get('case', c.name)}  {label}".strip())
+                   f"{record.get('case', c.name)}  {label}".strip(), track)
+
+
+def _goal_track(record: dict, paths) -> List[List[Tuple[Cell, Optional[int]]]]:
+    """A lifelong record's goals per robot: the reached ones with their steps, the open one."""
+    finals = record.get("final_goals") or [None] * len(paths)
+    tracks = []
+    for hits, final, path in zip(record["reached"], finals, paths):
+        track = [((int(r), int(c)), int(step)) for r, c, step in hits]
+        if final is not None and (not track or track[-1][0] != tuple(final)):
+            track.append(((int(final[0]), int(final[1])), None))
+        tracks.append(track or [(path[0], None)])
+    return tracks

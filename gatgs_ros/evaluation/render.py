@@ -5,7 +5,8 @@ writes the GIF.  One frame per time step ``t = 0..T``: agents are circles in
 their own colour, goals hollow squares of the same colour; an agent whose
 last move (``t - 1 -> t``) was expert-guided (strategy switch) is a hollow
 circle.  The title counts the step, so no two frames are alike (Pillow would
-merge equal frames).  The PNG shows every path, expert-guided moves dashed,
+merge equal frames).  A lifelong episode draws each step's goals and counts the
+goals reached.  The PNG shows every path, expert-guided moves dashed,
 starts as small dots, goals as squares and agents that did not arrive with a
 cross.  Sizes and colours: ``render:`` in ``config/bench.yaml``.
 """
@@ -62,18 +63,19 @@ def _xy(cells) -> np.ndarray:
     return np.array([[c[1], c[0]] for c in cells], dtype=float)
 
 
-def _goals(ax, episode: Episode, colours, size: float, cfg: dict):
-    ax.scatter(*_xy(episode.goals).T, s=size, marker="s", facecolors="none",
-               edgecolors=colours, linewidths=1.2)
+def _goals(ax, goals, colours, size: float, cfg: dict):
+    return ax.scatter(*_xy(goals).T, s=size, marker="s", facecolors="none",
+                      edgecolors=colours, linewidths=1.2)
 
 
-def _canvas(episode: Episode):
+def _canvas(episode: Episode, draw_goals: bool = True):
     """Set up what every picture shares: config, colours, the map, the goals."""
     cfg = _config()
     n = len(episode.paths)
     colours = _colours(n, cfg)
     fig, ax, ppc = _figure(episode, cfg)
-    _goals(ax, episode, colours, (cfg["goal_size"] * ppc) ** 2, cfg)
+    if draw_goals:
+        _goals(ax, episode.goals, colours, (cfg["goal_size"] * ppc) ** 2, cfg)
     return cfg, n, colours, fig, ax, ppc
 
 
@@ -82,8 +84,17 @@ def _frame(fig) -> Image.Image:
 
 
 def write_gif(episode: Episode, path) -> Path:
-    """Write the animation (``T + 1`` frames) to ``path``."""
-    cfg, n, colours, fig, ax, ppc = _canvas(episode)
+    """Write the animation (``T + 1`` frames) to ``path``.
+
+    A lifelong episode's goals move: each frame draws every robot's goal of that
+    step, and the title counts the goals reached so far.
+    """
+    lifelong = episode.goal_track is not None
+    cfg, n, colours, fig, ax, ppc = _canvas(episode, draw_goals=not lifelong)
+    goals = None
+    if lifelong:
+        goals = _goals(ax, episode.goals_at(0), colours, (cfg["goal_size"] * ppc) ** 2, cfg)
+        goals.set_animated(True)
     agents = ax.scatter(*_xy([p[0] for p in episode.paths]).T,
                         s=(cfg["agent_size"] * ppc) ** 2, c=colours, edgecolors=colours,
                         linewidths=1.5, zorder=3)
@@ -102,7 +113,11 @@ def write_gif(episode: Episode, path) -> Path:
         face = colours.copy()
         face[guided] = (0.0, 0.0, 0.0, 0.0)
         agents.set_facecolors(face)
-        title.set_text(f"{episode.title}   t = {t}/{episode.steps}\n{LEGEND}")
+        done = f"   goals reached {episode.reached_by(t)}" if lifelong else ""
+        title.set_text(f"{episode.title}   t = {t}/{episode.steps}{done}\n{LEGEND}")
+        if goals is not None:
+            goals.set_offsets(_xy(episode.goals_at(t)))
+            ax.draw_artist(goals)
         ax.draw_artist(agents)
         ax.draw_artist(title)
         frames.append(_frame(fig))

@@ -72,10 +72,11 @@ class EpisodeResult:
     shield: str = "idle"
     soc_lower_bound: int = 0
     soc_ratio: Optional[float] = None
-    # lifelong episodes only: per robot [row, col, step] of every goal reached, and
-    # goals reached per step
+    # lifelong episodes only: per robot [row, col, step] of every goal reached, goals
+    # reached per step, and each robot's goal at the end (reached if it has no next)
     reached: Optional[List[List[List[int]]]] = None
     throughput: Optional[float] = None
+    final_goals: Optional[List[List[int]]] = None
     requests: List[List[List[int]]] = field(default_factory=list, repr=False)
 
     def to_dict(self, requests: bool = False) -> Dict[str, Any]:
