@@ -338,7 +338,13 @@ if [ -f "$result" ]; then
 import json, sys
 r = json.load(open(sys.argv[1]))
 w = r["wall"]
-print(f"{r['case']}: {'SUCCESS' if r['success'] else 'FAILED'} ({r['message']}),"
+if r.get("serve"):
+    outcome = "SERVED"
+elif r.get("lifelong"):
+    outcome = "ALL TASKS DONE" if r["success"] else "HORIZON RUN"
+else:
+    outcome = "SUCCESS" if r["success"] else "FAILED"
+print(f"{r['case']}: {outcome} ({r['message']}),"
       f" shield {r['shield']['shield']}")
 print(f"  robots {r['num_agents']}, steps {r['steps']} of {r['time_limit']}"
       f" ({r['time_limit_source']}), makespan {r['makespan']}, flowtime {r['flowtime']}"
