@@ -5,7 +5,7 @@ import pytest
 
 from gatgs_ros.core.astar import UNREACHABLE, DistanceCache
 from gatgs_ros.core.cases import (
-    CATEGORY_1, CATEGORY_2, DENSE, PRESETS, Case, InvalidCaseError, Preset,
+    CATEGORY_1, CATEGORY_2, DENSE, LIFELONG, PRESETS, Case, InvalidCaseError, Preset,
     draw_distinct_cases, generate_cases, max_draws, random_case, random_map, validate_case)
 from gatgs_ros.core.grid import GridMap
 
@@ -81,7 +81,9 @@ def test_presets_are_table_1():
     assert set(CATEGORY_1 + CATEGORY_2) == {
         "20x20_10", "28x28_20", "35x35_30", "40x40_40", "45x45_50", "65x65_100",
         "50x50_10", "50x50_20", "50x50_30", "50x50_40", "50x50_50", "50x50_60", "50x50_100"}
-    assert set(PRESETS) == set(CATEGORY_1 + CATEGORY_2 + DENSE)
+    assert set(PRESETS) == set(CATEGORY_1 + CATEGORY_2 + DENSE + LIFELONG)
+    assert set(LIFELONG) - set(DENSE) == {"random_20x20_8", "random_20x20_16",
+                                          "random_20x20_32"}
     assert CATEGORY_1 == ("20x20_10", "28x28_20", "35x35_30", "40x40_40", "45x45_50",
                           "65x65_100")
     assert CATEGORY_2[:6] == tuple(f"50x50_{m}" for m in (10, 20, 30, 40, 50, 60))

@@ -64,7 +64,7 @@ class Priorities:
         self.waiting = [0 if g else w + 1 for w, g in zip(self.waiting, at_goal)]
 
     def restart(self, robot: int, distance: int) -> None:
-        """A robot with a new goal: no waiting, ``distance`` (to it) as its tie-break."""
+        """Restart a robot with a new goal: no waiting, ``distance`` (to it) as tie-break."""
         self.waiting[robot] = 0
         self.base[robot] = max(0, int(distance))
 

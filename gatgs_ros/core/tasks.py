@@ -42,6 +42,7 @@ class TaskList:
     goals: Tuple[Tuple[Cell, ...], ...]
 
     def first_goals(self) -> List[Cell]:
+        """Return every robot's first goal."""
         return [own[0] for own in self.goals]
 
     def next_goal(self, robot: int, number: int, previous: Cell) -> Optional[Cell]:
@@ -50,7 +51,7 @@ class TaskList:
         return own[number] if number < len(own) else None
 
     def as_dict(self) -> dict:
-        """The JSON form a task file holds."""
+        """Return the JSON form a task file holds."""
         return {"goals": [[list(c) for c in own] for own in self.goals]}
 
 
@@ -63,6 +64,7 @@ class TaskStream:
     regions: Tuple[Tuple[Cell, ...], ...]
 
     def first_goals(self) -> List[Cell]:
+        """Return every robot's first goal (the case's)."""
         return list(self.first)
 
     def next_goal(self, robot: int, number: int, previous: Cell) -> Cell:
@@ -78,7 +80,7 @@ class TaskStream:
 
 def task_stream(gmap: GridMap, starts: Sequence[Cell], goals: Sequence[Cell],
                 seed: int) -> TaskStream:
-    """The stream of a case: each robot draws from the region of its start."""
+    """Return the stream of a case: each robot draws from the region of its start."""
     labels = component_labels(gmap)
     by_region: Dict[int, List[Cell]] = {}
     for cell in gmap.free_cells():
@@ -172,7 +174,7 @@ class GoalTracker:
         return all(self.done)
 
     def summary(self, horizon: int) -> dict:
-        """The lifelong part of a result: goals reached, throughput, the goals still open."""
+        """Return the lifelong part of a result: goals reached, throughput, goals open."""
         return {"reached": self.reached, "throughput": throughput(self.reached, horizon),
                 "final_goals": [list(g) for g in self.goals]}
 

@@ -149,6 +149,7 @@ class LifelongSummary:
     wall_mean_s: float
 
     def as_dict(self) -> dict:
+        """Return the fields as a plain dict."""
         return asdict(self)
 
 

@@ -442,7 +442,7 @@ class BenchSpec:
 
     @property
     def lifelong(self) -> bool:
-        """Whether episodes are lifelong (a task seed is set)."""
+        """Tell whether the episodes run with tasks that keep coming: a task seed is set."""
         return self.task_seed is not None
 
     @property
@@ -648,7 +648,7 @@ def _finish(spec, models, expert_id, ran, skipped, wall) -> BenchResult:
 
 def _finish_lifelong(spec, models, expert_id, experts, records, ran, skipped, wall
                      ) -> BenchResult:
-    """The outputs of a lifelong run: throughput per preset and method, its figure."""
+    """Write the outputs of a lifelong run: throughput per preset and method, its figure."""
     confidence = float(spec.config["confidence"])
     rows = lifelong_rows(records, spec.presets, list(models), confidence)
     manifest = _manifest(spec, models, expert_id, experts, ran, wall)

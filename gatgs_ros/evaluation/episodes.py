@@ -313,7 +313,7 @@ def _from_records(source: Path, records: Sequence[dict], case: Optional[str],
 
 
 def _goal_track(record: dict, paths) -> List[List[Tuple[Cell, Optional[int]]]]:
-    """A lifelong record's goals per robot: the reached ones with their steps, the open one."""
+    """Return a lifelong record's goals per robot: those reached with their steps, the open one."""
     finals = record.get("final_goals") or [None] * len(paths)
     tracks = []
     for hits, final, path in zip(record["reached"], finals, paths):

@@ -209,8 +209,11 @@ class AgentBrain:
         self.reset_step()
 
     def set_goal(self, goal: Cell) -> None:
-        """Take a new goal between two steps (lifelong): the A* path and the strategy
-        switch (visit counts, mode) start afresh for it, as for a new episode."""
+        """Take a new goal between two steps (lifelong).
+
+        The A* path and the strategy switch (visit counts, mode) start afresh for
+        it, as for a new episode.
+        """
         self.goal = (int(goal[0]), int(goal[1]))
         sw = self.variant.switching
         self.switch = StrategySwitch(self.gmap.grid.shape, sw["delta"], sw["eta"],

@@ -145,7 +145,7 @@ class _Rollout:
 
 
 def _planner(case, policy: Optional[Policy], goals, distances, settings):
-    """The planner of ``policy`` (``None``: the baseline), its variant and shield names."""
+    """Return the planner of ``policy`` (``None``: the baseline), its variant and shield."""
     if policy is None:
         return BaselinePlanner(case.gmap, goals, distances, settings), BASELINE, "pibt"
     return (Planner(policy, case.gmap, goals, distances, settings), policy.variant.name,

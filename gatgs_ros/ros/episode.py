@@ -118,8 +118,11 @@ class EpisodeBook:
         return all(self.at_goal())
 
     def finished(self) -> bool:
-        """Whether the episode is over: success (unless it runs to its limit, as a
-        lifelong one does), or the time limit reached."""
+        """Tell whether the episode is over.
+
+        Over at success (unless it runs to its limit, as a lifelong one does) or at
+        the time limit.
+        """
         return (self.success() and not self.run_to_limit) or self.step >= self.time_limit
 
     def waiting_for(self) -> Set[int]:

@@ -25,9 +25,10 @@ episode, or unsigned or wrongly signed with a key set, is rejected and counted.
 A second grid_sim running an episode on the same domain is reported by both; the
 one that started later stops with exit code 2.
 
-Exit codes: 0 every robot reached its goal (lifelong: the horizon was run), 1 a failed episode (time limit, the
-robots never showed up, or a signal stopped it mid-way: the partial result is
-still written), 2 bad input or another episode on the domain that started first.
+Exit codes: 0 every robot reached its goal (lifelong: the horizon was run; serve
+mode: stopped by a signal), 1 a failed episode (time limit, the robots never showed
+up, or a signal stopped it mid-way: the partial result is still written), 2 bad input
+or another episode on the domain that started first.
 A signal before step 0 is a clean stop (0).
 """
 
@@ -64,10 +65,10 @@ from .case_source import CaseInputError, describe, load_case
 from .episode import EpisodeBook
 from .markers import episode_markers
 from .node_runtime import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, NodeExit, run_node
+from .params import UnknownParameterError, check_overrides, declare_config
 
 # Serve mode's time limit when none is given: no end (2^31 - 1 steps).
 SERVE_FOREVER = 2 ** 31 - 1
-from .params import UnknownParameterError, check_overrides, declare_config
 
 ACTION_TOPIC_RE = re.compile(r"^/robot_(\d+)/action$")
 
@@ -205,7 +206,7 @@ class GridSimNode(Node):
         self.navigation = None
 
     def _lifelong_tasks(self):
-        """The :class:`GoalTracker` of a lifelong episode (``None`` for a one-shot case)."""
+        """Return the :class:`GoalTracker` of a lifelong episode (``None``: one-shot)."""
         cfg = self.cfg
         if not cfg["lifelong"]:
             if cfg["tasks_file"]:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
-from typing import Callable, Dict, List, Optional, Tuple
+from typing import Callable, Dict, List, Tuple
 
 from gatgs_msgs.action import Navigate
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -141,6 +141,7 @@ class NavigateServers:
         self.pending = []
 
     def summary(self) -> dict:
+        """Return the goal counts for the result (and how many are still on their way)."""
         return dict(self.counts, active=len(self.active))
 
 

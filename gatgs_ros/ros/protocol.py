@@ -204,7 +204,8 @@ def check_token(value: str, what: str) -> Optional[str]:
 # and .srv files, so the two cannot drift apart.
 WIRE_FIELDS: Dict[str, Tuple[Tuple[str, str], ...]] = {
     "sense": (("episode_id", "str"), ("step", "int"), ("robot_id", "int"), ("row", "int"),
-              ("col", "int"), ("goal_row", "int"), ("goal_col", "int"), ("fov_height", "int"), ("fov_width", "int"),
+              ("col", "int"), ("goal_row", "int"), ("goal_col", "int"), ("fov_height", "int"),
+              ("fov_width", "int"),
               ("fov_obstacles", "ints"), ("visible_ids", "ints"), ("visible_drow", "ints"),
               ("visible_dcol", "ints"), ("deadline_s", "f64"), ("final", "int")),
     "action": (("episode_id", "str"), ("step", "int"), ("robot_id", "int"),
