@@ -377,17 +377,15 @@ def model_of_run(model: str, variant: str) -> str:
     ``shipped`` is the variant's shipped checkpoint; a missing file is one line and
     exit 2.
     """
-    from gatgs_ros.policy.checkpoint import shipped_model_path
-    from gatgs_ros.policy.variants import load_variant
+    from gatgs_ros.policy.checkpoint import ModelNotFound, resolve_model_file
 
     if model == UNTRAINED:
         return model
-    path = shipped_model_path(load_variant(variant).weights) if model == SHIPPED \
-        else Path(model)
-    if not path.is_file():
-        print(f"ros_runtime.py: model file not found: {path}", file=sys.stderr)
-        raise SystemExit(2)
-    return str(path)
+    try:
+        return str(resolve_model_file(variant, None if model == SHIPPED else model))
+    except ModelNotFound as err:
+        print(f"ros_runtime.py: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def main(argv=None) -> int:

@@ -83,3 +83,19 @@ def test_eval_cli(tmp_path, capsys):
     assert main(["eval", "--cases", str(tmp_path / "none"), "--untrained"]) == 2
     assert main(["eval", "--cases", str(cases), "--variants", "gat_gs",
                  "--model", str(tmp_path / "empty")]) == 2
+
+
+def test_one_resolver_finds_every_model_file(tmp_path):
+    """A file, a folder of <weights>.pt, or the shipped model; a missing one named."""
+    from gatgs_ros.policy.checkpoint import (
+        ModelNotFound, resolve_model_file, shipped_models_dir)
+
+    assert resolve_model_file("gat_gs_nos") == shipped_models_dir() / "gat_gs.pt"
+    own = tmp_path / "mine.pt"
+    own.write_bytes(b"x")
+    assert resolve_model_file("gat_g", own) == own
+    (tmp_path / "gat_g.pt").write_bytes(b"x")
+    assert resolve_model_file("gat_gq", tmp_path) == tmp_path / "gat_g.pt"  # GAT-G's weights
+    with pytest.raises(ModelNotFound,
+                       match=r"model file not found: .*gat_gs\.pt \(variant gat_gs\)"):
+        resolve_model_file("gat_gs", tmp_path)

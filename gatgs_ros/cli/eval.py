@@ -143,8 +143,7 @@ def _variants(text: str) -> List[str]:
 
 
 def _model_paths(args, variants: List[str]) -> Dict[str, Path]:
-    from gatgs_ros.policy.checkpoint import shipped_model_path  # noqa: PLC0415
-    from gatgs_ros.policy.variants import load_variant  # noqa: PLC0415
+    from gatgs_ros.policy.checkpoint import ModelNotFound, resolve_model_file  # noqa: PLC0415
 
     general, specific = [], {}
     for item in args.model:
@@ -161,20 +160,11 @@ def _model_paths(args, variants: List[str]) -> Dict[str, Path]:
     for v in variants:
         if v == BASELINE:
             continue
-        weights = load_variant(v).weights
-        if v in specific:
-            path = specific[v]
-        elif general:
-            path = (shipped_model_path(weights, general[0]) if general[0].is_dir()
-                    else general[0])
-        else:
-            path = shipped_model_path(weights)
-            if not path.is_file():
-                raise UsageError(f"no trained model for variant {v} ({path} does not exist): "
-                                 "pass --model PATH, or --untrained --seed S for a smoke test")
-        if not path.is_file():
-            raise UsageError(f"--model: checkpoint not found: {path}")
-        out[v] = path
+        try:
+            out[v] = resolve_model_file(v, specific.get(v, general[0] if general else None))
+        except ModelNotFound as err:
+            raise UsageError(f"--model: {err}: pass --model PATH, or --untrained --seed S "
+                             "for a smoke test") from None
     return out
 
 

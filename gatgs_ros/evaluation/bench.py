@@ -156,8 +156,7 @@ def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
     here, in the main process, before any episode runs in a worker.
     """
     from gatgs_ros.policy.checkpoint import (  # noqa: PLC0415
-        CheckpointError, checkpoint_label, load_checkpoint, shipped_model_path)
-    from gatgs_ros.policy.variants import load_variant  # noqa: PLC0415
+        CheckpointError, ModelNotFound, checkpoint_label, load_checkpoint, resolve_model_file)
 
     weights: Dict[str, Tuple[Optional[str], str]] = {}
     missing = []
@@ -165,15 +164,15 @@ def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
         if untrained:
             weights[method] = (None, f"untrained:{untrained_seed}")
             continue
-        path = shipped_model_path(load_variant(method).weights, models_dir)
-        if not path.is_file():
-            missing.append(f"{path} (method {method})")
+        try:
+            path = resolve_model_file(method, models_dir)
+        except ModelNotFound as err:
+            missing.append(str(err))
             continue
         weights[method] = (str(path), checkpoint_label(path))
     if missing:
-        raise BenchError("missing model file(s): " + "; ".join(missing)
-                         + " - train them, point --models at them, or pass --untrained "
-                         "for a smoke run")
+        raise BenchError("; ".join(missing) + " - train them, point --models at them, or "
+                         "pass --untrained for a smoke run")
     for method, (path, _) in weights.items():
         if path is not None:
             try:

@@ -62,6 +62,27 @@ def shipped_model_path(weights: str, folder=None) -> Path:
     return (shipped_models_dir() if folder is None else Path(folder)) / f"{weights}.pt"
 
 
+class ModelNotFound(CheckpointError):
+    """No checkpoint file where a model was looked for."""
+
+
+def resolve_model_file(variant: Union[str, VariantConfig], given=None) -> Path:
+    """Return the checkpoint file of ``variant``: the one place a model path is resolved.
+
+    ``given`` is a checkpoint file, a folder of ``<weights>.pt`` files, or ``None``
+    for the shipped model (:func:`shipped_model_path`).  A file that is not there
+    raises :class:`ModelNotFound` (``model file not found: PATH (variant V)``);
+    callers add how their users pick another model.
+    """
+    v = load_variant(variant) if isinstance(variant, str) else variant
+    path = Path(given) if given not in (None, "") else shipped_model_path(v.weights)
+    if path.is_dir():
+        path = shipped_model_path(v.weights, path)
+    if not path.is_file():
+        raise ModelNotFound(f"model file not found: {path} (variant {v.name})")
+    return path
+
+
 def save_checkpoint(path, net: PolicyNet, variant: Union[str, VariantConfig],
                     meta: Optional[Dict[str, Any]] = None) -> Path:
     """Write ``net`` (trained as ``variant``) to ``path``; returns the path."""

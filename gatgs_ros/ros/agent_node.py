@@ -100,9 +100,6 @@ def preference_rule(settings: dict) -> PreferenceRule:
 def resolve_model(settings: dict):
     """Load the policy the settings name; raise :class:`NodeExit` on a bad model."""
     model = settings["model"]
-    if model not in ("", "untrained") and not os.path.isfile(model):
-        raise NodeExit(EXIT_BAD_INPUT, f"model file not found: {model} (model:=untrained "
-                       "runs random weights for a smoke test)")
     import torch
 
     from gatgs_ros.policy.api import Policy
@@ -122,13 +119,13 @@ def resolve_model(settings: dict):
     if model == "untrained":
         return Policy.untrained(variant, int(settings["untrained_seed"]),
                                 float(settings["untrained_gain"])), "untrained"
-    if not model:
-        from gatgs_ros.policy.checkpoint import shipped_model_path
+    from gatgs_ros.policy.checkpoint import ModelNotFound, resolve_model_file
 
-        model = str(shipped_model_path(variant.weights))
-    if not os.path.isfile(model):
-        raise NodeExit(EXIT_BAD_INPUT, f"model file not found: {model} (model:=untrained "
-                       "runs random weights for a smoke test)")
+    try:
+        model = str(resolve_model_file(variant, model))
+    except ModelNotFound as err:
+        raise NodeExit(EXIT_BAD_INPUT, f"{err} (model:=untrained runs random weights for a "
+                       "smoke test)")
     try:
         return Policy.load(model, variant), model
     except (CheckpointError, ValueError) as err:
