@@ -19,7 +19,9 @@ embedding of the requested step (a future resolved when that step's sense
 arrives) or refuses a past step (:mod:`.node_runtime` says why tasks).
 ``robot_ids`` hosts several robots on one executor in one process; their thinks
 (observation, embedding, selection) of a step run as one batch
-(:meth:`ProcessShared.think`).
+(:meth:`~.process_shared.ProcessShared.think`).  Its helpers: the process's shared
+clients and batches (:mod:`.process_shared`), the timeout alarms (:mod:`.alarms`) and
+the vetted service call (:mod:`.vetted_call`).
 
 **What a robot believes.**  It binds to one episode: the one named by its
 ``episode_id`` parameter, else the first running episode on the domain whose case
@@ -35,19 +37,17 @@ Its obstacle channel is the FOV window of its own sensor message.
 
 from __future__ import annotations
 
-import heapq
 import os
 import sys
 import time
 import uuid
 from collections import Counter
-from typing import Callable, Dict, List, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 from gatgs_msgs.msg import EpisodeStatus, RobotAction, RobotSense
 from gatgs_msgs.srv import GetFeatures
 from nav_msgs.msg import OccupancyGrid
-from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.task import Future
 
@@ -57,11 +57,14 @@ from gatgs_ros.core.grid import STAY
 from gatgs_ros.core.preferences import PreferenceRule
 
 from . import protocol
+from .alarms import Alarms
 from .case_source import CaseInputError, describe, goal_of, load_case
 from .node_runtime import (
     EXIT_BAD_INPUT, EXIT_OK, NodeExit, as_task, create_deferred_service, run_nodes,
 )
 from .params import UnknownParameterError, check_overrides, declare_config
+from .process_shared import ProcessShared
+from .vetted_call import vetted_call
 
 EXPERT = "expert"  # gatgs_ros.policy.switching.EXPERT, without importing torch here
 
@@ -71,10 +74,6 @@ TERMINAL = protocol.TERMINAL_STATES
 # senses kept while the robot waits for its episode and map.
 LOG_REJECTIONS, LOG_EVERY, KEEP_MAPS, KEEP_PENDING = 3, 100, 4, 8
 PRECONNECT = ("all", "visible", "none")  # whose feature clients a robot makes up front
-NUDGE_S = 1e-6  # the one-shot timer of ProcessShared.nudge: due at once
-# The longest a think batch waits for the senses of the process's other robots (the
-# same step's senses come as one burst; a lost one must not hold the others up long).
-GATHER_S = 0.005
 
 
 def preference_rule(settings: dict) -> PreferenceRule:
@@ -130,271 +129,6 @@ def resolve_model(settings: dict):
         return Policy.load(model, variant), model
     except (CheckpointError, ValueError) as err:
         raise NodeExit(EXIT_BAD_INPUT, f"model {model} does not fit: {err}")
-
-
-class Alarms:
-    """Callbacks due at given times, driven by one reusable timer of the node.
-
-    Creating and destroying an rclpy timer for every wait costs about a millisecond
-    each, a large share of a step when 25 robots share a process.  This timer runs
-    only while something is due and ticks every ``tick_s``, so a callback fires
-    between its time and one tick later.
-    """
-
-    def __init__(self, node: Node, tick_s: float, group):
-        self._heap: list = []
-        self._seq = 0
-        self._timer = node.create_timer(tick_s, self._tick, callback_group=group,
-                                        autostart=False)
-        self._running = False
-
-    def at(self, when: float, callback) -> list:
-        """Call ``callback()`` at monotonic time ``when``; returns a handle for :meth:`drop`."""
-        entry = [when, self._seq, callback]
-        self._seq += 1
-        heapq.heappush(self._heap, entry)
-        if not self._running:
-            self._timer.reset()
-            self._running = True
-        return entry
-
-    @staticmethod
-    def drop(entry: list) -> None:
-        """Forget a pending callback."""
-        entry[2] = None
-
-    def _tick(self) -> None:
-        now = time.monotonic()
-        while self._heap and (self._heap[0][0] <= now or self._heap[0][2] is None):
-            _, _, callback = heapq.heappop(self._heap)
-            if callback is not None:
-                callback()
-        if not self._heap:
-            self._timer.cancel()
-            self._running = False
-
-
-class ProcessShared:
-    """What the robots of one process share: feature clients, timers, the episode status.
-
-    rclpy's wait set grows with every client and timer of every node in the
-    process, and each is rebuilt on every spin.  A client to robot ``j`` serves
-    every local robot (a request names its requester), so one per peer and
-    process is enough; the two alarm timers likewise.  ``/episode_status`` (one
-    message a step, the same for every robot) is taken once per process and
-    handed to each robot, instead of once per robot.  They live on the first
-    robot's node.
-    """
-
-    def __init__(self):
-        self.owner: Optional[Node] = None
-        self.group = ReentrantCallbackGroup()
-        self.peers: Dict[int, object] = {}
-        self.answered: set = set()  # peers whose service has answered this process
-        self._connected: set = set()  # peers whose client is ready (service discovered)
-        self._announcing: List["RobotAgent"] = []  # robots waiting for the clients
-        self.timeouts: Optional[Alarms] = None
-        self.polls: Optional[Alarms] = None
-        self._nudge_timer = None
-        self._gather_timer = None
-        self._queued = {"think": [], "decide": []}  # (item, future) of the next batches
-        self._scheduled = {"think": False, "decide": False}  # its batch task is made
-        self.robots: List["RobotAgent"] = []
-
-    def adopt(self, node: "RobotAgent", timeout_s: float, retry_s: float,
-              poll_s: float) -> None:
-        """Take ``node`` in; the first one owns the timers and the status subscription.
-
-        Every robot of the process is made before the executor spins, so none
-        misses a status (the latched one included).
-        """
-        self.robots.append(node)
-        if self.owner is None:
-            self.owner = node
-            node.create_subscription(EpisodeStatus, protocol.STATUS_TOPIC, self._on_status,
-                                     protocol.latched_qos(), callback_group=self.group,
-                                     event_callbacks=protocol.lean_sub())
-            # Request retries and timeouts (resolution a tenth of the timeout, a
-            # quarter of the retry interval) and discovery polls.
-            self.timeouts = Alarms(node, min(timeout_s / 10.0, retry_s / 4.0), self.group)
-            self.polls = Alarms(node, poll_s, self.group)
-            self._nudge_timer = node.create_timer(NUDGE_S, self._nudged,
-                                                  callback_group=self.group, autostart=False)
-            self._gather_timer = node.create_timer(GATHER_S, self._gathered,
-                                                   callback_group=self.group, autostart=False)
-
-    def nudge(self) -> None:
-        """Get the tasks that await a future just resolved going again.
-
-        The classic executor only needs waking.  rclpy 7.1.6's EventsExecutor
-        resumes a waiting task after its next entity callback (a message, a timer),
-        not after another task: a future resolved in a task (a reply's done
-        callback, this robot's embedding offered to a waiting request) would sit
-        until the next spin slice, about 100 ms.  A one-shot timer is that callback.
-        """
-        if self.owner.executor_kind == "events":
-            self._nudge_timer.reset()
-        elif self.owner.executor is not None:
-            self.owner.executor.wake()
-
-    def _on_status(self, msg: EpisodeStatus) -> None:
-        for robot in self.robots:
-            robot.on_status(msg)
-
-    def _nudged(self) -> None:
-        self._nudge_timer.cancel()
-
-    async def think(self, brain, position, neighbours, step: int):
-        """Return ``brain``'s ``S_i`` and, if it asks no one, its action (else ``None``).
-
-        One batch with the process's robots entering ``step``: it waits (at most
-        :data:`GATHER_S`) until no robot of the process that was at ``step - 1`` is
-        left out.  A robot that asks no one and needs no exchange round decides in
-        the same batch.
-        """
-        return await self._batch("think", (brain, position, neighbours), step)
-
-    async def decide(self, brain) -> int:
-        """Return ``brain``'s action (messages received), batched like :meth:`think`."""
-        return await self._batch("decide", brain)
-
-    async def _batch(self, kind: str, item, step: Optional[int] = None):
-        """Queue ``item`` for the next batch of ``kind``; return its result.
-
-        The senses of one step reach a process's robots together, and most robots
-        decide right after they think.  The batch runs as a task, after the
-        callbacks already queued, and every robot that queues before it runs joins
-        it; the engine is exact, so a batch gives each robot the bits it would get
-        alone.  A think batch first gathers the robots still to enter ``step``.
-        """
-        fut = Future()
-        self._queued[kind].append((item, fut))
-        if not self._scheduled[kind]:
-            if kind == "think" and self._awaited(step):
-                self._gather_timer.reset()
-            else:
-                self._schedule(kind)
-        return await fut
-
-    def _awaited(self, step: int) -> bool:
-        """Whether a robot of the process, bound and mapped, has yet to enter ``step``."""
-        return any(r.brain is not None and r.step == step - 1 for r in self.robots)
-
-    def _schedule(self, kind: str) -> None:
-        if kind == "think":
-            self._gather_timer.cancel()
-        self._scheduled[kind] = True
-        self.owner.executor.create_task(self._run_batch, kind)
-
-    def _gathered(self) -> None:
-        """Think with the robots that came: the gather wait ran out."""
-        self._gather_timer.cancel()
-        if self._queued["think"] and not self._scheduled["think"]:
-            self._schedule("think")
-
-    def _run_batch(self, kind: str) -> None:
-        from gatgs_ros.policy.api import decide_together, think_together  # noqa: PLC0415
-
-        batch, self._queued[kind] = self._queued[kind], []
-        self._scheduled[kind] = False
-        items, futures = zip(*batch)
-        try:
-            if kind == "decide":
-                results = decide_together(items)
-            else:
-                brains, positions, seen = zip(*items)
-                requests = think_together(brains, positions, seen)
-                alone = [k for k, b in enumerate(brains) if not requests[k]
-                         and b.rounds == 1 and b.variant.aggregator != "graph_filter"]
-                actions = {} if not alone else \
-                    dict(zip(alone, decide_together([brains[k] for k in alone])))
-                results = [(r, actions.get(k)) for k, r in enumerate(requests)]
-        except Exception as err:  # noqa: BLE001 - each robot's task raises it, as alone
-            for fut in futures:
-                fut.set_exception(err)
-        else:
-            for fut, result in zip(futures, results):
-                fut.set_result(result)
-        self.nudge()  # the robots' tasks await these futures
-
-    def announce_when_connected(self, robot: "RobotAgent", timeout_s: float) -> None:
-        """Call ``robot.announce()`` once every feature client of the process is ready.
-
-        A client made just before step 0 is often not discovered by its server yet,
-        and the server's replies to it are lost until it is (seconds on a fleet of
-        100): so a robot waits for its process's clients (at most ``timeout_s``, so
-        that a peer that never comes cannot keep it from acting) before it announces
-        itself to grid_sim.
-        """
-        self._announcing.append(robot)
-        if len(self._announcing) == 1:
-            self.owner.executor.create_task(self._connect_then_announce, timeout_s)
-
-    async def _connect_then_announce(self, timeout_s: float) -> None:
-        give_up = time.monotonic() + timeout_s
-        while time.monotonic() < give_up:
-            waiting = [j for j, c in self.peers.items()
-                       if j not in self._connected and not c.service_is_ready()]
-            self._connected.update(j for j in self.peers if j not in waiting)
-            if not waiting:
-                break
-            await self.owner.poll_wait()
-        robots, self._announcing = self._announcing, []
-        for robot in robots:
-            robot.announce()
-
-    def client(self, peer: int):
-        """Return the process's client of robot ``peer``'s feature service."""
-        found = self.peers.get(peer)
-        if found is None:
-            found = self.owner.create_client(GetFeatures, protocol.features_service(peer),
-                                             callback_group=self.group)
-            self.peers[peer] = found
-        return found
-
-
-class VettedFuture(Future):
-    """A service call's future that only a reply passing ``accept(reply)`` completes.
-
-    A service name can have several servers (a second node posing as the robot);
-    each answers a request and rclpy completes the future with the first answer,
-    dropping the rest.  This future ignores answers ``accept`` refuses, so the
-    genuine server's answer still counts when an impostor's came first.
-    """
-
-    def __init__(self, accept: Callable[[object], bool]):
-        super().__init__()
-        self._accept = accept
-
-    def set_result(self, result) -> None:
-        """Complete with ``result`` if it is acceptable, else keep waiting."""
-        if result is None or self._accept(result):
-            super().set_result(result)
-
-
-def vetted_call(client, request, accept: Callable[[object], bool]) -> Future:
-    """Send ``request`` and return a :class:`VettedFuture` of its first acceptable reply.
-
-    rclpy keeps a call's future in the client's private ``_pending_requests``; it
-    is swapped for the vetted one right after sending (nothing can answer in
-    between: this runs on the executor's thread).  Without that attribute the
-    plain future is returned and a refused reply simply fails the request.
-    """
-    fut = client.call_async(request)
-    pending = getattr(client, "_pending_requests", None)
-    lock = getattr(client, "_lock", None)
-    if not isinstance(pending, dict) or lock is None:
-        return fut
-    vetted = VettedFuture(accept)
-    with lock:
-        for seq, known in pending.items():
-            if known is fut:
-                pending[seq] = vetted
-                break
-        else:
-            return fut
-    vetted.add_done_callback(client.remove_pending_request)
-    return vetted
 
 
 class SensorWindow:
