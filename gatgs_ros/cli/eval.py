@@ -232,15 +232,13 @@ def run(args) -> int:
     import torch  # noqa: PLC0415
     from tqdm import tqdm  # noqa: PLC0415
 
-    from gatgs_ros.core.astar import DistanceCache  # noqa: PLC0415
     from gatgs_ros.core.cases import InvalidCaseError  # noqa: PLC0415
     from gatgs_ros.core.movingai import load_case  # noqa: PLC0415
-    from gatgs_ros.core.reference import expert_reference, no_expert  # noqa: PLC0415
     from gatgs_ros.evaluation.aggregation import summarize  # noqa: PLC0415
     from gatgs_ros.evaluation.bench import bench_config  # noqa: PLC0415
     from gatgs_ros.evaluation.paired import compare_all  # noqa: PLC0415
     from gatgs_ros.core.tasks import TaskError, read_task_file, task_stream  # noqa: PLC0415
-    from gatgs_ros.evaluation.rollouts import roll_out, roll_out_lifelong  # noqa: PLC0415
+    from gatgs_ros.evaluation.rollouts import evaluate  # noqa: PLC0415
 
     threads = sim_cfg.get("torch_threads")
     if threads:
@@ -256,46 +254,45 @@ def run(args) -> int:
         except OSError as err:
             raise UsageError(f"--out: cannot write {args.out}: {err.strerror}") from None
     records: Dict[str, List[dict]] = {v: [] for v in variants}
-    unsolved = 0
+    unsolved = set()
     bar = tqdm(total=len(pairs) * len(variants), unit="run", file=sys.stderr,
                disable=args.no_progress or not load_config("policy")["eval"]["progress"])
-    try:
+
+    def cases():
         for mp, scen in pairs:
             try:
                 case = load_case(mp, scen, allow_overlap=True)
             except (InvalidCaseError, ValueError, OSError) as err:
                 raise UsageError(f"{scen}: {err}") from None
-            distances = DistanceCache(case.gmap)
             bar.set_postfix_str(case.name)
-            if args.lifelong:
-                try:
-                    tasks = read_task_file(args.tasks, case.gmap, case.starts) if args.tasks \
-                        else task_stream(case.gmap, case.starts, case.goals,
-                                         args.task_seed or 0)
-                except TaskError as err:
-                    raise UsageError(f"--tasks: {err} (case {case.name})") from None
-                for rollout in roll_out_lifelong(case, {v: policies[v] for v in variants},
-                                                 sim_cfg, tasks, args.horizon, distances):
-                    rec = rollout.result.to_dict()
-                    records[rollout.method].append(rec)
-                    if out:
-                        out.write(json.dumps(rec, separators=(",", ":")) + "\n")
-                    bar.update(1)
-                continue
-            expert = no_expert() if args.no_expert else expert_reference(case, distances)
-            unsolved += expert.makespan is None and not args.no_expert
-            for rollout in roll_out(case, {v: policies[v] for v in variants}, sim_cfg,
-                                    expert=expert, distances=distances, horizon=args.horizon):
-                rec = rollout.result.to_dict()
+            yield case
+
+    def tasks_for(case):
+        try:
+            if args.tasks:
+                return read_task_file(args.tasks, case.gmap, case.starts)
+            return task_stream(case.gmap, case.starts, case.goals, args.task_seed or 0)
+        except TaskError as err:
+            raise UsageError(f"--tasks: {err} (case {case.name})") from None
+
+    try:
+        for case, rollout, expert in evaluate(
+                cases(), {v: policies[v] for v in variants}, sim_cfg, args.horizon,
+                not args.no_expert, tasks_for if args.lifelong else None):
+            rec = rollout.result.to_dict()
+            if expert is not None:
                 rec["expert_reason"] = expert.reason
-                records[rollout.method].append(rec)
-                if out:
-                    out.write(json.dumps(rec, separators=(",", ":")) + "\n")
-                bar.update(1)
+                if expert.makespan is None and not args.no_expert:
+                    unsolved.add(case.name)
+            records[rollout.method].append(rec)
+            if out:
+                out.write(json.dumps(rec, separators=(",", ":")) + "\n")
+            bar.update(1)
     finally:
         bar.close()
         if out:
             out.close()
+    unsolved = len(unsolved)
     print(f"{len(pairs)} cases from {folder}"
           + (f"; {unsolved} left out (the expert found no solution)" if unsolved else ""))
     rule = settings.rule

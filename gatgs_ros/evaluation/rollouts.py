@@ -1,19 +1,20 @@
 """Roll methods out on one case against its expert reference: the loop of bench and eval.
 
 ``gatgs bench`` (one method per task, the expert from its cache) and
-``gatgs eval`` (every variant on each case of a folder, the expert solved here)
-both run an episode through :func:`roll_out`, so the time limit, ``f_v`` and the
-CPU time are measured one way.  Imports torch (the policy's simulator).
+``gatgs eval`` (every variant on each case of a folder through :func:`evaluate`, the
+expert solved here) both run an episode through :func:`roll_out` (lifelong:
+:func:`roll_out_lifelong`), so the time limit, ``f_v`` and the CPU time are
+measured one way.  Imports torch (the policy's simulator).
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Iterator, Mapping, Optional
+from typing import Callable, Iterable, Iterator, Mapping, Optional, Tuple
 
 from gatgs_ros.core.astar import DistanceCache
-from gatgs_ros.core.reference import ExpertReference, expert_reference
+from gatgs_ros.core.reference import ExpertReference, expert_reference, no_expert
 from gatgs_ros.policy.api import Policy
 from gatgs_ros.policy.simulator import EpisodeResult, simulate, simulate_lifelong
 
@@ -57,3 +58,27 @@ def roll_out_lifelong(case, policies: Mapping[str, Optional[Policy]], sim_config
         result = simulate_lifelong(case, policy, tasks, horizon, distances=distances,
                                    sim_config=sim_config)
         yield Rollout(method, result, time.process_time() - cpu)
+
+
+def evaluate(cases: Iterable, policies: Mapping[str, Optional[Policy]], sim_config: dict,
+             horizon: Optional[int] = None, solve_expert: bool = True,
+             tasks_for: Optional[Callable] = None
+             ) -> Iterator[Tuple[object, Rollout, Optional[ExpertReference]]]:
+    """Every method on every case, in order: ``(case, rollout, expert)`` per episode.
+
+    One-shot episodes run against the expert, solved here once per case
+    (``solve_expert=False``: none, every case scored); with ``tasks_for(case)``
+    the episodes are lifelong over ``horizon`` steps and the expert is ``None``.
+    """
+    for case in cases:
+        distances = DistanceCache(case.gmap)
+        if tasks_for is not None:
+            tasks = tasks_for(case)
+            for rollout in roll_out_lifelong(case, policies, sim_config, tasks, horizon,
+                                             distances):
+                yield case, rollout, None
+            continue
+        expert = expert_reference(case, distances) if solve_expert else no_expert()
+        for rollout in roll_out(case, policies, sim_config, expert=expert,
+                                distances=distances, horizon=horizon):
+            yield case, rollout, expert
