@@ -2,7 +2,7 @@
 # Run one episode with the robots on K separate "hosts": network namespaces on a bridge.
 #
 #   netns_fleet.sh [--hosts K] [--discovery multicast|static] [--subnet A.B.C]
-#                  [--cut HOST:STEP:SECONDS]... [--run-dir DIR] [RUN_EPISODE_OPTIONS...]
+#                  [--cut HOST:STEP:SECONDS]... [--loss P] [--run-dir DIR] [RUN_EPISODE_OPTIONS...]
 #
 # Root only.  Makes K+1 network namespaces of its own: a switch (a bridge) and K hosts,
 # each joined to the bridge by a veth pair and given A.B.C.<1..K>/24 (default
@@ -20,23 +20,27 @@
 # would otherwise carry the traffic between the namespaces past the network.
 # --cut H:S:T takes host H's link down (on the switch side) once grid_sim has logged
 # step S, for T seconds, then brings it back; repeatable.  The cuts are logged in
-# DIR/cuts.log and printed.  Everything else goes to scripts/run_episode.sh (case,
+# DIR/cuts.log and printed.  --loss P drops P per cent (an integer 0..100) of the UDP
+# datagrams each host sends or receives on its network link (nftables inside the
+# hosts' namespaces only, `numgen random`; loopback inside a host is untouched); the
+# datagrams dropped per host and direction go to DIR/loss.log and are printed.  Everything else goes to scripts/run_episode.sh (case,
 # model, --shield, deadlines, --sim-param/--agent-param, --json ...).  Exits with its code.
 # On exit, Ctrl-C or SIGTERM every process in the namespaces is stopped and the
 # namespaces are deleted.
 set -uo pipefail
 
-usage() { sed -n '2,26p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,29p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 die() { echo "netns_fleet.sh: $*" >&2; exit 2; }
 
 here=$(cd "$(dirname "$0")" && pwd)
-hosts=3 discovery=multicast subnet=10.77.0 run_dir="" cuts=() pass=()
+hosts=3 discovery=multicast subnet=10.77.0 run_dir="" cuts=() pass=() loss=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --hosts) hosts=$2; shift 2 ;;
     --discovery) discovery=$2; shift 2 ;;
     --subnet) subnet=$2; shift 2 ;;
     --cut) cuts+=("$2"); shift 2 ;;
+    --loss) [ $# -ge 2 ] || die "--loss needs a value"; loss=$2; shift 2 ;;
     --run-dir) run_dir=$2; shift 2 ;;
     -h|--help) usage ;;
     *) pass+=("$1"); shift ;;
@@ -48,6 +52,10 @@ command -v ip >/dev/null 2>&1 || die "the ip command (iproute2) is missing"
   || die "--hosts must be 1..200, got $hosts"
 [[ "$subnet" =~ ^[0-9]+\.[0-9]+\.[0-9]+$ ]] || die "--subnet must look like 10.77.0"
 case "$discovery" in multicast|static) ;; *) die "--discovery: multicast or static" ;; esac
+[[ "$loss" =~ ^[0-9]+$ && "$loss" -le 100 ]] \
+  || die "--loss must be a whole per cent 0..100, got $loss"
+[ "$loss" -eq 0 ] || command -v nft >/dev/null 2>&1 \
+  || die "--loss needs nftables (apt-get install nftables; tools/bootstrap.sh does it as root)"
 for cut in "${cuts[@]}"; do
   [[ "$cut" =~ ^[0-9]+:[0-9]+:[0-9]+(\.[0-9]+)?$ ]] || die "--cut wants HOST:STEP:SECONDS, got $cut"
   [ "${cut%%:*}" -lt "$hosts" ] || die "--cut $cut: there is no host ${cut%%:*}"
@@ -93,8 +101,26 @@ for ((h = 0; h < hosts; h++)); do
     && ip -n "$ns" route add 224.0.0.0/4 dev eth0 \
     || die "cannot set up host $h"
   peers+=("$subnet.$((h + 1))")
+  if [ "$loss" -gt 0 ]; then  # inside this host's namespace, on its link only
+    ip netns exec "$ns" nft -f - <<EOF || die "cannot set up the packet loss of host $h"
+table inet gatgs_loss {
+  counter dropped_in {}
+  counter dropped_out {}
+  chain lossy_in {
+    type filter hook input priority 0; policy accept;
+    iifname "eth0" meta l4proto udp numgen random mod 100 < $loss counter name dropped_in drop
+  }
+  chain lossy_out {
+    type filter hook output priority 0; policy accept;
+    oifname "eth0" meta l4proto udp numgen random mod 100 < $loss counter name dropped_out drop
+  }
+}
+EOF
+  fi
 done
-echo "netns_fleet.sh: $hosts hosts ${peers[*]} on a bridge in $sw, discovery $discovery" >&2
+lossy=""
+[ "$loss" -eq 0 ] || lossy=", $loss% UDP loss on every host link"
+echo "netns_fleet.sh: $hosts hosts ${peers[*]} on a bridge in $sw, discovery $discovery$lossy" >&2
 
 export FASTDDS_BUILTIN_TRANSPORTS=UDPv4
 if [ "$discovery" = multicast ]; then
@@ -135,4 +161,12 @@ episode_pid=$!
 wait "$episode_pid"
 code=$?
 episode_pid=""
+if [ "$loss" -gt 0 ]; then  # what the loss took, per host, before the namespaces go
+  for ((h = 0; h < hosts; h++)); do
+    counts=$(ip netns exec "$(ns_of "$h")" nft list counters table inet gatgs_loss 2>/dev/null \
+      | awk '/counter dropped_/ { name = $2 } /packets/ { print name "=" $2 }' | tr '\n' ' ')
+    echo "host $h: $counts" >> "$run_dir/loss.log"
+  done
+  echo "netns_fleet.sh: $loss% loss, datagrams dropped: $(tr '\n' ';' < "$run_dir/loss.log")" >&2
+fi
 exit "$code"

@@ -11,6 +11,7 @@ asserts on timing.
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -182,3 +183,38 @@ def test_interrupt_tears_the_namespaces_down(workdir, tmp_path):
                      until=lambda: log.is_file() and "step 2:" in log.read_text())
     assert code == 130, out
     _no_leftovers(run_dir, out)
+
+
+@needs_netns
+@pytest.mark.timeout(200)
+def test_packet_loss_drops_datagrams_inside_the_namespaces_only(tmp_path):
+    """``--loss P``: nftables in each host's namespace drops UDP on its link; the episode
+    still ends with a result, and the drops are counted per host and direction."""
+    if shutil.which("nft") is None:
+        pytest.skip("nftables is not installed (tools/bootstrap.sh installs it as root)")
+    run_dir = tmp_path / "lossy"
+    code, out = _run([SCRIPT, "--hosts", 3, "--loss", 5, *CASE, "--time-limit", 2,
+                      "--deadline", 1, "--agent-param", "feature_timeout_s:=0.3",
+                      "--run-dir", run_dir, "--timeout", int(HANG_GUARD_S)])
+    _no_leftovers(run_dir, out)
+    assert code in (0, 1), out
+    assert "5% UDP loss on every host link" in out
+    result = json.loads((run_dir / "result.json").read_text())
+    assert result["steps"] == 2
+    counts = re.findall(r"host (\d): dropped_in=(\d+) dropped_out=(\d+)",
+                        (run_dir / "loss.log").read_text())
+    assert [h for h, _, _ in counts] == ["0", "1", "2"], out
+    assert sum(int(i) + int(o) for _, i, o in counts) > 0
+    # nothing outside the namespaces was touched: no such table on this host
+    here = subprocess.run(["nft", "list", "tables"], capture_output=True, text=True).stdout
+    assert "gatgs_loss" not in here
+
+
+def test_a_bad_loss_is_refused():
+    done = subprocess.run(["bash", str(SCRIPT), "--loss", "150", *CASE], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines()[-1].startswith("netns_fleet.sh: ")
+    # as root the value is checked; without root the script says it needs root first
+    want = "--loss must be a whole per cent" if os.geteuid() == 0 else "needs root"
+    assert want in done.stderr.strip().splitlines()[-1]

@@ -36,6 +36,8 @@ need_system_tools() {
     || missing+=(python3-dev)
   # ip (iproute2) for the multi-host tests, which only run as root.
   if [ "$(id -u)" = 0 ] && ! command -v ip >/dev/null; then missing+=(iproute2); fi
+  # nftables for netns_fleet.sh --loss (packet loss inside its own namespaces), root only.
+  if [ "$(id -u)" = 0 ] && ! command -v nft >/dev/null; then missing+=(nftables); fi
   if [ ${#missing[@]} -gt 0 ]; then
     if [ "$(id -u)" != 0 ]; then
       echo "[bootstrap] error: missing ${missing[*]}; install them (apt-get install ${missing[*]})" >&2
