@@ -50,10 +50,6 @@ class TaskList:
         own = self.goals[robot]
         return own[number] if number < len(own) else None
 
-    def as_dict(self) -> dict:
-        """Return the JSON form a task file holds."""
-        return {"goals": [[list(c) for c in own] for own in self.goals]}
-
 
 @dataclass(frozen=True)
 class TaskStream:
