@@ -23,7 +23,8 @@ Every status and sense carries the episode id (``episode_id``; "" = a random one
 and, with a fleet key (``fleet_key_file``), a signature; an action of another
 episode, or unsigned or wrongly signed with a key set, is rejected and counted.
 A second grid_sim running an episode on the same domain is reported by both; the
-one that started later stops with exit code 2.
+one that started later stops with exit code 2 (:mod:`.domain_watch`, which also
+records robots publishing on the domain that are not in the case).
 
 Exit codes: 0 every robot reached its goal (lifelong: the horizon was run; serve
 mode: stopped by a signal), 1 a failed episode (time limit, the robots never showed
@@ -36,7 +37,6 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import statistics
 import sys
 import threading
@@ -47,7 +47,6 @@ from typing import List, Optional
 from builtin_interfaces.msg import Time
 from gatgs_msgs.msg import EpisodeStatus, RobotAction, RobotSense
 from nav_msgs.msg import OccupancyGrid
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
@@ -62,6 +61,7 @@ from gatgs_ros.core.tasks import GoalTracker, TaskError, read_task_file, task_st
 
 from . import protocol
 from .case_source import CaseInputError, describe, load_case
+from .domain_watch import DomainWatch
 from .episode import EpisodeBook
 from .markers import episode_markers
 from .node_runtime import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, NodeExit, run_node
@@ -70,10 +70,8 @@ from .params import UnknownParameterError, check_overrides, declare_config
 # Serve mode's time limit when none is given: no end (2^31 - 1 steps).
 SERVE_FOREVER = 2 ** 31 - 1
 
-ACTION_TOPIC_RE = re.compile(r"^/robot_(\d+)/action$")
 
-
-class GridSimNode(Node):
+class GridSimNode(DomainWatch, Node):
     """The shared world (see the module doc).
 
     Start-up runs in steps: :meth:`_read_parameters`, :meth:`_load_world` (the
@@ -518,81 +516,6 @@ class GridSimNode(Node):
 
     # -- strangers ---------------------------------------------------------------
 
-    def _scan_graph(self) -> None:
-        """Subscribe to the action topic of every robot not in the case, and record it.
-
-        A topic is recorded (with its publishers' nodes) when its first publisher is
-        seen, so a stranger counts even when its one message went out before this
-        subscription could hear it; every message heard later is rejected as
-        ``unknown_robot``.
-        """
-        for name, _ in self.get_topic_names_and_types():
-            match = ACTION_TOPIC_RE.match(name)
-            if not match or int(match.group(1)) < self.book.num_robots:
-                continue
-            # The graph may know an endpoint before its node's name: names are added
-            # on every scan, the unknown placeholder kept only while there is no name.
-            names = {f"{p.node_namespace.rstrip('/')}/{p.node_name}"
-                     for p in self.get_publishers_info_by_topic(name)}
-            known = {n for n in names if "_UNKNOWN_" not in n}
-            if name in self._stranger_subs:
-                record = self._strangers[name]
-                seen = {n for n in record["publishers"] if "_UNKNOWN_" not in n} | known
-                record["publishers"] = sorted(seen or record["publishers"])
-                continue
-            publishers = sorted(known or names)
-            self._strangers[name] = {"topic": name, "publishers": publishers,
-                                     "first_seen_step": self.book.step}
-            self.get_logger().warning(f"{name}: a robot that is not in the case (published "
-                                      f"by {', '.join(publishers) or 'a node gone since'}); "
-                                      "its messages are rejected")
-            self._stranger_subs[name] = self.create_subscription(
-                RobotAction, name, lambda msg: self._on_action(msg, None),
-                protocol.step_qos(int(self.cfg["qos_depth"])))
-
-    # -- a second grid_sim -------------------------------------------------------
-
-    def _on_status(self, msg: EpisodeStatus) -> None:
-        """Tell of another grid_sim running an episode on this domain; stop if started later.
-
-        Its latched status reaches this node's subscription (and this one's reaches
-        it), so both see each other.  An episode that started before this one and has
-        ended is no conflict; one that started later is recorded even when ended, as
-        the later one may have seen this one and stopped before its running status
-        reached here (a latched topic keeps only the last).  With a fleet key, a
-        status not signed with it may be a forgery: it is reported but stops nothing.
-        """
-        other = (float(msg.started_s), str(msg.episode_id))
-        later = (self.started_s, self.episode_id) > other
-        ended = msg.state in protocol.TERMINAL_STATES
-        if other == (self.started_s, self.episode_id) or (ended and later) or \
-                other in self._others:
-            return
-        trusted = self.key is None or self.key.check("status", msg, msg.signature) is None
-        self._others[other] = {"episode_id": other[1], "started_s": other[0],
-                               "signed": self.key is not None and trusted,
-                               "this_one_stopped": later and trusted}
-        domain = os.environ.get("ROS_DOMAIN_ID", "0")
-        if not trusted:
-            self.get_logger().warning(
-                f"a status of another episode ({other[1]!r:.40}) not signed with this "
-                f"fleet's key is on ROS_DOMAIN_ID={domain}: its messages are rejected")
-        elif later:
-            self.get_logger().fatal(
-                f"another grid_sim runs episode {other[1]} on ROS_DOMAIN_ID={domain} "
-                f"(started {self.started_s - other[0]:.1f} s before this one): this one "
-                "stops; give each episode a domain of its own")
-            self._publish_status(EpisodeStatus.STATE_FAILED,
-                                 f"stopped: episode {other[1]} runs on this domain")
-            self._state = "done"
-            self.exit_code = EXIT_BAD_INPUT
-            self._linger(self._the_other_heard)
-        else:
-            self.get_logger().warning(
-                f"another grid_sim (episode {other[1]}, started {other[0] - self.started_s:.1f}"
-                f" s after this one) is on ROS_DOMAIN_ID={domain}: it stops; its robots' "
-                "messages are rejected (other_episode)")
-
     # -- the end ---------------------------------------------------------------
 
     def _write_result(self) -> None:
@@ -670,16 +593,6 @@ class GridSimNode(Node):
     def _no_robot_connected(self) -> bool:
         """Whether no agent listens any more (they have seen the final status)."""
         return not any(p.get_subscription_count() > 0 for p in self.sense_pubs)
-
-    def _the_other_heard(self) -> bool:
-        """Whether the other grid_sim has this one's last status.
-
-        Stopping at once could leave before the other's subscription matched this
-        publisher, and the other would never know a second episode was here.
-        """
-        grid_sims = [e for e in self.get_subscriptions_info_by_topic(protocol.STATUS_TOPIC)
-                     if e.node_name == self.get_name()]  # this one's own and the other's
-        return len(grid_sims) >= 2 and self.status_pub.wait_for_all_acked(Duration(seconds=1.0))
 
     def _result(self, success: bool, message: str, startup_missing) -> dict:
         book = self.book
