@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import json
 import os
-import statistics
 import sys
 import threading
 import time
@@ -52,7 +51,6 @@ from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
 from gatgs_ros.config import load_config, load_node_config
-from gatgs_ros.core import metrics
 from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.reference import episode_time_limit, expert_reference
@@ -63,6 +61,7 @@ from . import protocol
 from .case_source import CaseInputError, describe, load_case
 from .domain_watch import DomainWatch
 from .episode import EpisodeBook
+from .grid_sim_result import episode_result
 from .markers import episode_markers
 from .node_runtime import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, NodeExit, run_node
 from .params import UnknownParameterError, check_overrides, declare_config
@@ -237,10 +236,6 @@ class GridSimNode(DomainWatch, Node):
         self.book.goals[robot] = (int(goal[0]), int(goal[1]))
         self.arbiter.set_goal(robot, goal, self.book.positions[robot])
 
-    def _last_mode(self, robot: int) -> int:
-        modes = self.book.robots[robot].modes
-        return int(modes[-1]) if modes else RobotAction.MODE_LEARNED
-
     def _open_endpoints(self) -> None:
         """Create the publishers, subscriptions and timers of the episode."""
         cfg = self.cfg
@@ -276,11 +271,8 @@ class GridSimNode(DomainWatch, Node):
         if self.serve:
             from .navigate import NavigateServers  # noqa: PLC0415
 
-            book = self.book
-            self.navigation = NavigateServers(
-                self, n, self.case.gmap, self._give_goal,
-                lambda i: book.positions[i], self._last_mode,
-                lambda a, b: int(self.distances.distance(a, b)))
+            self.navigation = NavigateServers(self, self.book, self.case.gmap,
+                                              self.distances, self._give_goal)
 
     def _solve_reference(self) -> None:
         """Find the time limit (the worker thread): given, or from the expert's makespan.
@@ -556,7 +548,7 @@ class GridSimNode(DomainWatch, Node):
         success = state == EpisodeStatus.STATE_SUCCESS
         if self.tracker is not None:  # as in-process: every goal of a task file reached
             success = self.tracker.finished
-        self.result = self._result(success, message, startup_missing)
+        self.result = episode_result(self, success, message, startup_missing)
         path = self.cfg["result_file"]
         if path:
             try:
@@ -593,72 +585,6 @@ class GridSimNode(DomainWatch, Node):
     def _no_robot_connected(self) -> bool:
         """Whether no agent listens any more (they have seen the final status)."""
         return not any(p.get_subscription_count() > 0 for p in self.sense_pubs)
-
-    def _result(self, success: bool, message: str, startup_missing) -> dict:
-        book = self.book
-        goals = book.goals
-        paths = book.trajectories
-        flow, makespan = metrics.flowtime(paths, goals), metrics.makespan(paths, goals)
-        lifelong = {"lifelong": self.tracker is not None, "serve": self.serve}
-        if self.navigation is not None:
-            lifelong["navigate"] = self.navigation.summary()
-        if self.tracker is not None:  # as the in-process simulate_lifelong counts them
-            last = [r[-1][2] if r else 0 for r in self.tracker.reached]
-            flow, makespan = sum(last), max(last, default=0)
-            lifelong.update(self.tracker.summary(max(book.time_limit, 1)),
-                            tasks_file=self.cfg["tasks_file"] or None,
-                            task_seed=None if self.cfg["tasks_file"] else
-                            int(self.cfg["task_seed"]))
-        expert = self.expert
-        fv = None
-        if success and expert is not None and expert.flowtime is not None:
-            fv = metrics.flowtime_variation(flow, expert.flowtime)
-        walls = self.step_wall
-        total = sum(walls)
-        cross = book.cross_check()
-        return {
-            "case": self.case_name, "episode_id": self.episode_id,
-            "case_digest": self.case_digest, "fleet_key": self.key is not None,
-            "map_size": [self.case.gmap.height, self.case.gmap.width],
-            "num_agents": book.num_robots, "success": success, "message": message,
-            "shield": self.shielding.as_dict(),
-            "steps": book.step, "time_limit": book.time_limit,
-            "time_limit_source": self.limit_source,
-            "expert_makespan": None if expert is None else expert.makespan,
-            "expert_flowtime": None if expert is None else expert.flowtime,
-            "makespan": makespan, "flowtime": flow, **lifelong,
-            "flowtime_variation": fv,
-            "comm_frequency": sum(r.transfers for r in book.robots),
-            "transfers_per_agent": [r.transfers for r in book.robots],
-            "requests": {"sent": sum(r.requests_sent for r in book.robots),
-                         "failed": sum(r.requests_failed for r in book.robots),
-                         "timed_out": sum(r.requests_timed_out for r in book.robots)},
-            "messages_by_kind": dict(book.messages),
-            "cross_check": cross,
-            "rejected": {"by_reason": dict(book.rejections),
-                         "samples": list(book.rejection_samples)},
-            "lost_robots": book.lost_robots(),
-            "strangers": sorted(self._strangers.values(), key=lambda x: x["topic"]),
-            "other_episodes": [v for _, v in sorted(self._others.items())],
-            "rejected_by_robots": [r.reported_rejected for r in book.robots],
-            "startup_missing": startup_missing or [],
-            "shielded_moves": book.shielded_moves,
-            "expert_steps_per_agent": [sum(1 for m in r.modes if m == RobotAction.MODE_EXPERT)
-                                       for r in book.robots],
-            "expert_guided_steps": [[t for t, m in zip(r.mode_steps, r.modes)
-                                     if m == RobotAction.MODE_EXPERT] for r in book.robots],
-            "trajectories": [[list(c) for c in p] for p in paths],
-            "step_wall_s": walls,
-            "wall": {"init_s": self._init_s, "connect_s": self._startup_s,
-                     "episode_s": total,
-                     "steps_per_s": (len(walls) / total) if total > 0 else None,
-                     "step_median_s": statistics.median(walls) if walls else None,
-                     "step_p95_s": metrics.percentile(walls, 0.95),
-                     "sim_busy_median_s": statistics.median(self.sim_busy or [0.0]),
-                     "decide_median_s": statistics.median(
-                         [d for r in book.robots for d in r.decide_s] or [0.0])},
-            "exit_code": self.exit_code,
-        }
 
 
 def main(args=None) -> int:

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Dict, List, Tuple
 
 from gatgs_msgs.action import Navigate
+from gatgs_msgs.msg import RobotAction
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.task import Future
 
@@ -44,14 +45,15 @@ class NavigateServers:
     """The navigate action of every robot of one grid_sim, and the goals on their way.
 
     ``give(robot, cell)`` is grid_sim's hook that sets a robot's goal (between
-    steps); ``position(robot)`` and ``mode(robot)`` read the world.
+    steps); the episode's ``book`` (:class:`~.episode.EpisodeBook`) says where each
+    robot is and how it last decided, ``distances`` (a ``DistanceCache``) how far
+    it is from its goal.
     """
 
-    def __init__(self, node, num_robots: int, gmap, give: Callable[[int, Tuple[int, int]], None],
-                 position: Callable[[int], Tuple[int, int]], mode: Callable[[int], int],
-                 distance: Callable[[Tuple[int, int], Tuple[int, int]], int]):
-        self.node, self.gmap = node, gmap
-        self._give, self._position, self._mode, self._distance = give, position, mode, distance
+    def __init__(self, node, book, gmap, distances,
+                 give: Callable[[int, Tuple[int, int]], None]):
+        self.node, self.book, self.gmap, self.distances = node, book, gmap, distances
+        self._give = give
         self.active: Dict[int, _Active] = {}
         self.pending: List[Tuple[int, _Active]] = []  # accepted, given at the next boundary
         self.counts = {"accepted": 0, "refused": 0, "reached": 0, "cancelled": 0,
@@ -62,7 +64,14 @@ class NavigateServers:
                          execute_callback=functools.partial(self._execute, i),
                          goal_callback=lambda _req: GoalResponse.ACCEPT,
                          cancel_callback=lambda _h: CancelResponse.ACCEPT)
-            for i in range(num_robots)]
+            for i in range(book.num_robots)]
+
+    def _position(self, robot: int) -> Tuple[int, int]:
+        return self.book.positions[robot]
+
+    def _mode(self, robot: int) -> int:
+        modes = self.book.robots[robot].modes
+        return int(modes[-1]) if modes else RobotAction.MODE_LEARNED
 
     def reserved(self) -> Dict[Tuple[int, int], int]:
         """Goal cells robots are on their way to (the newest goal of each robot)."""
@@ -122,7 +131,8 @@ class NavigateServers:
         for robot, entry in self.active.items():
             r, c = self._position(robot)
             entry.handle.publish_feedback(Navigate.Feedback(
-                step=step, row=r, col=c, distance=self._distance((r, c), entry.goal),
+                step=step, row=r, col=c,
+                distance=int(self.distances.distance((r, c), entry.goal)),
                 mode=self._mode(robot)))
 
     def _finish(self, robot: int, outcome: str, step: int) -> None:
