@@ -164,6 +164,15 @@ class GoalTracker:
                     given.append((i, self.goals[i]))
         return given
 
+    def costs(self) -> Tuple[int, int]:
+        """Return ``(makespan, flowtime)`` of the goals reached so far.
+
+        The step of the last goal reached, and the sum over robots of the step each
+        reached its last one (0 for a robot with none).
+        """
+        last = [r[-1][2] if r else 0 for r in self.reached]
+        return max(last, default=0), sum(last)
+
     @property
     def finished(self) -> bool:
         """Whether every robot has reached every goal of its task list (never, for a stream)."""
@@ -176,11 +185,12 @@ class GoalTracker:
 
 
 def goal_problem(gmap: GridMap, robot: int, cell: Sequence[int], start: Cell,
-                 reserved: Dict[Cell, int]) -> Optional[str]:
+                 reserved: Dict[Cell, int], labels=None) -> Optional[str]:
     """Why ``cell`` cannot be robot ``robot``'s goal now (``None``: it can).
 
     ``reserved`` maps the goal cells other robots are on their way to, to those
-    robots; ``start`` is a cell of the robot's region (its cell now).
+    robots; ``start`` is a cell of the robot's region (its cell now).  ``labels``:
+    the map's :func:`component_labels`, made once by a caller that asks often.
     """
     cell = (int(cell[0]), int(cell[1]))
     if not gmap.in_bounds(cell):
@@ -190,7 +200,7 @@ def goal_problem(gmap: GridMap, robot: int, cell: Sequence[int], start: Cell,
     owner = reserved.get(cell)
     if owner is not None and owner != robot:
         return f"{list(cell)} is robot {owner}'s goal"
-    labels = component_labels(gmap)
+    labels = component_labels(gmap) if labels is None else labels
     if labels[cell] != labels[tuple(start)]:
         return f"{list(cell)} cannot be reached from robot {robot}'s cell {list(start)}"
     return None

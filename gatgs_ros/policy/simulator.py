@@ -237,12 +237,12 @@ def simulate_lifelong(case, policy: Optional[Policy], tasks, horizon: int,
     wall = time.perf_counter() - began
     if cfg.get("validate", True):
         validate_paths(case.gmap, run.paths, case.starts)
-    last = [r[-1][2] if r else 0 for r in tracker.reached]
+    makespan, flowtime = tracker.costs()
     return EpisodeResult(
         case=case.name, variant=variant, success=tracker.finished, paths=run.paths,
         modes=run.modes, transfers=run.transfers,
         comm_frequency=int(sum(sum(t) for t in run.transfers)),
-        makespan=max(last, default=0), flowtime=sum(last), steps=run.steps,
+        makespan=makespan, flowtime=flowtime, steps=run.steps,
         time_limit=int(horizon), time_limit_source="given",
         expert_makespan=None, expert_flowtime=None, flowtime_variation=None,
         wall_time=wall, shield=shield_name, requests=run.requests,

@@ -22,8 +22,7 @@ def episode_result(node, success: bool, message: str, startup_missing) -> dict:
     if node.navigation is not None:
         lifelong["navigate"] = node.navigation.summary()
     if node.tracker is not None:  # as the in-process simulate_lifelong counts them
-        last = [r[-1][2] if r else 0 for r in node.tracker.reached]
-        flow, makespan = sum(last), max(last, default=0)
+        makespan, flow = node.tracker.costs()
         lifelong.update(node.tracker.summary(max(book.time_limit, 1)),
                         tasks_file=node.cfg["tasks_file"] or None,
                         task_seed=None if node.cfg["tasks_file"] else

@@ -23,6 +23,7 @@ from gatgs_msgs.msg import RobotAction
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.task import Future
 
+from gatgs_ros.core.cases import component_labels
 from gatgs_ros.core.tasks import goal_problem
 
 from . import protocol
@@ -53,6 +54,7 @@ class NavigateServers:
     def __init__(self, node, book, gmap, distances,
                  give: Callable[[int, Tuple[int, int]], None]):
         self.node, self.book, self.gmap, self.distances = node, book, gmap, distances
+        self.labels = component_labels(gmap)  # the map's regions, for every goal check
         self._give = give
         self.active: Dict[int, _Active] = {}
         self.pending: List[Tuple[int, _Active]] = []  # accepted, given at the next boundary
@@ -81,7 +83,8 @@ class NavigateServers:
 
     async def _execute(self, robot: int, handle):
         goal = (int(handle.request.row), int(handle.request.col))
-        problem = goal_problem(self.gmap, robot, goal, self._position(robot), self.reserved())
+        problem = goal_problem(self.gmap, robot, goal, self._position(robot), self.reserved(),
+                               self.labels)
         if problem is not None:
             self.counts["refused"] += 1
             self.node.get_logger().warning(f"navigate robot {robot} to {list(goal)} "
