@@ -19,26 +19,27 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from gatgs_ros.core.astar import DistanceCache  # noqa: E402
-from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS, generate_cases  # noqa: E402
+from gatgs_ros.presets import CATEGORY_1, CATEGORY_2, PRESETS, generate_cases  # noqa: E402
 from gatgs_ros.core.cbs import solve_cbs  # noqa: E402
-from gatgs_ros.core.ecbs import expert_config, solve_ecbs  # noqa: E402
+from gatgs_ros.config import load_config  # noqa: E402
+from gatgs_ros.core.ecbs import solve_ecbs  # noqa: E402
 from gatgs_ros.core.metrics import percentile  # noqa: E402
+from gatgs_ros.settings import expert_settings  # noqa: E402
 
 PERCENTILE = 0.95
 
 
-def bench_preset(name, cases, seed, time_limit, optimal, optimal_time_limit):
+def bench_preset(name, cases, seed, limits, optimal, optimal_limits):
     """One table row for preset ``name``."""
     times, solved, ratios, unsolved_optimum = [], 0, [], 0
     for case in generate_cases(name, cases, seed):
         cache = DistanceCache(case.gmap)
-        result = solve_ecbs(case.gmap, case.starts, case.goals, time_limit=time_limit,
-                            distance_cache=cache)
+        result = solve_ecbs(case.gmap, case.starts, case.goals, limits, distance_cache=cache)
         times.append(result.wall_time)
         solved += result.success
         if optimal and result.success:
-            best = solve_cbs(case.gmap, case.starts, case.goals,
-                             time_limit=optimal_time_limit, distance_cache=cache)
+            best = solve_cbs(case.gmap, case.starts, case.goals, optimal_limits,
+                             distance_cache=cache)
             if best.success:
                 ratios.append(result.sum_of_costs / best.sum_of_costs)
             else:
@@ -62,7 +63,8 @@ def bench_preset(name, cases, seed, time_limit, optimal, optimal_time_limit):
 
 def main(argv=None):
     """Run the benchmark and print the table."""
-    config = expert_config()
+    config = load_config("expert")
+    expert = expert_settings()
     bench = config["bench"]
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", nargs="+", default=list(CATEGORY_1 + CATEGORY_2),
@@ -71,7 +73,7 @@ def main(argv=None):
     parser.add_argument("--cases", type=int, default=bench["cases"],
                         help="cases per preset (default %(default)s)")
     parser.add_argument("--seed", type=int, default=bench["seed"])
-    parser.add_argument("--time-limit", type=float, default=config["ecbs"]["time_limit_s"],
+    parser.add_argument("--time-limit", type=float, default=expert.ecbs.time_limit_s,
                         help="ECBS seconds per case (default %(default)s)")
     parser.add_argument("--optimal-presets", nargs="*", default=bench["optimal_presets"],
                         metavar="PRESET", help="presets that also get CBS's optimum")
@@ -79,14 +81,15 @@ def main(argv=None):
                         default=bench["optimal_time_limit_s"],
                         help="CBS seconds per case (default %(default)s)")
     args = parser.parse_args(argv)
-    print(f"ECBS w={config['ecbs']['w']}, time limit {args.time_limit:g} s, seed {args.seed}, "
+    print(f"ECBS w={expert.ecbs.w}, time limit {args.time_limit:g} s, seed {args.seed}, "
           f"Python {platform.python_version()} on {platform.machine()}")
     columns = ("preset", "cases", "success", "median_ms", "p95_ms", "max_ms", "soc_ratio")
     print("| " + " | ".join(columns) + " |")
     print("|" + "---|" * len(columns))
     for name in args.presets:
-        row = bench_preset(name, args.cases, args.seed, args.time_limit,
-                           name in args.optimal_presets, args.optimal_time_limit)
+        row = bench_preset(name, args.cases, args.seed, expert.ecbs.within(args.time_limit),
+                           name in args.optimal_presets,
+                           expert.cbs.within(args.optimal_time_limit))
         print("| " + " | ".join(str(row[c]) for c in columns) + " |", flush=True)
 
 

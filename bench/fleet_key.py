@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from gatgs_msgs.msg import EpisodeStatus, RobotAction, RobotSense  # noqa: E402
 from gatgs_msgs.srv import GetFeatures  # noqa: E402
 
-from gatgs_ros.core.cases import generate_cases  # noqa: E402
+from gatgs_ros.presets import generate_cases  # noqa: E402
 from gatgs_ros.policy.observation import ObstacleWindows, visible_neighbours  # noqa: E402
 from gatgs_ros.ros import protocol  # noqa: E402
 

@@ -37,16 +37,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from gatgs_ros.config import load_config  # noqa: E402
 from gatgs_ros.core.astar import DistanceCache  # noqa: E402
-from gatgs_ros.core.cases import generate_cases  # noqa: E402
+from gatgs_ros.presets import generate_cases  # noqa: E402
 from gatgs_ros.core.metrics import percentile  # noqa: E402
 from gatgs_ros.core.shielding import apply_actions  # noqa: E402
 from gatgs_ros.policy.api import AgentBrain, Planner, Policy  # noqa: E402
 from gatgs_ros.policy.observation import visible_neighbours  # noqa: E402
 from gatgs_ros.core.reference import expert_reference  # noqa: E402
 from gatgs_ros.policy.simulator import simulate  # noqa: E402
-from gatgs_ros.policy.variants import load_variant  # noqa: E402
+from gatgs_ros.settings import load_variant, sim_settings  # noqa: E402
+
+SIM = sim_settings()
 
 
 def make_policy(args, cache=True):
@@ -62,7 +63,7 @@ def one_agent(args, preset):
     """Time single-agent decisions on states of a rollout; returns (all, with_cf) in ms."""
     case = generate_cases(preset, 1, args.seed)[0]
     policy = make_policy(args, cache=False)
-    planner = Planner(policy, case.gmap, case.goals)
+    planner = Planner(policy, case.gmap, case.goals, SIM.shielding)
     distances = DistanceCache(case.gmap)
     positions = list(case.starts)
     rng = np.random.default_rng(args.seed)
@@ -92,10 +93,10 @@ def episodes(args, preset):
     rows = []
     for case in generate_cases(preset, args.episodes, args.seed):
         distances = DistanceCache(case.gmap)
-        expert = expert_reference(case, distances)
+        expert = expert_reference(case, SIM.expert, distances)
         policy = make_policy(args)
         cpu = time.process_time()
-        res = simulate(case, policy, expert=expert, distances=distances)
+        res = simulate(case, policy, expert=expert, distances=distances, settings=SIM)
         cpu = time.process_time() - cpu
         decisions = res.steps * case.num_agents
         hits = policy.cache_hits / max(1, policy.cache_hits + policy.cache_misses)
@@ -116,9 +117,8 @@ def main(argv=None):
     parser.add_argument("--steps", type=int, default=30,
                         help="rollout steps sampled for the one-agent timing")
     args = parser.parse_args(argv)
-    threads = load_config("sim").get("torch_threads")
-    if threads:
-        torch.set_num_threads(int(threads))
+    if SIM.torch_threads:
+        torch.set_num_threads(SIM.torch_threads)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"policy benchmark: variant {args.variant}, "
           f"{'model ' + args.model if args.model else f'untrained (gain {args.gain})'}, "

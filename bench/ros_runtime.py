@@ -174,7 +174,7 @@ def ros_episode(preset, seed, case_index, variant, model, per_process, time_limi
 
     ``executor`` (both nodes' parameter) is left at the nodes' default when empty.
     """
-    from gatgs_ros.core.cases import get_preset
+    from gatgs_ros.presets import get_preset
 
     n = get_preset(preset).num_agents
     case = {"preset": preset, "seed": seed, "case_index": case_index}
@@ -342,17 +342,19 @@ def in_process_episode(preset, seed, case_index, variant, model, time_limit, cfg
     before step 0, outside the timed steps.  The repeat of median steps/s is reported.
     """
     from gatgs_ros.core.astar import DistanceCache
-    from gatgs_ros.core.cases import generate_cases
+    from gatgs_ros.presets import generate_cases
     from gatgs_ros.core.shielding import apply_actions
     from gatgs_ros.policy.api import Planner, Policy
+    from gatgs_ros.settings import sim_settings
 
     case = generate_cases(preset, case_index + 1, seed)[case_index]
+    shielding = sim_settings().shielding
     distances = DistanceCache(case.gmap)
     repeats = []
     for _ in range(max(1, int(cfg["in_process_repeats"]))):
         policy = Policy.load(model, variant) if model != UNTRAINED else Policy.untrained(
             variant, int(cfg["untrained_seed"]), float(cfg["untrained_gain"]))
-        planner = Planner(policy, case.gmap, case.goals, distances)
+        planner = Planner(policy, case.gmap, case.goals, shielding, distances)
         positions = list(case.starts)
         paths = [[p] for p in positions]
         walls = []
@@ -446,13 +448,15 @@ def main(argv=None) -> int:
         limit = args.time_limit
         if limit <= 0:
             from gatgs_ros.core.astar import DistanceCache
-            from gatgs_ros.core.cases import generate_cases
+            from gatgs_ros.presets import generate_cases
             from gatgs_ros.core.reference import episode_time_limit, expert_reference
+            from gatgs_ros.settings import sim_settings
 
+            sim = sim_settings()
             case = generate_cases(preset, args.case_index + 1, args.seed)[args.case_index]
             distances = DistanceCache(case.gmap)
-            limit = episode_time_limit(case, expert_reference(case, distances), distances,
-                                       load_config("sim"))[0]
+            limit = episode_time_limit(case, expert_reference(case, sim.expert, distances),
+                                       distances, sim.time_limit)[0]
         model = run["model"]
         label = UNTRAINED if model == UNTRAINED else f"{Path(model).name} " \
             f"({checkpoint_label(model)})"

@@ -33,29 +33,31 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import torch  # noqa: E402
 
-from gatgs_ros.config import deep_update, load_config  # noqa: E402
 from gatgs_ros.core.arbiter import Arbiter, ShieldSettings  # noqa: E402
 from gatgs_ros.core.astar import DistanceCache  # noqa: E402
-from gatgs_ros.core.cases import generate_cases  # noqa: E402
+from gatgs_ros.presets import generate_cases  # noqa: E402
 from gatgs_ros.core.metrics import percentile  # noqa: E402
 from gatgs_ros.core.reference import episode_time_limit, expert_reference  # noqa: E402
 from gatgs_ros.core.shielding import apply_actions  # noqa: E402
 from gatgs_ros.policy.api import Planner, Policy  # noqa: E402
 from gatgs_ros.policy.simulator import simulate  # noqa: E402
+from gatgs_ros.settings import sim_settings  # noqa: E402
 
 
 # The shields timed per step: name -> (shield, swap).
 TIMED = {"pibt": ("pibt", True), "noswap": ("pibt", False), "idle": ("idle", None)}
 
 
+SIM = sim_settings()
+
+
 def _settings(shield: str, swap=None) -> ShieldSettings:
-    return ShieldSettings.from_config(load_config("sim")["shielding"],
-                                      {"shield": shield, "swap": swap})
+    return SIM.with_shielding({"shield": shield, "swap": swap}).shielding
 
 
 def record_steps(case, policy, limit, distances):
     """Roll GAT-GS + CS-PIBT out; return each step's (positions, proposed, preferences)."""
-    planner = Planner(policy, case.gmap, case.goals, distances, _settings("pibt"))
+    planner = Planner(policy, case.gmap, case.goals, _settings("pibt"), distances)
     positions, steps = list(case.starts), []
     for _ in range(limit):
         if positions == list(case.goals):
@@ -91,11 +93,10 @@ def main() -> int:
     args = parser.parse_args()
     torch.set_num_threads(1)
     policy = Policy.load(args.model)
-    sim = load_config("sim")
+    rule = SIM.shielding.rule
     print(f"bench/shield.py, {time.strftime('%Y-%m-%d')}, {platform.machine()}, "
           f"{os.cpu_count()} cores, Python {platform.python_version()}, model {args.model}, "
-          f"preferences {sim['shielding']['preferences']} "
-          f"(T={sim['shielding']['temperature']})\n")
+          f"preferences {rule.kind} (T={rule.temperature:g})\n")
     print("| preset | robots | steps timed | PIBT ms/step median | p95 | PIBT without swap "
           "median | p95 | idle ms/step median | p95 | episode s idle | episode s pibt "
           "| success idle | success pibt |")
@@ -106,16 +107,17 @@ def main() -> int:
         cases = generate_cases(preset, args.cases, args.seed)
         for case in cases:
             distances = DistanceCache(case.gmap)
-            expert = None if args.horizon else expert_reference(case, distances)
-            limit = args.horizon or episode_time_limit(case, expert, distances, sim)[0]
+            expert = None if args.horizon else expert_reference(case, SIM.expert, distances)
+            limit = args.horizon or episode_time_limit(case, expert, distances,
+                                                       SIM.time_limit)[0]
             steps = record_steps(case, policy, limit, distances)
             for name, (shield, swap) in TIMED.items():
                 ms[name] += time_shield(case, steps, _settings(shield, swap), distances,
                                         args.repeat)
             for shield in ("idle", "pibt"):
-                cfg = deep_update(sim, {"shielding": {"shield": shield}})
                 res = simulate(case, policy, time_limit=args.horizon, expert=expert,
-                               distances=distances, sim_config=cfg)
+                               distances=distances,
+                               settings=SIM.with_shielding({"shield": shield}))
                 wall[shield].append(res.wall_time)
                 success[shield] += res.success
         cells = " | ".join(f"{statistics.median(ms[n]):.3f} | {percentile(ms[n], 0.95):.3f}"

@@ -38,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from gatgs_ros.settings import sim_settings, train_config  # noqa: E402
 from gatgs_ros.training import dataset as ds  # noqa: E402
 from gatgs_ros.training import symmetry  # noqa: E402
 from gatgs_ros.training.online_expert import run_check, validate  # noqa: E402
@@ -54,7 +55,8 @@ def bench_variant(name, data_dir, preset, batches, online_cases, overrides, repe
     t0 = time.perf_counter()
     data = TrainingData(data_dir, name)
     build_s = time.perf_counter() - t0
-    cfg = _checked_config(name, preset, {"progress": False, **overrides})
+    cfg = _checked_config(name, train_config(preset, {"progress": False, **overrides}))
+    sim = sim_settings()
     net, opt, _ = _optimiser(data.variant, cfg)
     bsz = int(cfg["batch_team_steps"])
     order = np.random.default_rng(0).permutation(len(data.samples))[:batches * bsz]
@@ -71,12 +73,12 @@ def bench_variant(name, data_dir, preset, batches, online_cases, overrides, repe
             timer, loop_s = t, time.perf_counter() - t0
     cases = data.train_cases[:online_cases]
     t0 = time.perf_counter()
-    run_check(_inference_policy(net, data.variant), cases, cfg["online_expert"],
+    run_check(_inference_policy(net, data.variant), cases, cfg["online_expert"], sim,
               data.distances, False)
     online_s = (time.perf_counter() - t0) / max(len(cases), 1)
     val = data.val_cases[:online_cases]
     t0 = time.perf_counter()
-    validate(_inference_policy(net, data.variant), val, data.distances, False)
+    validate(_inference_policy(net, data.variant), val, sim, data.distances, False)
     val_s = (time.perf_counter() - t0) / max(len(val), 1)
     settings = f"{cfg['batch_agents']}, {cfg['augment']}, {cfg['request_sets']}, " \
         f"{float(cfg['selection_loss_weight']):g}"

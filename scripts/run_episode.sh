@@ -166,7 +166,7 @@ episode_id=$(od -An -N8 -tx1 /dev/urandom | tr -d ' \n')
 if [ -n "$preset" ]; then
   [ -z "$map$scen" ] || die "give --preset or --map/--scen, not both"
   case_args=(-p "preset:=$preset" -p "seed:=$seed" -p "case_index:=$case_index")
-  n=$(python -c 'import sys; from gatgs_ros.core.cases import get_preset as g
+  n=$(python -c 'import sys; from gatgs_ros.presets import get_preset as g
 print(g(sys.argv[1]).num_agents)' "$preset" 2>/dev/null) || die "unknown preset $preset"
 else
   [ -n "$map" ] && [ -n "$scen" ] || die "no case: give --preset P or --map M --scen S"
@@ -193,10 +193,8 @@ fi
 if [ -z "$model" ]; then
   shipped=$(python -c '
 import sys
-from gatgs_ros.config import load_config, share_dir
-from gatgs_ros.policy.variants import load_variant
-print(share_dir() / load_config("policy")["eval"]["models_dir"]
-      / (load_variant(sys.argv[1]).weights + ".pt"))
+from gatgs_ros.settings import load_variant, shipped_models_dir
+print(shipped_models_dir() / (load_variant(sys.argv[1]).weights + ".pt"))
 ' "$variant" 2>/dev/null) || die "unknown variant $variant"
   if [ -f "$shipped" ]; then
     model=$shipped

@@ -49,11 +49,12 @@ def rclpy_context():
 @pytest.fixture(scope="session")
 def data_dir(tmp_path_factory):
     """Return a tiny training dataset (quick preset, 4 maps x 3 cases) the tests share."""
+    from gatgs_ros.settings import dataset_config, expert_settings  # noqa: PLC0415
     from gatgs_ros.training import dataset as ds  # noqa: PLC0415 (imports torch)
 
     root = tmp_path_factory.mktemp("data")
-    ds.generate(root, ds.dataset_config("quick", {"maps": 4, "cases_per_map": 3}),
-                workers=1, progress=False)
+    ds.generate(root, dataset_config("quick", {"maps": 4, "cases_per_map": 3}),
+                expert_settings().ecbs, workers=1, progress=False)
     return root
 
 

@@ -57,7 +57,7 @@ def model_for_tests(folder: Path, variant: str = "gat_gs") -> Path:
     """
     from gatgs_ros.policy.checkpoint import save_checkpoint
     from gatgs_ros.policy.model import build_net
-    from gatgs_ros.policy.variants import load_variant
+    from gatgs_ros.settings import load_variant
 
     v = load_variant(variant)
     net = build_net(v.architecture(), seed=1, gain=8.0)
@@ -70,22 +70,23 @@ def in_process(case, model: Path, variant: str, time_limit: int, **shielding):
     ``shielding`` overrides keys of ``config/sim.yaml``'s ``shielding`` section
     (e.g. ``shield="idle"``), as grid_sim's and the agents' parameters do.
     """
-    from gatgs_ros.config import deep_update, load_config
+    from gatgs_ros.settings import sim_settings
     from gatgs_ros.policy.api import Policy
     from gatgs_ros.policy.simulator import simulate
 
-    cfg = deep_update(load_config("sim"), {"shielding": shielding})
-    return simulate(case, Policy.load(model, variant), time_limit=time_limit, sim_config=cfg)
+    settings = sim_settings().with_shielding(shielding)
+    return simulate(case, Policy.load(model, variant), time_limit=time_limit, settings=settings)
 
 
 def in_process_lifelong(case, model: Path, variant: str, tasks, horizon: int, **shielding):
     """:func:`in_process` for a lifelong episode under ``tasks`` (a list or a stream)."""
-    from gatgs_ros.config import deep_update, load_config
+    from gatgs_ros.settings import sim_settings
     from gatgs_ros.policy.api import Policy
     from gatgs_ros.policy.simulator import simulate_lifelong
 
-    cfg = deep_update(load_config("sim"), {"shielding": shielding})
-    return simulate_lifelong(case, Policy.load(model, variant), tasks, horizon, sim_config=cfg)
+    settings = sim_settings().with_shielding(shielding)
+    return simulate_lifelong(case, Policy.load(model, variant), tasks, horizon,
+                             settings=settings)
 
 
 def transfers_per_agent(episode) -> List[int]:

@@ -12,7 +12,7 @@ import pytest
 from gatgs_ros.cli.main import EXIT_BAD_INPUT, main
 from gatgs_ros.policy.checkpoint import save_checkpoint
 from gatgs_ros.policy.model import build_net
-from gatgs_ros.policy.variants import load_variant
+from gatgs_ros.settings import load_variant
 
 PRESET = "20x20_10"
 TRAIN = ["--preset", "quick", "--no-progress", "--threads", "1"]

@@ -11,7 +11,7 @@ import yaml
 from gatgs_ros.config import (
     ConfigError, FrozenDict, FrozenList, config_dir, deep_update, load_config,
     load_node_config, load_preset)
-from gatgs_ros.policy.variants import load_variant
+from gatgs_ros.settings import load_variant
 
 SOURCE = config_dir()
 NAMES = sorted(p.stem for p in SOURCE.glob("*.yaml"))

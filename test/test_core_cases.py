@@ -5,9 +5,10 @@ import pytest
 
 from gatgs_ros.core.astar import UNREACHABLE, DistanceCache
 from gatgs_ros.core.cases import (
-    CATEGORY_1, CATEGORY_2, DENSE, LIFELONG, PRESETS, Case, InvalidCaseError, Preset,
-    draw_distinct_cases, generate_cases, max_draws, random_case, random_map, validate_case)
+    Case, InvalidCaseError, Preset, draw_distinct_cases, max_draws, random_case, random_map,
+    validate_case)
 from gatgs_ros.core.grid import GridMap
+from gatgs_ros.presets import CATEGORY_1, CATEGORY_2, DENSE, LIFELONG, PRESETS, generate_cases
 
 
 def _assert_paper_rules(case):
@@ -87,7 +88,7 @@ def test_presets_are_table_1():
     assert CATEGORY_1 == ("20x20_10", "28x28_20", "35x35_30", "40x40_40", "45x45_50",
                           "65x65_100")
     assert CATEGORY_2[:6] == tuple(f"50x50_{m}" for m in (10, 20, 30, 40, 50, 60))
-    assert PRESETS["20x20_10"] == Preset("20x20_10", 20, 20, 10, 0.1)
+    assert PRESETS["20x20_10"] == Preset("20x20_10", 20, 20, 10, 0.1, draws_per_case=10)
     assert all(p.density == 0.1 for p in PRESETS.values())
 
 
@@ -145,7 +146,7 @@ def test_a_smaller_count_gives_the_first_cases_of_a_bigger_one():
 
 def test_generate_cases_rejects_duplicates():
     # A 1x4 corridor with one agent has few distinct cases: all must differ.
-    tiny = Preset("tiny", 1, 4, 1, 0.0)
+    tiny = Preset("tiny", 1, 4, 1, 0.0, draws_per_case=10)
     cases = generate_cases(tiny, 12, seed=0)
     assert len({c.key() for c in cases}) == 12
     with pytest.raises(RuntimeError, match="distinct"):
@@ -164,17 +165,17 @@ def test_draw_distinct_cases_drops_repeats_and_stops_at_the_draw_budget():
         start, goal = pool[len(calls) - 1]
         return Case(gmap, (start,), (goal,), f"c{index}")
 
-    cases = draw_distinct_cases(draw, 3)
+    cases = draw_distinct_cases(draw, 3, 10)
     assert [(c.starts[0], c.goals[0], c.name) for c in cases] == [
         ((0, 0), (0, 3), "c0"), ((0, 1), (0, 2), "c1"), ((0, 3), (0, 0), "c2")]
     assert calls == [0, 1, 1, 2, 2]
-    same = draw_distinct_cases(lambda i: Case(gmap, ((0, 0),), ((0, 1),), "x"), 2)
+    same = draw_distinct_cases(lambda i: Case(gmap, ((0, 0),), ((0, 1),), "x"), 2, 10)
     assert len(same) == 1
     budget = []
-    draw_distinct_cases(lambda i: budget.append(i) or same[0], 4)
-    assert len(budget) == max_draws(4) > 4
+    draw_distinct_cases(lambda i: budget.append(i) or same[0], 4, 10)
+    assert len(budget) == max_draws(4, 10) == 40
     with pytest.raises(InvalidCaseError):
-        draw_distinct_cases(lambda i: Case(gmap, ((0, 0),), ((0, 0),)), 1)
+        draw_distinct_cases(lambda i: Case(gmap, ((0, 0),), ((0, 0),)), 1, 10)
 
 
 def test_unknown_preset():

@@ -6,21 +6,27 @@ brute-force search of the joint state space on tiny cases.
 
 import heapq
 import itertools
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from gatgs_ros.core.astar import DistanceCache
-from gatgs_ros.core.cases import InvalidCaseError, generate_cases, random_case, random_map
+from gatgs_ros.core.cases import InvalidCaseError, random_case, random_map
+from gatgs_ros.presets import generate_cases
 from gatgs_ros.core.cbs import solve_cbs
-from gatgs_ros.core.ecbs import expert_config, solve_ecbs
+from gatgs_ros.core.ecbs import solve_ecbs
 from gatgs_ros.core.grid import GridMap
 from gatgs_ros.core.metrics import flowtime, pad_paths
 from gatgs_ros.core.validate import first_violation
+from gatgs_ros.settings import expert_settings
 
-W = expert_config()["ecbs"]["w"]
+ECBS, CBS = expert_settings().ecbs, expert_settings().cbs
+W = ECBS.w
 # Node limits instead of time limits keep these tests independent of machine speed.
 ECBS_NODES, CBS_NODES = 5000, 2000
+ECBS_N, CBS_N = replace(ECBS, node_limit=ECBS_NODES), replace(CBS, node_limit=CBS_NODES)
+EXACT_N = replace(ECBS_N, w=1.0)
 
 
 def _grid(*rows):
@@ -60,23 +66,23 @@ def assert_solution(gmap, starts, goals, result):
 
 def test_swap_through_a_side_pocket():
     starts, goals = [(0, 0), (0, 4)], [(0, 4), (0, 0)]
-    result = solve_ecbs(POCKET, starts, goals)
+    result = solve_ecbs(POCKET, starts, goals, ECBS)
     assert_solution(POCKET, starts, goals, result)
-    assert result.sum_of_costs == solve_cbs(POCKET, starts, goals).sum_of_costs
+    assert result.sum_of_costs == solve_cbs(POCKET, starts, goals, CBS).sum_of_costs
 
 
 def test_an_agent_resting_on_its_goal_steps_aside_and_comes_back():
     # Agent 0 already sits on its goal in the corridor; agent 1 must pass it.
     starts, goals = [(0, 2), (0, 0)], [(0, 2), (0, 4)]
-    result = solve_ecbs(POCKET, starts, goals)
+    result = solve_ecbs(POCKET, starts, goals, ECBS)
     assert_solution(POCKET, starts, goals, result)
     assert (1, 2) in result.paths[0]
-    assert result.sum_of_costs == 7 == solve_cbs(POCKET, starts, goals).sum_of_costs
+    assert result.sum_of_costs == 7 == solve_cbs(POCKET, starts, goals, CBS).sum_of_costs
 
 
 def test_agents_already_at_their_goals_cost_nothing():
     starts = [(0, 0), (0, 4)]
-    result = solve_ecbs(POCKET, starts, starts)
+    result = solve_ecbs(POCKET, starts, starts, ECBS)
     assert result.paths == [[(0, 0)], [(0, 4)]] and result.sum_of_costs == 0
 
 
@@ -86,7 +92,7 @@ def test_valid_on_hundreds_of_random_small_cases():
     cases = small_cases(0, 300, sizes=[6, 8, 10], densities=[0.1, 0.15, 0.2], agents=(2, 8))
     unsolved = 0
     for case in cases:
-        result = solve_ecbs(case.gmap, case.starts, case.goals, node_limit=ECBS_NODES)
+        result = solve_ecbs(case.gmap, case.starts, case.goals, ECBS_N)
         if result.reason == "node_limit":
             assert result.paths is None and result.expanded == ECBS_NODES
             unsolved += 1
@@ -99,16 +105,16 @@ def test_within_w_of_the_optimum():
     cases = small_cases(1, 100, sizes=[5, 6, 7], densities=[0.1, 0.2], agents=(2, 5))
     compared = suboptimal = 0
     for case in cases:
-        optimal = solve_cbs(case.gmap, case.starts, case.goals, node_limit=CBS_NODES)
+        optimal = solve_cbs(case.gmap, case.starts, case.goals, CBS_N)
         if not optimal.success:
             continue
         assert first_violation(case.gmap, optimal.paths, case.starts, case.goals) is None
         assert optimal.sum_of_costs == flowtime(optimal.paths, case.goals)
-        result = solve_ecbs(case.gmap, case.starts, case.goals, node_limit=ECBS_NODES)
+        result = solve_ecbs(case.gmap, case.starts, case.goals, ECBS_N)
         assert_solution(case.gmap, case.starts, case.goals, result)
         assert result.lower_bound <= optimal.sum_of_costs <= result.sum_of_costs
         assert result.sum_of_costs <= W * optimal.sum_of_costs + 1e-9
-        exact = solve_ecbs(case.gmap, case.starts, case.goals, w=1.0, node_limit=ECBS_NODES)
+        exact = solve_ecbs(case.gmap, case.starts, case.goals, EXACT_N)
         assert exact.sum_of_costs == optimal.sum_of_costs
         compared += 1
         suboptimal += result.sum_of_costs > optimal.sum_of_costs
@@ -126,11 +132,11 @@ def test_w_above_one_expands_fewer_nodes_where_cbs_is_slow():
     assert W > 1.0
     rows = []
     for case in small_cases(7, 60, sizes=[6, 8], densities=[0.15, 0.2], agents=(4, 8)):
-        optimal = solve_cbs(case.gmap, case.starts, case.goals, node_limit=1000)
+        optimal = solve_cbs(case.gmap, case.starts, case.goals, replace(CBS, node_limit=1000))
         if not optimal.success or optimal.expanded < 100:
             continue  # easy for CBS, or too slow to certify the optimum here
-        exact = solve_ecbs(case.gmap, case.starts, case.goals, w=1.0, node_limit=ECBS_NODES)
-        bounded = solve_ecbs(case.gmap, case.starts, case.goals, node_limit=ECBS_NODES)
+        exact = solve_ecbs(case.gmap, case.starts, case.goals, EXACT_N)
+        bounded = solve_ecbs(case.gmap, case.starts, case.goals, ECBS_N)
         assert_solution(case.gmap, case.starts, case.goals, bounded)
         assert exact.sum_of_costs == optimal.sum_of_costs
         assert optimal.sum_of_costs <= bounded.sum_of_costs <= W * optimal.sum_of_costs + 1e-9
@@ -182,7 +188,7 @@ def test_cbs_is_optimal_against_brute_force():
              + small_cases(3, 10, sizes=[4], densities=[0.2], agents=(3, 3)))
     for case in cases:
         expected = _joint_optimum(case.gmap, case.starts, case.goals)
-        assert solve_cbs(case.gmap, case.starts, case.goals).sum_of_costs == expected
+        assert solve_cbs(case.gmap, case.starts, case.goals, CBS).sum_of_costs == expected
     assert _joint_optimum(POCKET, [(0, 2), (0, 0)], [(0, 2), (0, 4)]) == 7
 
 
@@ -190,17 +196,17 @@ def test_mid_episode_states():
     # Starts on other agents' goals, as a mid-episode state often has.
     gmap = GridMap(np.zeros((3, 3), dtype=np.uint8))
     starts, goals = [(1, 1), (2, 2), (0, 0)], [(0, 0), (1, 1), (2, 2)]
-    assert_solution(gmap, starts, goals, solve_ecbs(gmap, starts, goals))
+    assert_solution(gmap, starts, goals, solve_ecbs(gmap, starts, goals, ECBS))
     # And states taken from the middle of earlier solutions.
     for case in small_cases(4, 40, sizes=[8, 10], densities=[0.1, 0.2], agents=(3, 8)):
-        first = solve_ecbs(case.gmap, case.starts, case.goals, node_limit=ECBS_NODES)
+        first = solve_ecbs(case.gmap, case.starts, case.goals, ECBS_N)
         if not first.success:
             continue
         padded = pad_paths(first.paths)
         for t in (1, 3, 6):
             now = [p[min(t, len(p) - 1)] for p in padded]
             remaining = sum(max(len(p) - 1 - t, 0) for p in first.paths)
-            result = solve_ecbs(case.gmap, now, case.goals, node_limit=ECBS_NODES)
+            result = solve_ecbs(case.gmap, now, case.goals, ECBS_N)
             assert_solution(case.gmap, now, case.goals, result)
             assert result.lower_bound <= remaining
 
@@ -208,25 +214,25 @@ def test_mid_episode_states():
 def test_time_limit_is_reported_cleanly():
     # Two agents that must swap in a dead-straight corridor: no solution exists,
     # and nothing in ECBS can prove it, so only the limit stops it.
-    result = solve_ecbs(CORRIDOR, [(0, 0), (0, 4)], [(0, 4), (0, 0)], time_limit=0.3)
+    result = solve_ecbs(CORRIDOR, [(0, 0), (0, 4)], [(0, 4), (0, 0)], ECBS.within(0.3))
     assert not result.success and result.reason == "time_limit"
     assert result.paths is None and result.sum_of_costs is None
     assert result.lower_bound >= 8
-    cbs = solve_cbs(CORRIDOR, [(0, 0), (0, 4)], [(0, 4), (0, 0)], time_limit=0.3)
+    cbs = solve_cbs(CORRIDOR, [(0, 0), (0, 4)], [(0, 4), (0, 0)], CBS.within(0.3))
     assert (cbs.success, cbs.reason) == (False, "time_limit")
 
 
 def test_node_limit_is_reported_cleanly():
-    result = solve_ecbs(CORRIDOR, [(0, 0), (0, 4)], [(0, 4), (0, 0)], node_limit=25)
+    result = solve_ecbs(CORRIDOR, [(0, 0), (0, 4)], [(0, 4), (0, 0)], replace(ECBS, node_limit=25))
     assert (result.success, result.reason, result.expanded) == (False, "node_limit", 25)
-    cbs = solve_cbs(CORRIDOR, [(0, 0), (0, 4)], [(0, 4), (0, 0)], node_limit=25)
+    cbs = solve_cbs(CORRIDOR, [(0, 0), (0, 4)], [(0, 4), (0, 0)], replace(CBS, node_limit=25))
     assert (cbs.success, cbs.reason) == (False, "node_limit")
 
 
 def test_unreachable_goal_is_infeasible():
     gmap = _grid("..#..")
-    for solve in (solve_ecbs, solve_cbs):
-        result = solve(gmap, [(0, 0)], [(0, 4)])
+    for solve, limits in ((solve_ecbs, ECBS), (solve_cbs, CBS)):
+        result = solve(gmap, [(0, 0)], [(0, 4)], limits)
         assert (result.success, result.reason, result.paths) == (False, "infeasible", None)
 
 
@@ -239,15 +245,15 @@ def test_unreachable_goal_is_infeasible():
 ])
 def test_input_that_is_not_an_instance(starts, goals, message):
     with pytest.raises(ValueError, match=message):
-        solve_ecbs(POCKET, starts, goals)
+        solve_ecbs(POCKET, starts, goals, ECBS)
 
 
 def test_deterministic_and_reuses_a_distance_cache():
     case = generate_cases("20x20_10", 1, seed=5)[0]
     cache = DistanceCache(case.gmap)
-    first = solve_ecbs(case.gmap, case.starts, case.goals, distance_cache=cache)
-    second = solve_ecbs(case.gmap, case.starts, case.goals, distance_cache=cache)
+    first = solve_ecbs(case.gmap, case.starts, case.goals, ECBS, distance_cache=cache)
+    second = solve_ecbs(case.gmap, case.starts, case.goals, ECBS, distance_cache=cache)
     assert first.paths == second.paths
     assert_solution(case.gmap, case.starts, case.goals, first)
     with pytest.raises(ValueError, match="another map"):
-        solve_ecbs(POCKET, [(0, 0)], [(0, 4)], distance_cache=cache)
+        solve_ecbs(POCKET, [(0, 0)], [(0, 4)], ECBS, distance_cache=cache)

@@ -5,9 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from gatgs_ros.core.cases import Case, InvalidCaseError, generate_cases
+from gatgs_ros.core.cases import Case, InvalidCaseError
+from gatgs_ros.presets import generate_cases
 from gatgs_ros.core.ecbs import solve_ecbs
 from gatgs_ros.core.grid import GridMap
+from gatgs_ros.settings import expert_settings
 from gatgs_ros.core.movingai import (
     load_case, read_map, read_scen, read_solution, write_map, write_scen, write_solution)
 
@@ -52,7 +54,7 @@ def test_scen_round_trip_and_load_case(tmp_path):
 
 def test_solution_round_trip(tmp_path):
     case = generate_cases("20x20_10", 1, seed=3)[0]
-    result = solve_ecbs(case.gmap, case.starts, case.goals)
+    result = solve_ecbs(case.gmap, case.starts, case.goals, expert_settings().ecbs)
     write_solution(tmp_path / "sol.json", "c.map", "ecbs", result.paths, case.goals)
     data = read_solution(tmp_path / "sol.json")
     assert data["paths"] == result.paths

@@ -11,7 +11,9 @@ from gatgs_ros.evaluation.bench import (
     BenchError, BenchSpec, model_specs, resolve_presets, run_bench,
 )
 from gatgs_ros.evaluation.store import read_jsonl
+from gatgs_ros.settings import sim_settings
 
+BENCH, SIM = load_config("bench"), sim_settings()
 PRESET = "20x20_10"
 CASES = 2
 # Untrained policies never arrive, so every episode runs to its limit: a factor of 1
@@ -24,7 +26,7 @@ def _spec(out, **kw):
     settings = dict(presets=[PRESET], cases=CASES, seed=0, workers=1, untrained=True,
                     progress=False, time_limit_factor=FACTOR, shields=["idle"])
     settings.update(kw)
-    return BenchSpec.from_config(out, **settings)
+    return BenchSpec.from_config(out, BENCH, SIM, **settings)
 
 
 def _rows(spec):
@@ -95,7 +97,7 @@ def test_rerun_skips_finished_records(bench):
 
 
 def test_defaults_come_from_the_config(tmp_path):
-    spec = BenchSpec.from_config(tmp_path)
+    spec = BenchSpec.from_config(tmp_path, BENCH, SIM)
     assert (spec.cases, spec.seed, spec.time_limit_factor) == (100, 0, 3.0)
     assert spec.methods == ["gat_gs", "gat_s", "gat_g", "gat_gs_nos", "gat_gq", "gnn", "magat_b"]
     assert spec.shields == ["idle", "pibt"]
@@ -141,7 +143,7 @@ def test_results_do_not_depend_on_the_worker_count(tmp_path, bench):
 
 def test_a_missing_model_names_the_file(tmp_path):
     with pytest.raises(BenchError, match=r"gat_g\.pt.*--untrained"):
-        model_specs(["gat_g"], models_dir=tmp_path)
+        model_specs(["gat_g"], SIM, models_dir=tmp_path)
 
 
 def test_the_shipped_models_are_named_by_their_package_path(tmp_path):
@@ -248,7 +250,8 @@ def test_a_fixed_horizon_without_expert_scores_every_case(tmp_path):
 
 def test_a_lifelong_run_scores_throughput_and_resumes(tmp_path):
     """``--lifelong``: the seeded task stream for a fixed horizon, throughput per row."""
-    spec = BenchSpec.from_config(tmp_path, section="lifelong", presets=["random_20x20_8"],
+    spec = BenchSpec.from_config(tmp_path, BENCH, SIM, section="lifelong",
+                                 presets=["random_20x20_8"],
                                  cases=2, horizon=30, untrained=True, workers=1,
                                  progress=False)
     assert spec.lifelong and spec.task_seed == 0 and not spec.solve_expert
@@ -267,11 +270,13 @@ def test_a_lifelong_run_scores_throughput_and_resumes(tmp_path):
     assert spec.file("throughput").stat().st_size > 0
     assert "goals reached per step" in spec.file("report").read_text()
     assert run_bench(spec).ran == 0  # resumed: nothing left to do
-    other = BenchSpec.from_config(tmp_path, section="lifelong", presets=["random_20x20_8"],
+    other = BenchSpec.from_config(tmp_path, BENCH, SIM, section="lifelong",
+                                  presets=["random_20x20_8"],
                                   cases=2, horizon=30, untrained=True, workers=1,
                                   progress=False, task_seed=1)
     assert run_bench(other).ran == 4  # another stream is another run
     with pytest.raises(BenchError, match="horizon and no expert"):
-        BenchSpec.from_config(tmp_path, section="lifelong", horizon=None, solve_expert=True)
+        BenchSpec.from_config(tmp_path, BENCH, SIM, section="lifelong", horizon=None,
+                              solve_expert=True)
     with pytest.raises(BenchError, match="unknown bench section"):
-        BenchSpec.from_config(tmp_path, section="nope")
+        BenchSpec.from_config(tmp_path, BENCH, SIM, section="nope")

@@ -7,12 +7,16 @@ import pytest
 from PIL import Image
 
 from gatgs_ros.cli.main import EXIT_BAD_INPUT, EXIT_OK, main
-from gatgs_ros.core.cases import generate_cases
+from gatgs_ros.config import load_config
+from gatgs_ros.presets import generate_cases
 from gatgs_ros.core.grid import GridMap
 from gatgs_ros.core.movingai import write_map, write_scen
 from gatgs_ros.evaluation.episodes import CaseHints, Episode, EpisodeError, load_episode
 from gatgs_ros.evaluation.render import write_gif, write_paths_png
 from gatgs_ros.evaluation.store import encode_paths
+
+BENCH = load_config("bench")
+STYLE = BENCH["render"]
 
 
 def _episode():
@@ -32,12 +36,12 @@ def _frames(path):
 
 def test_gif_has_one_frame_per_step(tmp_path):
     episode = _episode()
-    gif = write_gif(episode, tmp_path / "e.gif")
+    gif = write_gif(episode, tmp_path / "e.gif", STYLE)
     assert _frames(gif) == episode.steps + 1 == 6
 
 
 def test_png_of_the_final_paths(tmp_path):
-    png = write_paths_png(_episode(), tmp_path / "e.png")
+    png = write_paths_png(_episode(), tmp_path / "e.png", STYLE)
     with Image.open(png) as im:
         assert im.format == "PNG" and im.size[0] > 100
 
@@ -49,11 +53,11 @@ def test_episode_result_json_finds_its_case_by_name(tmp_path):
               "modes": [["expert"] + ["learned"] * 9]}
     path = tmp_path / "episode.json"
     path.write_text(json.dumps(record))
-    episode = load_episode(path)
+    episode = load_episode(path, bench=BENCH)
     assert episode.goals == list(case.goals) and episode.expert[0] == {0}
     assert episode.steps == 1
     with pytest.raises(EpisodeError, match="does not start"):
-        load_episode(path, hints=CaseHints(seed=7))
+        load_episode(path, hints=CaseHints(seed=7), bench=BENCH)
 
 
 def test_eval_lines_with_map_and_scen(tmp_path):
@@ -65,12 +69,12 @@ def test_eval_lines_with_map_and_scen(tmp_path):
     source = tmp_path / "eval.jsonl"
     source.write_text("".join(json.dumps(r) + "\n" for r in lines))
     hints = CaseHints(map_file=str(tmp_path / "c.map"), scen_file=str(tmp_path / "c.scen"))
-    episode = load_episode(source, "c", "gat_g", hints)
+    episode = load_episode(source, "c", "gat_g", hints, bench=BENCH)
     assert episode.goals == list(case.goals) and episode.title == "c  gat_g"
     with pytest.raises(EpisodeError, match="2 episodes match"):
-        load_episode(source, "c", None, hints)
+        load_episode(source, "c", None, hints, bench=BENCH)
     with pytest.raises(EpisodeError, match="map"):
-        load_episode(source, "c", "gat_gs")
+        load_episode(source, "c", "gat_gs", bench=BENCH)
 
 
 def test_a_record_carrying_its_map(tmp_path):
@@ -80,7 +84,7 @@ def test_a_record_carrying_its_map(tmp_path):
               "modes": [[0, 0], [0, 1], [0, 1]]}
     path = tmp_path / "result.json"
     path.write_text(json.dumps(record))
-    episode = load_episode(path)
+    episode = load_episode(path, bench=BENCH)
     assert episode.gmap.grid[0, 2] == 1 and episode.expert == [set(), {1, 2}]
 
 
@@ -93,14 +97,14 @@ def test_grid_sim_result_names_its_case(tmp_path):
               "expert_guided_steps": guided}
     path = tmp_path / "grid_sim.json"
     path.write_text(json.dumps(result, indent=1))
-    episode = load_episode(path)
+    episode = load_episode(path, bench=BENCH)
     assert episode.goals == list(case.goals)
     assert episode.expert[3] == {0, 4} and not episode.expert[0]
     write_map(case.gmap, tmp_path / "c.map")
     write_scen(case, tmp_path / "c.scen", "c.map")
     result["case"] = f"{tmp_path / 'c.map'} + {tmp_path / 'c.scen'} (all agents)"
     path.write_text(json.dumps(result, indent=1))
-    assert load_episode(path).goals == list(case.goals)
+    assert load_episode(path, bench=BENCH).goals == list(case.goals)
 
 
 def test_bench_folder_and_cli(tmp_path, capsys):
@@ -118,7 +122,7 @@ def test_bench_folder_and_cli(tmp_path, capsys):
     (tmp_path / "experts.jsonl").write_text(json.dumps(expert) + "\n")
     (tmp_path / "episodes.jsonl").write_text(json.dumps(episode) + "\n")
     (tmp_path / "cases.jsonl").write_text(json.dumps({"preset": "20x20_10", "index": 0}) + "\n")
-    got = load_episode(tmp_path / "cases.jsonl", "0", "gat_gs")
+    got = load_episode(tmp_path / "cases.jsonl", "0", "gat_gs", bench=BENCH)
     assert got.steps == 2 and got.expert[0] == {1} and e.steps == 5
     out = tmp_path / "out"
     assert main(["render", str(tmp_path), "--case", case.name, "--method", "gat_gs",
@@ -142,7 +146,7 @@ def test_a_lifelong_episode_moves_its_goals(tmp_path, capsys):
     assert main(["eval", "--cases", str(cases), "--variants", "pibt", "--lifelong",
                  "--horizon", "50", "--out", str(lines), "--no-progress"]) == EXIT_OK
     record = json.loads(lines.read_text().splitlines()[0])
-    episode = load_episode(lines, hints=CaseHints(cases_dir=str(cases)))
+    episode = load_episode(lines, hints=CaseHints(cases_dir=str(cases)), bench=BENCH)
     hits = record["reached"][0]
     assert len(hits) >= 2
     (r0, c0, s0), (r1, c1, s1) = hits[:2]
@@ -152,7 +156,7 @@ def test_a_lifelong_episode_moves_its_goals(tmp_path, capsys):
     assert episode.goals_at(50) == [tuple(g) for g in record["final_goals"]]
     assert episode.reached_by(50) == sum(len(h) for h in record["reached"])
     assert episode.reached_by(0) == 0
-    gif = write_gif(episode, tmp_path / "lifelong.gif")
+    gif = write_gif(episode, tmp_path / "lifelong.gif", STYLE)
     assert Image.open(gif).n_frames == 51
     capsys.readouterr()
     assert main(["render", str(lines), "--cases-dir", str(cases), "--out",

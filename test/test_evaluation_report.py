@@ -8,7 +8,7 @@ import pytest
 from PIL import Image
 
 from gatgs_ros.evaluation.aggregation import aggregate
-from gatgs_ros.evaluation.bench import bench_config
+from gatgs_ros.config import load_config
 from gatgs_ros.evaluation.figures import write_figures
 from gatgs_ros.evaluation.report import MISSING, RESULT_HEADER, write_outputs
 
@@ -34,7 +34,7 @@ def _records():
 
 @pytest.fixture(scope="module")
 def outputs(tmp_path_factory):
-    config = bench_config()
+    config = load_config("bench")
     out = tmp_path_factory.mktemp("report")
     summaries = aggregate(_records(), config["confidence"], PRESETS, METHODS)
     manifest = {"presets": PRESETS, "methods": METHODS[1:], "expert": "expert",

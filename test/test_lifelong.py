@@ -5,12 +5,16 @@ import json
 import numpy as np
 import pytest
 
-from gatgs_ros.core.cases import Case, generate_cases
+from gatgs_ros.core.cases import Case
+from gatgs_ros.presets import generate_cases
 from gatgs_ros.core.grid import GridMap
 from gatgs_ros.core.pibt import Priorities
 from gatgs_ros.core.tasks import TaskError, read_task_file, task_list, task_stream
 from gatgs_ros.policy.api import Policy
 from gatgs_ros.policy.simulator import simulate_lifelong
+from gatgs_ros.settings import sim_settings
+
+SIM = sim_settings()
 
 
 def _open_case():
@@ -39,7 +43,7 @@ def test_a_task_file_is_followed_in_order(policy):
     goals = [[[0, 5], [5, 5], [0, 0]], [[5, 0], [3, 3], [0, 2], [5, 0]]]
     tasks = task_list({"goals": goals}, case.gmap, case.starts)
     pol = None if policy is None else Policy.untrained(policy, seed=1, gain=8.0)
-    res = simulate_lifelong(case, pol, tasks, horizon=80)
+    res = simulate_lifelong(case, pol, tasks, horizon=80, settings=SIM)
     if policy is None:  # PIBT brings both robots through all their goals
         assert res.success
         assert [[r[:2] for r in own] for own in res.reached] == goals
@@ -56,7 +60,7 @@ def test_a_robot_past_its_last_goal_yields():
     gmap = GridMap(grid)
     case = Case(gmap, ((1, 2), (1, 0)), ((1, 2), (1, 4)))
     tasks = task_list({"goals": [[[1, 2]], [[1, 4]]]}, gmap, case.starts)
-    res = simulate_lifelong(case, None, tasks, horizon=12)
+    res = simulate_lifelong(case, None, tasks, horizon=12, settings=SIM)
     assert res.success and res.reached[0] == [[1, 2, 0]]
     assert res.reached[1][0][:2] == [1, 4]
     assert res.paths[0][-1] == (1, 2)
@@ -75,8 +79,8 @@ def test_task_streams_are_seeded_per_robot_and_goal_number():
     other = task_stream(case.gmap, case.starts, case.goals, seed=4)
     assert draws != [other.next_goal(0, k, case.goals[0]) for k in range(1, 400)]
     # an episode's goals do not depend on how long it runs
-    short = simulate_lifelong(case, None, stream, horizon=40)
-    long = simulate_lifelong(case, None, stream, horizon=80)
+    short = simulate_lifelong(case, None, stream, horizon=40, settings=SIM)
+    long = simulate_lifelong(case, None, stream, horizon=80, settings=SIM)
     for a, b in zip(short.reached, long.reached):
         assert b[:len(a)] == a
     assert long.throughput > 0

@@ -67,7 +67,7 @@ def workdir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def case():
-    from gatgs_ros.core.cases import generate_cases
+    from gatgs_ros.presets import generate_cases
 
     return generate_cases("20x20_10", 3, 0)[2]
 

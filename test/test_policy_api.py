@@ -6,15 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from gatgs_ros.config import load_config
 from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
-from gatgs_ros.core.cases import generate_cases
+from gatgs_ros.presets import generate_cases
 from gatgs_ros.core.grid import GridMap
 from gatgs_ros.core.shielding import apply_actions
 from gatgs_ros.policy.api import AgentBrain, Planner, Policy, think_together
 from gatgs_ros.policy.observation import visible_neighbours
 from gatgs_ros.policy.simulator import simulate
-from gatgs_ros.policy.variants import load_variant
+from gatgs_ros.settings import load_variant, sim_settings
 
 torch.set_num_threads(1)
 
@@ -26,9 +25,11 @@ def _twin_policies(variant, seed=1):
     return a, Policy(copy.deepcopy(a.net), v)
 
 
-def _settings(shield, preferences="sampled"):
-    return ShieldSettings.from_config(load_config("sim")["shielding"],
-                                      {"shield": shield, "preferences": preferences})
+SIM = sim_settings()
+
+
+def _settings(shield, preferences="sampled") -> ShieldSettings:
+    return SIM.with_shielding({"shield": shield, "preferences": preferences}).shielding
 
 
 def _robots_step(brains, positions, fov, arbiter, t):
@@ -61,7 +62,7 @@ def test_brains_reproduce_planner(variant, preset, seed, shield):
     """Check actions, requests, transfers and features match step by step, bitwise."""
     case = generate_cases(preset, 1, seed)[0]
     planner_policy, robot_policy = _twin_policies(variant)
-    planner = Planner(planner_policy, case.gmap, case.goals, shielding=_settings(shield))
+    planner = Planner(planner_policy, case.gmap, case.goals, _settings(shield))
     # each robot owns its brain, its A* cache and nothing else of the others
     brains = [AgentBrain(robot_policy, case.gmap, g, i) for i, g in enumerate(case.goals)]
     arbiter = Arbiter(_settings(shield), case.gmap, case.goals)
@@ -85,8 +86,9 @@ def test_simulator_is_a_loop_over_the_planner():
     """Check simulate() gives the trajectories and transfers of a manual planner loop."""
     case = generate_cases("20x20_10", 1, 5)[0]
     policy, _ = _twin_policies("gat_gs", seed=2)
-    res = simulate(case, policy, time_limit=30)
-    planner = Planner(Policy(copy.deepcopy(policy.net), policy.variant), case.gmap, case.goals)
+    res = simulate(case, policy, time_limit=30, settings=SIM)
+    planner = Planner(Policy(copy.deepcopy(policy.net), policy.variant), case.gmap,
+                      case.goals, SIM.shielding)
     positions = list(case.starts)
     for t in range(res.steps):
         step = planner.step(positions)
@@ -99,7 +101,7 @@ def test_simulator_is_a_loop_over_the_planner():
 def test_step_rejects_wrong_agent_count():
     """Check a position list of the wrong length is refused."""
     case = generate_cases("20x20_10", 1, 0)[0]
-    planner = Planner(Policy.untrained("gat_gs"), case.gmap, case.goals)
+    planner = Planner(Policy.untrained("gat_gs"), case.gmap, case.goals, SIM.shielding)
     with pytest.raises(ValueError):
         planner.step(case.starts[:-1])
 

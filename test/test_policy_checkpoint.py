@@ -12,7 +12,7 @@ from gatgs_ros.policy.api import Policy
 from gatgs_ros.config import config_dir
 from gatgs_ros.policy.checkpoint import (
     CheckpointError, load_checkpoint, save_checkpoint, shipped_model_path)
-from gatgs_ros.policy.variants import load_variant, variant_names
+from gatgs_ros.settings import load_variant, variant_names
 
 torch.set_num_threads(1)
 

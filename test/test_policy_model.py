@@ -10,7 +10,7 @@ import torch
 from gatgs_ros.policy.api import Policy
 from gatgs_ros.policy.exact import ExactEngine, UnsupportedModelError, exp_det, sigmoid_det
 from gatgs_ros.policy.model import cnn_sizes, dense_conv, dense_taps
-from gatgs_ros.policy.variants import load_variant
+from gatgs_ros.settings import load_variant
 
 torch.set_num_threads(1)
 

@@ -12,7 +12,7 @@ from gatgs_ros.policy.selection import (
     Q1, Q2, Q3, Q4, counterfactual_observations, quadrant_candidates, quadrants_of,
     request_set, selected_quadrants, within_range,
 )
-from gatgs_ros.policy.variants import load_variant
+from gatgs_ros.settings import load_variant
 
 torch.set_num_threads(1)
 

@@ -10,7 +10,7 @@ from gatgs_ros.core.astar import DistanceCache, detour_path
 from gatgs_ros.core.grid import RIGHT, GridMap
 from gatgs_ros.policy.api import AgentBrain, Policy
 from gatgs_ros.policy.switching import EXPERT, LEARNED, StrategySwitch
-from gatgs_ros.policy.variants import load_variant
+from gatgs_ros.settings import load_variant
 
 torch.set_num_threads(1)
 

@@ -496,7 +496,7 @@ def test_two_episodes_on_one_domain_never_mix(model, tmp_path):
     grid_sim must stop with one clear line naming A's episode, A must note it, and
     A's result must be its solo one.  A run that does finish gives its solo result.
     """
-    from gatgs_ros.core.cases import generate_cases
+    from gatgs_ros.presets import generate_cases
 
     cases = generate_cases("20x20_10", 2, 0)
     env = dict(os.environ)  # the same ROS_DOMAIN_ID (conftest's) for both runs

@@ -35,7 +35,7 @@ CALM_SIM = {"time_limit": TIME_LIMIT, "step_deadline_s": CALM_STEP_DEADLINE_S}
 @pytest.fixture(scope="module")
 def cases(tmp_path_factory):
     """Small dense cases (robots see each other often) and one preset case."""
-    from gatgs_ros.core.cases import generate_cases
+    from gatgs_ros.presets import generate_cases
 
     out, folder = {}, tmp_path_factory.mktemp("cases")
     for name, h, w, n, seed in (("small", 10, 10, 5, 3), ("mid", 14, 14, 7, 11)):

@@ -5,20 +5,23 @@ import json
 import numpy as np
 import torch
 
-from gatgs_ros.config import deep_update, load_config
-from gatgs_ros.core.cases import Case, generate_cases
+from gatgs_ros.core.cases import Case
+from gatgs_ros.presets import generate_cases
 from gatgs_ros.core.grid import GridMap
 from gatgs_ros.core.validate import first_violation
 from gatgs_ros.policy.api import AgentBrain, Policy
 from gatgs_ros.core.reference import ExpertReference, expert_reference
 from gatgs_ros.policy.simulator import simulate
-from gatgs_ros.policy.variants import load_variant
+from gatgs_ros.settings import load_variant, sim_settings
 
 torch.set_num_threads(1)
 
 
+SIM = sim_settings()
+
+
 def _sim(shield):
-    return deep_update(load_config("sim"), {"shielding": {"shield": shield}})
+    return SIM.with_shielding({"shield": shield})
 
 
 def _bfs_distance(gmap, start, goal):
@@ -65,9 +68,9 @@ def test_episode_is_valid_and_deterministic():
     """Check two runs give identical results and valid, goal-keeping trajectories (idle)."""
     case = generate_cases("20x20_10", 1, 4)[0]
     policy = Policy.untrained("gat_gs", seed=3, gain=8.0)
-    first = simulate(case, policy, time_limit=60, sim_config=_sim("idle"))
+    first = simulate(case, policy, time_limit=60, settings=_sim("idle"))
     again = simulate(case, Policy.untrained("gat_gs", seed=3, gain=8.0), time_limit=60,
-                     sim_config=_sim("idle"))
+                     settings=_sim("idle"))
     a, b = first.to_dict(requests=True), again.to_dict(requests=True)
     a.pop("wall_time"), b.pop("wall_time")
     assert a == b
@@ -88,7 +91,7 @@ def test_episode_is_valid_and_deterministic():
 def test_gnn_counts_one_transfer_per_round():
     """Check the GNN's transfers are taps x |neighbours| per agent and step."""
     case = generate_cases("20x20_10", 1, 1)[0]
-    res = simulate(case, Policy.untrained("gnn", seed=0), time_limit=20)
+    res = simulate(case, Policy.untrained("gnn", seed=0), time_limit=20, settings=SIM)
     for step_t, step_r in zip(res.transfers, res.requests):
         assert step_t == [3 * len(r) for r in step_r]
     assert res.comm_frequency > 0
@@ -97,16 +100,16 @@ def test_gnn_counts_one_transfer_per_round():
 def test_time_limit_from_expert_and_fallback():
     """Check the limit is 3 x the expert makespan, or 3 x the longest distance without one."""
     case = generate_cases("20x20_10", 1, 2)[0]
-    expert = expert_reference(case)
+    expert = expert_reference(case, SIM.expert)
     assert expert.makespan is not None and expert.flowtime is not None
-    res = simulate(case, Policy.untrained("gat_g", seed=0), expert=expert)
+    res = simulate(case, Policy.untrained("gat_g", seed=0), expert=expert, settings=SIM)
     assert res.time_limit == 3 * expert.makespan and res.time_limit_source == "expert"
     # without an expert solution: fallback_factor x the longest start-goal distance
     longest = max(_bfs_distance(case.gmap, s, g) for s, g in zip(case.starts, case.goals))
     for factor in (3.0, 1.5):
-        cfg = deep_update(load_config("sim"), {"fallback_factor": factor})
-        res = simulate(case, Policy.untrained("gat_g", seed=0), sim_config=cfg,
-                       expert=ExpertReference(None, None, "time_limit"))
+        cfg = sim_settings({"fallback_factor": factor})
+        res = simulate(case, Policy.untrained("gat_g", seed=0),
+                       expert=ExpertReference(None, None, "time_limit"), settings=cfg)
         assert res.time_limit == int(factor * longest) and res.time_limit_source == "lower_bound"
         assert res.steps == res.time_limit or res.success
         assert res.flowtime_variation is None and res.expert_makespan is None
@@ -117,7 +120,7 @@ def test_trivial_case_succeeds_with_zero_cost():
     gmap = GridMap(np.zeros((6, 6), dtype=np.uint8))
     case = Case(gmap, ((0, 0), (5, 5)), ((0, 0), (5, 5)), name="trivial")
     res = simulate(case, Policy.untrained("gat_gs", seed=0),
-                   expert=ExpertReference(0, 0, "solved"))
+                   expert=ExpertReference(0, 0, "solved"), settings=SIM)
     assert res.success and res.steps == 0 and res.makespan == 0
     assert res.flowtime_variation == 0.0
 
@@ -127,5 +130,5 @@ def test_expert_path_following_can_solve():
     gmap = GridMap(np.zeros((8, 8), dtype=np.uint8))
     case = Case(gmap, ((0, 0),), ((7, 6),), name="lone")
     v = load_variant("gat_gs", {"switching": {"delta": 0, "eta": 100}})
-    res = simulate(case, Policy.untrained(v, seed=0), time_limit=40)
+    res = simulate(case, Policy.untrained(v, seed=0), time_limit=40, settings=SIM)
     assert res.success and res.makespan == 13

@@ -5,17 +5,19 @@ import pytest
 
 from gatgs_ros.core.shielding import apply_actions
 from gatgs_ros.core.validate import validate_paths
+from gatgs_ros.settings import dataset_config, expert_settings
 from gatgs_ros.training import dataset as ds
 
 TINY = {"maps": 4, "cases_per_map": 3}
+ECBS = expert_settings().ecbs
 
 
 def _cfg(**extra):
-    return ds.dataset_config("quick", {**TINY, **extra})
+    return dataset_config("quick", {**TINY, **extra})
 
 
 def test_round_trip_expert_actions_replay_the_paths(tmp_path):
-    summary = ds.generate(tmp_path, _cfg(), workers=1, progress=False)
+    summary = ds.generate(tmp_path, _cfg(), ECBS, workers=1, progress=False)
     assert sum(summary[s]["cases"] for s in ds.SPLITS) == 12
     for shard in ds.iter_shards(tmp_path):
         for k in shard.solved():
@@ -32,8 +34,8 @@ def test_round_trip_expert_actions_replay_the_paths(tmp_path):
 
 
 def test_split_is_by_map_and_deterministic_for_any_worker_count(tmp_path):
-    a = ds.generate(tmp_path / "a", _cfg(), workers=1, progress=False)
-    b = ds.generate(tmp_path / "b", _cfg(), workers=2, progress=False)
+    a = ds.generate(tmp_path / "a", _cfg(), ECBS, workers=1, progress=False)
+    b = ds.generate(tmp_path / "b", _cfg(), ECBS, workers=2, progress=False)
     assert {s: a[s] for s in ds.SPLITS} == {s: b[s] for s in ds.SPLITS}
     assert [a[s]["maps"] for s in ds.SPLITS] == [2, 1, 1]
     for x, y in zip(ds.iter_shards(tmp_path / "a"), ds.iter_shards(tmp_path / "b")):
@@ -43,28 +45,28 @@ def test_split_is_by_map_and_deterministic_for_any_worker_count(tmp_path):
 
 
 def test_resumption_skips_solved_maps(tmp_path, monkeypatch):
-    ds.generate(tmp_path, _cfg(), workers=1, progress=False)
+    ds.generate(tmp_path, _cfg(), ECBS, workers=1, progress=False)
     (tmp_path / ds.MAPS_DIR / ds.SHARD_FORMAT.format(index=2)).unlink()
     calls = []
     real = ds.solve_case
     monkeypatch.setattr(ds, "solve_case", lambda *a: calls.append(a) or real(*a))
-    summary = ds.generate(tmp_path, _cfg(), workers=1, progress=False)
+    summary = ds.generate(tmp_path, _cfg(), ECBS, workers=1, progress=False)
     assert summary["solved_this_run"] == 1 and summary["skipped_existing_maps"] == 3
     assert len(calls) == TINY["cases_per_map"]
     assert sum(summary[s]["cases"] for s in ds.SPLITS) == 12
 
 
 def test_other_settings_in_the_same_folder_are_an_error(tmp_path):
-    ds.generate(tmp_path, _cfg(), workers=1, progress=False)
+    ds.generate(tmp_path, _cfg(), ECBS, workers=1, progress=False)
     with pytest.raises(ds.DatasetError, match="seed"):
-        ds.generate(tmp_path, _cfg(seed=1), workers=1, progress=False)
+        ds.generate(tmp_path, _cfg(seed=1), ECBS, workers=1, progress=False)
 
 
 def test_unsolved_cases_are_counted_not_dropped(tmp_path, monkeypatch):
     real = ds.solve_case
     monkeypatch.setattr(ds, "solve_case", lambda case, *a: (
         ("time_limit", None) if case.name.endswith("case001") else real(case, *a)))
-    summary = ds.generate(tmp_path, _cfg(), workers=1, progress=False)
+    summary = ds.generate(tmp_path, _cfg(), ECBS, workers=1, progress=False)
     assert sum(sum(summary[s]["unsolved"].values()) for s in ds.SPLITS) == 4
     assert sum(summary[s]["cases"] for s in ds.SPLITS) == 12
     shard = next(ds.iter_shards(tmp_path))
@@ -75,7 +77,7 @@ def test_unsolved_cases_are_counted_not_dropped(tmp_path, monkeypatch):
 def test_missing_and_corrupt_folders_are_clear_errors(tmp_path):
     with pytest.raises(ds.DatasetError, match="not a dataset folder"):
         list(ds.iter_shards(tmp_path))
-    ds.generate(tmp_path, _cfg(), workers=1, progress=False)
+    ds.generate(tmp_path, _cfg(), ECBS, workers=1, progress=False)
     (tmp_path / ds.MAPS_DIR / ds.SHARD_FORMAT.format(index=0)).write_bytes(b"junk")
     with pytest.raises(ds.DatasetError, match="cannot read"):
         list(ds.iter_shards(tmp_path))

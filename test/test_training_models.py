@@ -7,18 +7,20 @@ import pytest
 import torch
 
 from gatgs_ros.config import config_dir
-from gatgs_ros.core.cases import Case, generate_cases
+from gatgs_ros.core.cases import Case
+from gatgs_ros.presets import generate_cases
 from gatgs_ros.core.grid import GridMap
 from gatgs_ros.core.shielding import apply_actions
 from gatgs_ros.policy.api import Planner, Policy
 from gatgs_ros.policy.checkpoint import shipped_model_path, shipped_models_dir
 from gatgs_ros.policy.selection import counterfactual_observations
 from gatgs_ros.policy.simulator import simulate
-from gatgs_ros.policy.variants import load_variant, variant_names
+from gatgs_ros.settings import load_variant, sim_settings, variant_names
 
 torch.set_num_threads(1)
 
 MODELS = shipped_models_dir()
+SIM = sim_settings()
 REPO_MODELS = Path(__file__).resolve().parent.parent / "models"
 # Size limit of a shipped checkpoint (the issue: well under 5 MB).
 MAX_BYTES = 1 << 20
@@ -52,7 +54,7 @@ def test_gat_gs_is_shipped_and_small():
 @pytest.mark.parametrize("variant", _shipped())
 def test_shipped_model_loads_and_solves_an_easy_case(variant):
     policy = Policy.load(REPO_MODELS / f"{load_variant(variant).weights}.pt", variant)
-    episode = simulate(_easy_case(), policy, time_limit=EASY_LIMIT)
+    episode = simulate(_easy_case(), policy, time_limit=EASY_LIMIT, settings=SIM)
     assert episode.success, (variant, episode.paths)
 
 
@@ -73,7 +75,7 @@ def _decisions(policy, case, max_steps):
     as rows into the step's agents, who decided by the net, the engine's
     actions, and the observations the counterfactual test embedded.
     """
-    planner = Planner(policy, case.gmap, case.goals)
+    planner = Planner(policy, case.gmap, case.goals, SIM.shielding)
     positions, out = list(case.starts), []
     for _ in range(max_steps):
         if positions == list(case.goals):

@@ -12,7 +12,16 @@ from gatgs_ros.policy.observation import (
 )
 from gatgs_ros.training import symmetry
 from gatgs_ros.training.samples import make_batch
+from gatgs_ros.settings import sim_settings, train_config
 from gatgs_ros.training.train import TrainingData, train
+
+SIM = sim_settings()
+
+
+def _train(variant, data, out, overrides=None, **kwargs):
+    """Train ``variant`` with the quick preset and ``overrides``, default sim settings, quietly."""
+    kwargs.setdefault("log", lambda m: None)
+    return train(variant, data, out, train_config("quick", overrides), SIM, **kwargs)
 
 
 def _turn_cell(cell, k, shape):
@@ -84,10 +93,9 @@ def test_a_turned_batch_holds_turned_pictures_and_relabelled_targets(data_dir):
 def test_augmented_training_runs_and_is_part_of_the_runs_identity(data_dir, tmp_path):
     out = tmp_path / "aug"
     settings = {"progress": False, "epochs": 1, "augment": "symmetries"}
-    result = train("gat_gs", data_dir, out, "quick", settings, log=lambda m: None)
+    result = _train("gat_gs", data_dir, out, settings)
     assert result["epoch"] == 1
     with pytest.raises(ValueError, match="another training"):
-        train("gat_gs", data_dir, out, "quick", {"progress": False, "epochs": 2},
-              resume=True, log=lambda m: None)
+        _train("gat_gs", data_dir, out, {"progress": False, "epochs": 2}, resume=True)
     with pytest.raises(ValueError, match="augment must be one of"):
-        train("gat_gs", data_dir, tmp_path / "x", "quick", {"augment": "mirror"})
+        _train("gat_gs", data_dir, tmp_path / "x", {"augment": "mirror"})

@@ -10,30 +10,39 @@ import pytest
 import torch
 
 from gatgs_ros.cli.main import main as gatgs
-from gatgs_ros.config import deep_update, load_config
 from gatgs_ros.core.grid import STAY
 from gatgs_ros.policy.api import Planner, Policy
 from gatgs_ros.policy.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from gatgs_ros.policy.model import build_net
 from gatgs_ros.policy.observation import AGENTS, half_widths
 from gatgs_ros.policy.simulator import simulate
-from gatgs_ros.policy.variants import load_variant
+from gatgs_ros.settings import (
+    dataset_config, expert_settings, load_variant, sim_settings, train_config,
+)
 from gatgs_ros.policy.selection import request_set
 from gatgs_ros.training import online_expert as oe
 from gatgs_ros.training import symmetry
 from gatgs_ros.training.samples import make_batch, needed_rows, training_variant
 from gatgs_ros.training.train import (
-    TrainingData, dataset_loss, selection_loss, selection_targets, train, train_config,
-    validation_cases,
+    TrainingData, dataset_loss, selection_loss, selection_targets, train, validation_cases,
 )
 
 QUICK = {"progress": False}
+
+SIM = sim_settings()
+ECBS = expert_settings().ecbs
+
+
+def _train(variant, data, out, overrides=None, **kwargs):
+    """Train ``variant`` with the quick preset and ``overrides``, default sim settings, quietly."""
+    kwargs.setdefault("log", lambda m: None)
+    return train(variant, data, out, train_config("quick", overrides), SIM, **kwargs)
 
 
 @pytest.fixture(scope="module")
 def quick_run(data_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "gat_gs"
-    result = train("gat_gs", data_dir, out, "quick", QUICK, log=lambda m: None)
+    result = _train("gat_gs", data_dir, out, QUICK)
     return out, result
 
 
@@ -42,8 +51,7 @@ def test_one_quick_epoch_lowers_the_loss(data_dir, tmp_path):
     data = TrainingData(data_dir, "gat_gs")
     net = build_net(data.variant.architecture(), int(cfg["seed"]))
     before = dataset_loss(net, data.samples, int(cfg["batch_team_steps"]))
-    train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "epochs": 1},
-          log=lambda m: None)
+    _train("gat_gs", data_dir, tmp_path / "r", {**QUICK, "epochs": 1})
     trained, _ = load_checkpoint(tmp_path / "r" / "last.pt", "gat_gs")
     after = dataset_loss(trained, data.samples, int(cfg["batch_team_steps"]))
     assert after < before
@@ -56,8 +64,7 @@ def test_skip_loss_trains_the_temporary_actions(data_dir, tmp_path):
     losses = {}
     for weight in (0.0, 1.0):
         out = tmp_path / f"w{weight}"
-        train("gat_gs", data_dir, out, "quick",
-              {**QUICK, "epochs": 1, "skip_loss_weight": weight}, log=lambda m: None)
+        _train("gat_gs", data_dir, out, {**QUICK, "epochs": 1, "skip_loss_weight": weight})
         net, _ = load_checkpoint(out / "last.pt", "gat_gs")
         losses[weight] = dataset_loss(net, data.samples, int(cfg["batch_team_steps"]),
                                       skip=True)
@@ -214,40 +221,36 @@ def test_samples_built_in_worker_processes_are_the_same_in_the_same_order(data_d
 
 def test_bad_request_sets_and_skip_loss_are_clear_errors(data_dir, tmp_path):
     with pytest.raises(ValueError, match="batch_agents must be one of"):
-        train("gat_gs", data_dir, tmp_path / "b", "quick", {**QUICK, "batch_agents": "most"})
+        _train("gat_gs", data_dir, tmp_path / "b", {**QUICK, "batch_agents": "most"})
     with pytest.raises(ValueError, match="request_sets must be one of"):
-        train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "request_sets": "all"})
+        _train("gat_gs", data_dir, tmp_path / "r", {**QUICK, "request_sets": "all"})
     with pytest.raises(ValueError, match="skip_loss_weight needs a GAT variant"):
-        train("magat_b", data_dir, tmp_path / "r", "quick", {**QUICK, "skip_loss_weight": 1.0})
+        _train("magat_b", data_dir, tmp_path / "r", {**QUICK, "skip_loss_weight": 1.0})
     with pytest.raises(ValueError, match="selection_loss_weight needs a variant with the "
                        "request-reply selection"):
-        train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "selection_loss_weight": 1})
+        _train("gat_gs", data_dir, tmp_path / "r", {**QUICK, "selection_loss_weight": 1})
     with pytest.raises(ValueError, match="selection_loss_weight needs a variant"):
-        train("gat_g", data_dir, tmp_path / "r", "quick",
-              {**QUICK, "selection_loss_weight": 1, "request_sets": "candidates"})
+        _train("gat_g", data_dir, tmp_path / "r",
+               {**QUICK, "selection_loss_weight": 1, "request_sets": "candidates"})
     with pytest.raises(ValueError, match="selection_positive_share must lie between 0 and 1"):
-        train("gat_gs", data_dir, tmp_path / "r", "quick",
-              {**QUICK, "selection_positive_share": 1.0})
+        _train("gat_gs", data_dir, tmp_path / "r", {**QUICK, "selection_positive_share": 1.0})
     with pytest.raises(ValueError, match="device must be cpu or cuda"):
-        train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "device": "abacus"})
+        _train("gat_gs", data_dir, tmp_path / "r", {**QUICK, "device": "abacus"})
     if not torch.cuda.is_available():
         with pytest.raises(ValueError, match="no CUDA device here"):
-            train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "device": "cuda"})
+            _train("gat_gs", data_dir, tmp_path / "r", {**QUICK, "device": "cuda"})
     assert not (tmp_path / "r").exists()
 
 
 def test_resume_continues_exactly(data_dir, quick_run, tmp_path):
     out, result = quick_run
     assert result["status"] == "finished" and result["epoch"] == 2
-    train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "epochs": 1},
-          log=lambda m: None)
+    _train("gat_gs", data_dir, tmp_path / "r", {**QUICK, "epochs": 1})
     with pytest.raises(ValueError, match="--resume"):
-        train("gat_gs", data_dir, tmp_path / "r", "quick", QUICK, log=lambda m: None)
+        _train("gat_gs", data_dir, tmp_path / "r", QUICK)
     with pytest.raises(ValueError, match="another training"):
-        train("gat_g", data_dir, tmp_path / "r", "quick", QUICK, resume=True,
-              log=lambda m: None)
-    resumed = train("gat_gs", data_dir, tmp_path / "r", "quick", QUICK, resume=True,
-                    log=lambda m: None)
+        _train("gat_g", data_dir, tmp_path / "r", QUICK, resume=True)
+    resumed = _train("gat_gs", data_dir, tmp_path / "r", QUICK, resume=True)
     assert resumed["epoch"] == 2 and resumed["team_steps"] == result["team_steps"]
     a = torch.load(out / "state.pt", weights_only=False)
     b = torch.load(tmp_path / "r" / "state.pt", weights_only=False)
@@ -265,16 +268,15 @@ def test_a_run_stopped_by_its_budget_resumes_elsewhere_bit_exactly(data_dir, qui
 
     out, result = quick_run
     first = tmp_path / "machine_a" / "run"
-    stopped = train("gat_gs", data_dir, first, "quick", {**QUICK, "time_budget_min": 1e-9},
-                    log=lambda m: None)
+    stopped = _train("gat_gs", data_dir, first, {**QUICK, "time_budget_min": 1e-9})
     assert stopped["status"] == "time_budget" and stopped["epoch"] == 1
     moved = tmp_path / "machine_b" / "run"
     shutil.copytree(first, moved)
     shutil.rmtree(first)
     data_b = tmp_path / "machine_b" / "data"
-    ds.generate(data_b, ds.dataset_config("quick", {"maps": 4, "cases_per_map": 3}),
+    ds.generate(data_b, dataset_config("quick", {"maps": 4, "cases_per_map": 3}), ECBS,
                 workers=1, progress=False)
-    resumed = train("gat_gs", data_b, moved, "quick", QUICK, resume=True, log=lambda m: None)
+    resumed = _train("gat_gs", data_b, moved, QUICK, resume=True)
     assert resumed["status"] == "finished" and resumed["epoch"] == 2
     a = torch.load(out / "state.pt", weights_only=False)
     b = torch.load(moved / "state.pt", weights_only=False)
@@ -293,7 +295,7 @@ def test_a_resume_on_other_expert_solutions_is_refused(data_dir, tmp_path):
     data = tmp_path / "data"
     shutil.copytree(data_dir, data)
     out = tmp_path / "run"
-    train("gat_gs", data, out, "quick", {**QUICK, "epochs": 1}, log=lambda m: None)
+    _train("gat_gs", data, out, {**QUICK, "epochs": 1})
     # The same dataset made elsewhere, where one training case ran out of time.
     shard = next(ds.iter_shards(data, "train"))
     path = data / ds.MAPS_DIR / ds.SHARD_FORMAT.format(index=shard.index)
@@ -306,12 +308,11 @@ def test_a_resume_on_other_expert_solutions_is_refused(data_dir, tmp_path):
     np.savez_compressed(path, **arrays)
     assert ds.summarize(data)["train"]["solved"] == ds.summarize(data_dir)["train"]["solved"] - 1
     with pytest.raises(ValueError, match="expert solutions in .* are not those"):
-        train("gat_gs", data, out, "quick", QUICK, resume=True, log=lambda m: None)
+        _train("gat_gs", data, out, QUICK, resume=True)
     ident = json.loads((out / "run.json").read_text())
     del ident["solutions_sha256"]
     (out / "run.json").write_text(json.dumps(ident))
-    done = train("gat_gs", data, out, "quick", {**QUICK, "epochs": 2}, resume=True,
-                 log=lambda m: None)
+    done = _train("gat_gs", data, out, {**QUICK, "epochs": 2}, resume=True)
     assert done["epoch"] == 2
     recorded = json.loads((out / "run.json").read_text())["solutions_sha256"]
     assert recorded == ds.solutions_digest(data) != ds.solutions_digest(data_dir)
@@ -322,17 +323,15 @@ def test_a_run_from_before_newer_keys_resumes_with_their_old_settings(data_dir, 
     from gatgs_ros.training.train import LEGACY_DEFAULTS
 
     out = tmp_path / "old"
-    train("gat_gs", data_dir, out, "quick", {**QUICK, "epochs": 1, **LEGACY_DEFAULTS},
-          log=lambda m: None)
+    _train("gat_gs", data_dir, out, {**QUICK, "epochs": 1, **LEGACY_DEFAULTS})
     ident = json.loads((out / "run.json").read_text())
     assert ident.pop("validation_pick") == "spread"
     for key in LEGACY_DEFAULTS:
         del ident["config"][key]
     (out / "run.json").write_text(json.dumps(ident))
     with pytest.raises(ValueError, match="config.batch_agents differ"):
-        train("gat_gs", data_dir, out, "quick", QUICK, resume=True, log=lambda m: None)
-    done = train("gat_gs", data_dir, out, "quick", {**QUICK, "batch_agents": "all"},
-                 resume=True, log=lambda m: None)
+        _train("gat_gs", data_dir, out, QUICK, resume=True)
+    done = _train("gat_gs", data_dir, out, {**QUICK, "batch_agents": "all"}, resume=True)
     assert done["epoch"] == 2
     # It keeps the pick of the runs made before the key (the first cases), recorded now.
     assert json.loads((out / "run.json").read_text())["validation_pick"] == "first"
@@ -359,8 +358,8 @@ def test_init_from_starts_at_the_checkpoint_weights(data_dir, quick_run, tmp_pat
     nearly_frozen = {**QUICK, "epochs": 1, "lr": 1e-12}
     runs = {}
     for name, init in (("warm", quick_run[0] / "best.pt"), ("cold", None)):
-        train("gat_gs", data_dir, tmp_path / name, "quick",
-              {**nearly_frozen, "init_from": init and str(init)}, log=lambda m: None)
+        _train("gat_gs", data_dir, tmp_path / name,
+               {**nearly_frozen, "init_from": init and str(init)})
         runs[name] = _learned(load_checkpoint(tmp_path / name / "last.pt", "gat_gs")[0])
     for key, value in _learned(start).items():
         assert torch.allclose(runs["warm"][key], value, atol=1e-9), key
@@ -373,19 +372,18 @@ def test_init_from_a_mismatched_or_changed_checkpoint_is_a_clear_error(data_dir,
     gnn = save_checkpoint(tmp_path / "gnn.pt",
                           build_net(load_variant("gnn").architecture(), 0), "gnn")
     with pytest.raises(ValueError, match="--init-from: .*does not fit variant gat_gs"):
-        train("gat_gs", data_dir, tmp_path / "r", "quick", {**QUICK, "init_from": str(gnn)})
+        _train("gat_gs", data_dir, tmp_path / "r", {**QUICK, "init_from": str(gnn)})
     with pytest.raises(ValueError, match="--init-from: checkpoint not found"):
-        train("gat_gs", data_dir, tmp_path / "r", "quick",
-              {**QUICK, "init_from": str(tmp_path / "nope.pt")})
+        _train("gat_gs", data_dir, tmp_path / "r",
+               {**QUICK, "init_from": str(tmp_path / "nope.pt")})
     assert not (tmp_path / "r").exists()
     init = tmp_path / "init.pt"
     init.write_bytes((quick_run[0] / "best.pt").read_bytes())
     opts = {**QUICK, "epochs": 1, "init_from": str(init)}
-    train("gat_gs", data_dir, tmp_path / "r", "quick", opts, log=lambda m: None)
+    _train("gat_gs", data_dir, tmp_path / "r", opts)
     init.write_bytes((quick_run[0] / "last.pt").read_bytes())
     with pytest.raises(ValueError, match="another training .*init_from_sha256"):
-        train("gat_gs", data_dir, tmp_path / "r", "quick", {**opts, "epochs": 2},
-              resume=True, log=lambda m: None)
+        _train("gat_gs", data_dir, tmp_path / "r", {**opts, "epochs": 2}, resume=True)
 
 
 def test_checkpoint_holds_configs_dataset_and_validation(quick_run):
@@ -417,12 +415,11 @@ def test_validation_matches_the_simulator_through_the_policy_api(data_dir, quick
     cases = validation_cases(TrainingData(data_dir, "gat_gs").val_cases, val["cases"], pick)
     policy = Policy.load(out / "best.pt", training_variant("gat_gs"))
     wins = {shield: sum(simulate(c.case, policy, expert=c.reference(),
-                                 sim_config=deep_update(load_config("sim"),
-                                                        {"shielding": {"shield": shield}})
-                                 ).success for c in cases) / len(cases)
+                                 settings=SIM.with_shielding({"shield": shield})).success
+                        for c in cases) / len(cases)
             for shield in ("idle", "pibt")}
     assert wins["idle"] == val["success"]  # training validates under the paper's shield
-    assert oe.validate(policy, cases, shield="pibt")["success"] == wins["pibt"]
+    assert oe.validate(policy, cases, SIM, shield="pibt")["success"] == wins["pibt"]
 
 
 def test_training_selection_is_the_planners(data_dir):
@@ -431,7 +428,7 @@ def test_training_selection_is_the_planners(data_dir):
     net = build_net(data.variant.architecture(), 3, gain=8.0).eval()
     policy = Policy(copy.deepcopy(net), data.variant)
     ec = data.train_cases[0]
-    planner = Planner(policy, ec.case.gmap, ec.case.goals)
+    planner = Planner(policy, ec.case.gmap, ec.case.goals, SIM.shielding)
     f = data.samples.frozen()
     m = ec.case.num_agents
     steps = ec.actions.shape[0]
@@ -493,7 +490,7 @@ def test_online_expert_adds_every_failed_case_from_its_stuck_state(data_dir):
     data = TrainingData(data_dir, "gat_gs")
     cfg = train_config("quick")["online_expert"]
     cases = data.train_cases[:4]
-    report = oe.run_check(_always_stay(data.variant), cases, cfg)
+    report = oe.run_check(_always_stay(data.variant), cases, cfg, SIM)
     assert (report.checked, report.failed, report.succeeded) == (4, 4, 0)
     assert len(report.added) == 4 and all(t.why == oe.FAILED for t in report.added)
     for ec, traj in zip(cases, report.added):
@@ -521,7 +518,7 @@ def test_online_expert_re_adds_deviating_successes(data_dir, monkeypatch):
         return ep
 
     monkeypatch.setattr(oe, "simulate", fake_simulate)
-    report = oe.run_check(None, data.train_cases[:2], cfg)
+    report = oe.run_check(None, data.train_cases[:2], cfg, SIM)
     assert (report.succeeded, report.deviated, len(report.added)) == (2, 1, 1)
     assert report.added[0].why == oe.DEVIATED
     assert np.array_equal(report.added[0].paths, data.train_cases[0].paths)

@@ -24,11 +24,11 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from gatgs_ros.policy.api import Policy  # noqa: E402
-from gatgs_ros.policy.variants import load_variant  # noqa: E402
+from gatgs_ros.settings import load_variant, sim_settings, train_config  # noqa: E402
 from gatgs_ros.training import dataset as ds  # noqa: E402
 from gatgs_ros.training.online_expert import ExpertCase, validate  # noqa: E402
 from gatgs_ros.training.train import (  # noqa: E402
-    VALIDATION_PICKS, train_config, validation_cases,
+    VALIDATION_PICKS, validation_cases,
 )
 
 
@@ -74,8 +74,9 @@ def main(argv=None) -> int:
         print(f"wide_validation.py: error: {why}", file=sys.stderr)
         return 2
     distances = {}  # the maps' BFS fields, built once for every checkpoint
+    sim = sim_settings()
     for path, policy in zip(args.checkpoints, policies):
-        metrics = validate(policy, cases, distances, not args.no_progress, args.shield)
+        metrics = validate(policy, cases, sim, distances, not args.no_progress, args.shield)
         print(json.dumps({"checkpoint": path, **metrics}), flush=True)
     return 0
 

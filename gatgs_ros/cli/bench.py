@@ -11,9 +11,9 @@ from gatgs_ros.cli.main import EXIT_OK, UsageError, output_folder
 
 def register(subparsers):
     """Add the ``bench`` subcommand."""
-    from gatgs_ros.evaluation.bench import bench_config  # noqa: PLC0415
+    from gatgs_ros.config import load_config  # noqa: PLC0415
 
-    cfg = bench_config()
+    cfg = load_config("bench")
     parser = subparsers.add_parser(
         "bench", help="run every method on every preset: success, f_v, c_f, Fig. 7, Table 2",
         description="Benchmark the learned methods against the ECBS expert on seeded cases "
@@ -63,7 +63,9 @@ def register(subparsers):
 
 def run(args) -> int:
     """Run or resume the bench and print where the outputs are."""
+    from gatgs_ros.config import load_config  # noqa: PLC0415
     from gatgs_ros.evaluation.bench import BenchError, BenchSpec, run_bench  # noqa: PLC0415
+    from gatgs_ros.settings import sim_settings  # noqa: PLC0415
 
     if args.untrained and args.models:
         raise UsageError("--untrained and --models exclude each other")
@@ -74,7 +76,8 @@ def run(args) -> int:
     output_folder("--out", args.out)
     try:
         spec = BenchSpec.from_config(
-            args.out, section="dense" if args.dense else "lifelong" if args.lifelong else None,
+            args.out, load_config("bench"), sim_settings(),
+            section="dense" if args.dense else "lifelong" if args.lifelong else None,
             horizon=args.horizon, task_seed=args.task_seed,
             solve_expert=False if args.no_expert else None, presets=args.presets,
             methods=args.methods, shields=args.shields, cases=args.cases, seed=args.seed,

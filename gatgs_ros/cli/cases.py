@@ -12,7 +12,7 @@ from pathlib import Path
 
 from gatgs_ros.cli.main import EXIT_OK, UsageError, non_negative_int
 from gatgs_ros.config import load_config
-from gatgs_ros.core.cases import PRESETS, generate_cases
+from gatgs_ros.presets import PRESETS, generate_cases
 from gatgs_ros.core.movingai import write_map, write_scen
 
 

@@ -41,7 +41,8 @@ def register(subparsers):
 
 def run(args) -> int:
     """Generate or finish the dataset and print its summary."""
-    from gatgs_ros.core.cases import get_preset  # noqa: PLC0415
+    from gatgs_ros.presets import get_preset  # noqa: PLC0415
+    from gatgs_ros.settings import dataset_config, expert_settings  # noqa: PLC0415
     from gatgs_ros.training import dataset as ds  # noqa: PLC0415
 
     for flag, value in (("--maps", args.maps), ("--cases-per-map", args.cases_per_map),
@@ -54,11 +55,11 @@ def run(args) -> int:
             get_preset(args.case_preset)
         except KeyError as err:
             raise UsageError(str(err).strip('"')) from None
-    cfg = ds.dataset_config(args.preset, {"maps": args.maps, "seed": args.seed,
-                                          "cases_per_map": args.cases_per_map,
-                                          "case_preset": args.case_preset})
+    cfg = dataset_config(args.preset, {"maps": args.maps, "seed": args.seed,
+                                       "cases_per_map": args.cases_per_map,
+                                       "case_preset": args.case_preset})
     try:
-        summary = ds.generate(args.out, cfg, workers=args.workers,
+        summary = ds.generate(args.out, cfg, expert_settings().ecbs, workers=args.workers,
                               progress=False if args.no_progress else None)
     except ds.DatasetError as err:
         raise UsageError(str(err)) from None

@@ -52,9 +52,10 @@ from pathlib import Path
 from typing import Dict, List, Tuple
 
 from gatgs_ros.cli.main import EXIT_OK, UsageError, finite_float
-from gatgs_ros.config import deep_update, load_config
-from gatgs_ros.core.arbiter import BASELINE, SHIELDS, ShieldSettings
+from gatgs_ros.config import load_config
+from gatgs_ros.core.arbiter import BASELINE, SHIELDS
 from gatgs_ros.core.preferences import PREFERENCE_KINDS
+from gatgs_ros.settings import sim_settings
 
 
 def register(subparsers):
@@ -131,7 +132,7 @@ def find_cases(folder: Path) -> List[Tuple[Path, Path]]:
 
 
 def _variants(text: str) -> List[str]:
-    from gatgs_ros.policy.variants import variant_names  # noqa: PLC0415 (torch-free, but lazy)
+    from gatgs_ros.settings import variant_names  # noqa: PLC0415 (torch-free, but lazy)
 
     names = [v.strip() for v in text.split(",") if v.strip()]
     known = variant_names() + [BASELINE]
@@ -219,15 +220,14 @@ def run(args) -> int:
                          f"evaluated ({', '.join(variants)})")
     if args.paired_against is not None and len(variants) < 2:
         raise UsageError("--paired-against needs at least one other variant")
-    sim_cfg = load_config("sim")
     overrides = {"shield": args.shield, "preferences": args.preferences,
                  "temperature": args.temperature, "distance_weight": args.distance_weight,
                  "swap": None if args.swap is None else args.swap == "on"}
     try:
-        settings = ShieldSettings.from_config(sim_cfg["shielding"], overrides)
+        sim = sim_settings().with_shielding(overrides)
     except ValueError as err:
         raise UsageError(str(err)) from None
-    sim_cfg = deep_update(sim_cfg, {"shielding": settings.as_dict()})
+    settings = sim.shielding
 
     import torch  # noqa: PLC0415
     from tqdm import tqdm  # noqa: PLC0415
@@ -235,14 +235,12 @@ def run(args) -> int:
     from gatgs_ros.core.cases import InvalidCaseError  # noqa: PLC0415
     from gatgs_ros.core.movingai import load_case  # noqa: PLC0415
     from gatgs_ros.evaluation.aggregation import summarize  # noqa: PLC0415
-    from gatgs_ros.evaluation.bench import bench_config  # noqa: PLC0415
     from gatgs_ros.evaluation.paired import compare_all  # noqa: PLC0415
     from gatgs_ros.core.tasks import TaskError, read_task_file, task_stream  # noqa: PLC0415
     from gatgs_ros.evaluation.rollouts import evaluate  # noqa: PLC0415
 
-    threads = sim_cfg.get("torch_threads")
-    if threads:
-        torch.set_num_threads(int(threads))
+    if sim.torch_threads:
+        torch.set_num_threads(sim.torch_threads)
     policies = _policies(args, variants)
     out = None
     if args.summary_out:
@@ -277,7 +275,7 @@ def run(args) -> int:
 
     try:
         for case, rollout, expert in evaluate(
-                cases(), {v: policies[v] for v in variants}, sim_cfg, args.horizon,
+                cases(), {v: policies[v] for v in variants}, sim, args.horizon,
                 not args.no_expert, tasks_for if args.lifelong else None):
             rec = rollout.result.to_dict()
             if expert is not None:
@@ -303,7 +301,7 @@ def run(args) -> int:
           + (f"; the {BASELINE} baseline always runs under pibt"
              if BASELINE in variants and settings.shield != "pibt" else ""))
     width = max(12, *(len(v) for v in variants))
-    config = bench_config()
+    config = load_config("bench")
     confidence = float(config["confidence"])
     if args.lifelong:
         return _report_lifelong(args, folder, len(pairs), settings, records, width,

@@ -42,18 +42,21 @@ def _stem(text: str) -> str:
 def run(args) -> int:
     """Load the episode, write the GIF and the PNG, print their paths."""
     from gatgs_ros.evaluation.episodes import CaseHints, EpisodeError, load_episode  # noqa
+    from gatgs_ros.config import load_config  # noqa: PLC0415
     from gatgs_ros.evaluation.render import write_gif, write_paths_png  # noqa: PLC0415
 
+    bench = load_config("bench")
     hints = CaseHints(args.map, args.scen, args.cases_dir, args.preset, args.seed)
     try:
-        episode = load_episode(args.episode, args.case, args.method, hints, args.shield)
+        episode = load_episode(args.episode, args.case, args.method, hints, args.shield,
+                               bench=bench)
     except (EpisodeError, ValueError, OSError, KeyError) as err:
         raise UsageError(str(err)) from None
     out = Path(args.out)
     stem = _stem("_".join(episode.title.split()))
-    written = [write_paths_png(episode, out / f"{stem}.png")]
+    written = [write_paths_png(episode, out / f"{stem}.png", bench["render"])]
     if not args.no_gif:
-        written.append(write_gif(episode, out / f"{stem}.gif"))
+        written.append(write_gif(episode, out / f"{stem}.gif", bench["render"]))
     print(f"rendered {episode.title}: {episode.steps} steps, "
           + (f"{episode.reached_by(episode.steps)} goals reached (lifelong)"
              if episode.goal_track is not None

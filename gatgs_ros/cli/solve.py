@@ -9,20 +9,22 @@ one names the reason and exits 1; bad input is one line and exit 2.
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from gatgs_ros.cli.main import EXIT_FAILED, EXIT_OK, UsageError, finite_float
 from gatgs_ros.core.cases import InvalidCaseError
 from gatgs_ros.core.cbs import solve_cbs
-from gatgs_ros.core.ecbs import expert_config, solve_ecbs
+from gatgs_ros.core.ecbs import solve_ecbs
 from gatgs_ros.core.movingai import load_case, write_solution
+from gatgs_ros.settings import expert_settings
 
 SOLVERS = ("ecbs", "cbs")
 
 
 def register(subparsers):
     """Add the ``solve`` subcommand."""
-    defaults = expert_config()
+    defaults = expert_settings()
     parser = subparsers.add_parser(
         "solve", help="solve a MovingAI map + scenario with ECBS or CBS",
         description="Solve the first N agents of a MovingAI scenario.")
@@ -32,7 +34,7 @@ def register(subparsers):
                         help="use the scenario's first N agents (default: all)")
     parser.add_argument("--solver", choices=SOLVERS, default=SOLVERS[0],
                         help="ecbs (bounded suboptimal, the expert) or cbs (optimal)")
-    parser.add_argument("--w", type=finite_float, default=defaults["ecbs"]["w"],
+    parser.add_argument("--w", type=finite_float, default=defaults.ecbs.w,
                         help="ECBS suboptimality bound (default %(default)s)")
     parser.add_argument("--time-limit", type=finite_float, default=None,
                         help="seconds before giving up (default: config/expert.yaml)")
@@ -67,12 +69,13 @@ def run(args) -> int:
     if args.out and not Path(args.out).resolve().parent.is_dir():
         raise UsageError(f"--out: folder of {args.out} does not exist")
     case = _load(args)
-    if args.solver == "ecbs":
-        result = solve_ecbs(case.gmap, case.starts, case.goals, w=args.w,
-                            time_limit=args.time_limit, node_limit=args.node_limit)
-    else:
-        result = solve_cbs(case.gmap, case.starts, case.goals,
-                           time_limit=args.time_limit, node_limit=args.node_limit)
+    expert = expert_settings()
+    solve, limits = ((solve_ecbs, replace(expert.ecbs, w=args.w)) if args.solver == "ecbs"
+                     else (solve_cbs, expert.cbs))
+    limits = limits.within(args.time_limit)
+    if args.node_limit is not None:
+        limits = replace(limits, node_limit=args.node_limit)
+    result = solve(case.gmap, case.starts, case.goals, limits)
     if not result.success:
         print(f"gatgs solve: no solution ({result.reason}) for {case.num_agents} agents "
               f"after {result.wall_time:.2f} s and {result.expanded} nodes", file=sys.stderr)

@@ -69,6 +69,7 @@ def register(subparsers):
 def run(args) -> int:
     """Train, print where the checkpoints are."""
     from gatgs_ros.training import dataset as ds  # noqa: PLC0415
+    from gatgs_ros.settings import sim_settings, train_config  # noqa: PLC0415
     from gatgs_ros.training.train import TrainingError, train  # noqa: PLC0415
 
     for flag, value in (("--epochs", args.epochs), ("--threads", args.threads),
@@ -94,7 +95,11 @@ def run(args) -> int:
         overrides.update(online_expert={"shield": args.rollout_shield},
                          validation={"shield": args.rollout_shield})
     try:
-        result = train(args.variant, args.data, args.out, args.preset, overrides,
+        cfg = train_config(args.preset, overrides)
+    except KeyError as err:
+        raise UsageError(str(err).strip('"')) from None
+    try:
+        result = train(args.variant, args.data, args.out, cfg, sim_settings(),
                        resume=args.resume, log=lambda msg: print(msg, flush=True))
     except (TrainingError, ds.DatasetError) as err:
         raise UsageError(str(err)) from None

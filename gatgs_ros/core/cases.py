@@ -13,12 +13,10 @@ and the dense presets are read from ``config/cases.yaml``.
 from __future__ import annotations
 
 import random
-from dataclasses import dataclass
-from typing import Callable, Dict, List, Tuple, Union
+from dataclasses import dataclass, field
+from typing import Callable, Dict, List, Tuple
 
 import numpy as np
-
-from gatgs_ros.config import load_config
 
 from .astar import UNREACHABLE, DistanceCache
 from .grid import Cell, GridMap
@@ -188,6 +186,7 @@ class Preset:
 
     ``map`` is ``random`` (scattered obstacles at ``density``) or a generator of
     :mod:`gatgs_ros.core.maps` (``maze2``, ``warehouse``, ...; ``density`` unused).
+    ``draws_per_case`` bounds the draws :func:`generate_cases` may spend per case.
     """
 
     name: str
@@ -196,52 +195,21 @@ class Preset:
     num_agents: int
     density: float
     map: str = RANDOM_MAP
+    draws_per_case: int = field(kw_only=True)
+
+    def __post_init__(self):
+        if self.map != RANDOM_MAP and self.map not in GENERATORS:
+            raise ValueError(f"preset {self.name}: unknown map {self.map!r} "
+                             f"(known: {RANDOM_MAP}, {', '.join(GENERATORS)})")
 
 
-def _load_presets() -> Tuple[Dict[str, Preset], Tuple[str, ...], ...]:
-    config = load_config("cases")
-    density = float(config["obstacle_density"])
-    presets = {
-        name: Preset(
-            name=name,
-            height=int(spec["height"]),
-            width=int(spec["width"]),
-            num_agents=int(spec["num_agents"]),
-            density=float(spec.get("density", density)),
-            map=str(spec.get("map", RANDOM_MAP)),
-        )
-        for name, spec in config["presets"].items()
-    }
-    for preset in presets.values():
-        if preset.map != RANDOM_MAP and preset.map not in GENERATORS:
-            raise ValueError(f"config/cases.yaml: preset {preset.name}: unknown map "
-                             f"{preset.map!r} (known: {RANDOM_MAP}, {', '.join(GENERATORS)})")
-    return presets, tuple(config["category_1"]), tuple(config["category_2"]), \
-        tuple(config["dense"]), tuple(config["lifelong"])
-
-
-PRESETS, CATEGORY_1, CATEGORY_2, DENSE, LIFELONG = _load_presets()
-
-
-def get_preset(preset: Union[str, Preset]) -> Preset:
-    """Look a preset up by name (a :class:`Preset` passes through)."""
-    if isinstance(preset, Preset):
-        return preset
-    try:
-        return PRESETS[preset]
-    except KeyError:
-        known = ", ".join(PRESETS)
-        raise KeyError(f"unknown preset {preset!r} (known: {known})") from None
-
-
-def generate_cases(preset: Union[str, Preset], count: int, seed: int) -> List[Case]:
+def generate_cases(preset: Preset, count: int, seed: int) -> List[Case]:
     """``count`` cases of ``preset``, each on a fresh random map, reproducible from ``seed``.
 
     Cases are named ``<preset>_<index>``; a draw identical to an earlier case is
     rejected and drawn again.  Cases are drawn in order from one stream, so the
     first ``n`` cases of a bigger count are the cases of count ``n``.
     """
-    preset = get_preset(preset)
     if count < 0:
         raise ValueError(f"case count must be non-negative, got {count}")
     rng = np.random.default_rng(seed)
@@ -254,19 +222,20 @@ def generate_cases(preset: Union[str, Preset], count: int, seed: int) -> List[Ca
             gmap = GridMap(GENERATORS[preset.map](layout, preset.height, preset.width))
         return random_case(gmap, preset.num_agents, rng, name=f"{preset.name}_{index:04d}")
 
-    cases = draw_distinct_cases(draw, count)
+    cases = draw_distinct_cases(draw, count, preset.draws_per_case)
     if len(cases) < count:
         raise RuntimeError(f"could not draw {count} distinct cases of {preset.name} in "
-                           f"{max_draws(count)} draws")
+                           f"{max_draws(count, preset.draws_per_case)} draws")
     return cases
 
 
-def max_draws(count: int) -> int:
+def max_draws(count: int, draws_per_case: int) -> int:
     """Return how many draws :func:`draw_distinct_cases` may spend on ``count`` cases."""
-    return int(load_config("cases")["max_draws_per_case"]) * max(count, 1)
+    return int(draws_per_case) * max(count, 1)
 
 
-def draw_distinct_cases(draw: Callable[[int], Case], count: int) -> List[Case]:
+def draw_distinct_cases(draw: Callable[[int], Case], count: int,
+                        draws_per_case: int) -> List[Case]:
     """Return up to ``count`` distinct valid cases, drawn one by one by ``draw(index)``.
 
     ``index`` is the number of cases kept so far (what the next one is named
@@ -276,7 +245,7 @@ def draw_distinct_cases(draw: Callable[[int], Case], count: int) -> List[Case]:
     """
     cases: List[Case] = []
     seen = set()
-    for _ in range(max_draws(count)):
+    for _ in range(max_draws(count, draws_per_case)):
         if len(cases) == count:
             break
         case = draw(len(cases))

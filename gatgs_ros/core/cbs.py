@@ -19,7 +19,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 from .astar import DistanceCache
 from .ecbs import (
-    SearchTimeout, SolveResult, check_instance, expert_config, unreachable_agent)
+    SearchLimits, SearchTimeout, SolveResult, check_instance, unreachable_agent)
 from .grid import Cell, GridMap
 from .metrics import pad_paths
 from .validate import first_violation
@@ -70,21 +70,17 @@ def solve_cbs(
     gmap: GridMap,
     starts: Sequence[Cell],
     goals: Sequence[Cell],
-    time_limit: Optional[float] = None,
-    node_limit: Optional[int] = None,
+    limits: SearchLimits,
     distance_cache: Optional[DistanceCache] = None,
 ) -> SolveResult:
-    """Solve optimally (minimum sum of costs) with plain CBS, within the limits.
+    """Solve optimally (minimum sum of costs) with plain CBS, within ``limits``.
 
     Inputs and result follow :func:`gatgs_ros.core.ecbs.solve_ecbs`; on success
     ``lower_bound == sum_of_costs``, the optimum.
     """
     began = time.perf_counter()
-    config = expert_config()["cbs"]
-    time_limit = float(config["time_limit_s"] if time_limit is None else time_limit)
-    node_limit = int(config["node_limit"] if node_limit is None else node_limit)
-    check_every = int(config["clock_check_every"])
-    deadline = began + time_limit
+    node_limit, check_every = limits.node_limit, limits.clock_check_every
+    deadline = began + limits.time_limit_s
     starts, goals = check_instance(gmap, starts, goals)
     cache = distance_cache or DistanceCache(gmap)
 

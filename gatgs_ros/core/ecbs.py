@@ -25,12 +25,9 @@ from __future__ import annotations
 import heapq
 import time
 from bisect import bisect_right
-from dataclasses import dataclass
-from functools import lru_cache
+from dataclasses import dataclass, replace
 from itertools import repeat
 from typing import List, Optional, Sequence
-
-from gatgs_ros.config import load_config
 
 from .astar import UNREACHABLE, DistanceCache
 from .grid import DELTAS, MOVE_ACTIONS, Cell, GridMap
@@ -65,10 +62,29 @@ class SearchTimeout(Exception):
     """Raised inside a search when its wall-clock deadline has passed."""
 
 
-@lru_cache(maxsize=None)
-def expert_config() -> dict:
-    """Return the ``config/expert.yaml`` mapping, read once."""
-    return load_config("expert")
+@dataclass(frozen=True)
+class SearchLimits:
+    """The bounds of one ECBS or CBS solve (``config/expert.yaml``'s ``ecbs``/``cbs``).
+
+    ``w`` is ECBS's suboptimality bound (sum of costs <= ``w`` x optimum; CBS
+    ignores it); ``clock_check_every`` is how many low-level expansions pass
+    between two looks at the clock.
+    """
+
+    time_limit_s: float
+    node_limit: int
+    clock_check_every: int
+    w: float = 1.0
+
+    def __post_init__(self):
+        if self.w < 1.0:
+            raise ValueError(f"suboptimality bound w must be >= 1, got {self.w}")
+        if self.time_limit_s <= 0 or self.node_limit < 1 or self.clock_check_every < 1:
+            raise ValueError(f"search limits must be positive: {self}")
+
+    def within(self, time_limit_s: Optional[float]) -> "SearchLimits":
+        """Return these limits with the budget ``time_limit_s`` seconds (``None``: unchanged)."""
+        return self if time_limit_s is None else replace(self, time_limit_s=float(time_limit_s))
 
 
 def check_instance(gmap: GridMap, starts: Sequence[Cell], goals: Sequence[Cell]):
@@ -505,12 +521,10 @@ def solve_ecbs(
     gmap: GridMap,
     starts: Sequence[Cell],
     goals: Sequence[Cell],
-    w: Optional[float] = None,
-    time_limit: Optional[float] = None,
-    node_limit: Optional[int] = None,
+    limits: SearchLimits,
     distance_cache: Optional[DistanceCache] = None,
 ) -> SolveResult:
-    """Solve the instance with ECBS; ``None`` arguments take ``config/expert.yaml``'s values.
+    """Solve the instance with ECBS within ``limits`` (bound ``limits.w``).
 
     ``starts`` are any distinct free cells (a mid-episode state works as is),
     ``goals`` distinct free cells.  Raises ``ValueError`` for input that is not
@@ -518,12 +532,7 @@ def solve_ecbs(
     returned paths have been checked by :func:`~gatgs_ros.core.validate.first_violation`.
     """
     began = time.perf_counter()
-    config = expert_config()["ecbs"]
-    w = float(config["w"] if w is None else w)
-    time_limit = float(config["time_limit_s"] if time_limit is None else time_limit)
-    node_limit = int(config["node_limit"] if node_limit is None else node_limit)
-    if w < 1.0:
-        raise ValueError(f"suboptimality bound w must be >= 1, got {w}")
+    w, node_limit = float(limits.w), int(limits.node_limit)
     starts, goals, cache = _prepare(gmap, starts, goals, distance_cache)
 
     def result(success, reason, paths=None, soc=None, lb=None, expanded=0):
@@ -532,7 +541,7 @@ def solve_ecbs(
 
     if unreachable_agent(cache, starts, goals) is not None:
         return result(False, "infeasible")
-    clock = _Clock(began + time_limit, int(config["clock_check_every"]))
+    clock = _Clock(began + limits.time_limit_s, limits.clock_check_every)
     search = _Ecbs(gmap, starts, goals, w, cache, clock)
     open_list = _OpenList(w)
     lb_min, expanded = None, 0

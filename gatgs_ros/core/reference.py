@@ -12,10 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional, Tuple
 
-from gatgs_ros.config import load_config
-
 from . import metrics
 from .astar import DistanceCache
+from .ecbs import SearchLimits, solve_ecbs
 
 
 @dataclass
@@ -25,6 +24,22 @@ class ExpertReference:
     makespan: Optional[int]
     flowtime: Optional[int]
     reason: str
+
+
+@dataclass(frozen=True)
+class TimeLimitRule:
+    """How many steps an episode may run (``config/sim.yaml``, paper 5.3).
+
+    ``factor`` x the expert's makespan; when the expert found nothing,
+    ``fallback_factor`` x the longest single-agent distance.
+    """
+
+    factor: float
+    fallback_factor: float
+
+    def __post_init__(self):
+        if self.factor <= 0 or self.fallback_factor <= 0:
+            raise ValueError(f"time limit factors must be positive: {self}")
 
 
 NOT_RUN = "not run"  # the reason of a reference no one solved for (``--no-expert``)
@@ -40,14 +55,10 @@ def lower_bound(case, distances: DistanceCache) -> int:
     return sum(distances.distance(s, g) for s, g in zip(case.starts, case.goals))
 
 
-def expert_reference(case, distances: Optional[DistanceCache] = None,
-                     time_limit: Optional[float] = None) -> ExpertReference:
-    """Solve ``case`` with ECBS (limits from config) for its makespan and flowtime."""
-    from .ecbs import solve_ecbs  # noqa: PLC0415 (heavy; only when needed)
-
-    if time_limit is None:
-        time_limit = load_config("sim").get("expert_time_limit_s")
-    res = solve_ecbs(case.gmap, case.starts, case.goals, time_limit=time_limit,
+def expert_reference(case, limits: SearchLimits,
+                     distances: Optional[DistanceCache] = None) -> ExpertReference:
+    """Solve ``case`` with ECBS within ``limits`` for its makespan and flowtime."""
+    res = solve_ecbs(case.gmap, case.starts, case.goals, limits,
                      distance_cache=distances)
     if not res.success:
         return ExpertReference(None, None, res.reason)
@@ -56,13 +67,9 @@ def expert_reference(case, distances: Optional[DistanceCache] = None,
 
 
 def episode_time_limit(case, expert: Optional[ExpertReference], distances: DistanceCache,
-                       sim_config: dict) -> Tuple[int, str]:
-    """Return an episode's limit in steps and its source (``expert`` or ``lower_bound``).
-
-    ``time_limit_factor`` x the expert makespan; when ECBS found nothing,
-    ``fallback_factor`` x the longest single-agent distance.
-    """
+                       rule: TimeLimitRule) -> Tuple[int, str]:
+    """Return an episode's limit in steps and its source (``expert`` or ``lower_bound``)."""
     if expert is not None and expert.makespan is not None:
-        return int(sim_config["time_limit_factor"] * max(expert.makespan, 1)), "expert"
+        return int(rule.factor * max(expert.makespan, 1)), "expert"
     longest = max(distances.distance(s, g) for s, g in zip(case.starts, case.goals))
-    return int(sim_config["fallback_factor"] * max(longest, 1)), "lower_bound"
+    return int(rule.fallback_factor * max(longest, 1)), "lower_bound"

@@ -30,7 +30,6 @@ Why this shape:
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import multiprocessing
@@ -38,35 +37,25 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
-from gatgs_ros.config import deep_update, load_config, share_dir
+from gatgs_ros.config import share_dir
 from gatgs_ros.core import metrics
-from gatgs_ros.core.cases import (
-    CATEGORY_1, CATEGORY_2, DENSE, LIFELONG, PRESETS, Case, generate_cases)
-from gatgs_ros.core.grid import GridMap
+from gatgs_ros.core.episode_settings import SimSettings
+from gatgs_ros.presets import CATEGORY_1, CATEGORY_2, GROUPS, PRESETS, generate_cases
 
 from . import figures, report
 from .aggregation import Summary, aggregate, exclusions, paired_flowtime, summarize_lifelong
-from .rows import BASELINE, PIBT_SHIELDS, ROW_SHIELDS, row_label, row_name
+from .bench_experts import (
+    cache_key, case_from_record, expert_case_record, fingerprint, solve_expert, unsolved_record)
+from .bench_models import BenchError, ModelSpec, model_specs, row_settings
+from .rows import BASELINE, ROW_SHIELDS, row_label
 from .store import JsonlWriter, encode_paths, expert_steps, latest_by, read_jsonl
 
-BLOCKED_CHAR, FREE_CHAR = "@", "."
 # One thread per worker for every math library, so the cores go to parallel cases.
 BLAS_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-GROUPS = {"category_1": CATEGORY_1, "category_2": CATEGORY_2, "dense": DENSE,
-          "lifelong": LIFELONG}
 # The sections of config/bench.yaml a run may take its defaults from (--dense, --lifelong).
 SECTIONS = ("dense", "lifelong")
-
-
-class BenchError(ValueError):
-    """A bench that cannot start: unknown preset or method, missing model file."""
-
-
-def bench_config() -> dict:
-    """Return ``config/bench.yaml``."""
-    return load_config("bench")
 
 
 def resolve_presets(names: Iterable[str]) -> List[str]:
@@ -97,7 +86,7 @@ def resolve_shields(names: Iterable[str]) -> List[str]:
 
 def resolve_methods(names: Iterable[str], expert: str) -> List[str]:
     """Check the method names against ``config/policy.yaml``; the expert row is implied."""
-    from gatgs_ros.policy.variants import variant_names  # noqa: PLC0415 (imports torch)
+    from gatgs_ros.settings import variant_names  # noqa: PLC0415
 
     known = variant_names()
     out: List[str] = []
@@ -112,182 +101,6 @@ def resolve_methods(names: Iterable[str], expert: str) -> List[str]:
 
 
 # -- models ------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ModelSpec:
-    """One row: its variant's weights (a checkpoint or seeded random ones) and its shield.
-
-    ``model_id`` names the weights and, for ``pibt`` rows, the preference rule, so
-    a cached episode is reused only for the same weights and the same rule.
-    ``variant`` is ``None`` for the non-learned baseline.
-    """
-
-    method: str
-    path: Optional[str]
-    model_id: str
-    untrained_seed: Optional[int] = None
-    variant: Optional[str] = None
-    shield: str = "idle"
-
-
-def pibt_settings(shield: str = "pibt"):
-    """Return the shield settings a ``pibt`` or ``noswap`` row runs with (``config/sim.yaml``)."""
-    from gatgs_ros.core.arbiter import ShieldSettings  # noqa: PLC0415
-
-    return ShieldSettings.from_config(load_config("sim")["shielding"], ROW_SHIELDS[shield])
-
-
-def pibt_rule_id(settings) -> str:
-    """Return a PIBT row's settings as a cache id (``pibt:sampled:T=1:seed=0:w=5:swap``)."""
-    rule = settings.rule
-    weight = f":w={rule.distance_weight:g}" if rule.distance_weight else ""
-    swap = ":swap" if settings.swap else ""
-    return f"pibt:{rule.kind}:T={rule.temperature:g}:seed={rule.seed}{weight}{swap}"
-
-
-def model_specs(methods: Sequence[str], models_dir: Optional[Path] = None,
-                untrained: bool = False, untrained_seed: int = 0,
-                shields: Sequence[str] = ("idle",)) -> Dict[str, ModelSpec]:
-    """One :class:`ModelSpec` per row (method x shield, plus the baseline under ``pibt``).
-
-    :class:`BenchError` names every missing checkpoint, or the first that does
-    not load as its method's variant (corrupt, another architecture): checked
-    here, in the main process, before any episode runs in a worker.
-    """
-    from gatgs_ros.policy.checkpoint import (  # noqa: PLC0415
-        CheckpointError, ModelNotFound, checkpoint_label, load_checkpoint, resolve_model_file)
-
-    weights: Dict[str, Tuple[Optional[str], str]] = {}
-    missing = []
-    for method in methods:
-        if untrained:
-            weights[method] = (None, f"untrained:{untrained_seed}")
-            continue
-        try:
-            path = resolve_model_file(method, models_dir)
-        except ModelNotFound as err:
-            missing.append(str(err))
-            continue
-        weights[method] = (str(path), checkpoint_label(path))
-    if missing:
-        raise BenchError("; ".join(missing) + " - train them, point --models at them, or "
-                         "pass --untrained for a smoke run")
-    for method, (path, _) in weights.items():
-        if path is not None:
-            try:
-                load_checkpoint(path, method)
-            except CheckpointError as err:
-                raise BenchError(f"unusable model file for method {method}: {err}") from None
-    specs = {}
-    for shield in shields:
-        pibt = pibt_settings(shield) if shield in PIBT_SHIELDS else None
-        for method in methods:
-            path, model_id = weights[method]
-            row = row_name(method, shield)
-            specs[row] = ModelSpec(row, path, model_id if pibt is None
-                                   else f"{model_id}|{pibt_rule_id(pibt)}",
-                                   untrained_seed if untrained else None, method, shield)
-    for shield in shields:
-        if shield in PIBT_SHIELDS:
-            # the baseline draws its tie-breaks from the rule's seed and uses the swap
-            # setting, nothing else of the settings
-            pibt = pibt_settings(shield)
-            swap = ":swap" if pibt.swap else ""
-            row = row_name(None, shield)
-            specs[row] = ModelSpec(row, None, f"rule:pibt:seed={pibt.rule.seed}{swap}",
-                                   None, None, shield)
-    return specs
-
-
-# -- cases and the expert ----------------------------------------------------------
-
-
-def fingerprint(case: Case) -> str:
-    """Hash the map, starts and goals: what a cached expert solution belongs to."""
-    shape, grid, starts, goals = case.key()
-    digest = hashlib.sha256(repr((shape, starts, goals)).encode() + grid)
-    return digest.hexdigest()[:16]
-
-
-def map_rows(gmap: GridMap) -> List[str]:
-    """Return the map as text rows, ``@`` blocked and ``.`` free (MovingAI's characters)."""
-    return ["".join(BLOCKED_CHAR if v else FREE_CHAR for v in row) for row in gmap.grid]
-
-
-def case_from_record(record: dict) -> Case:
-    """Rebuild the :class:`Case` stored in an ``experts.jsonl`` record."""
-    grid = [[1 if ch == BLOCKED_CHAR else 0 for ch in row] for row in record["map"]]
-    return Case(GridMap(grid), tuple(map(tuple, record["starts"])),
-                tuple(map(tuple, record["goals"])), record["case"])
-
-
-def expert_settings(time_limit: Optional[float]) -> dict:
-    """Return the ECBS settings a cached solution is valid for."""
-    from gatgs_ros.core.ecbs import expert_config  # noqa: PLC0415
-
-    ecbs = expert_config()["ecbs"]
-    return {"w": float(ecbs["w"]), "node_limit": int(ecbs["node_limit"]),
-            "time_limit_s": float(ecbs["time_limit_s"] if time_limit is None else time_limit)}
-
-
-def solve_expert(task: Tuple[str, int, int, Case, dict]) -> dict:
-    """Solve one case with ECBS; return its ``experts.jsonl`` record."""
-    from gatgs_ros.core.astar import DistanceCache  # noqa: PLC0415
-    from gatgs_ros.core.ecbs import solve_ecbs  # noqa: PLC0415
-    from gatgs_ros.core.reference import lower_bound  # noqa: PLC0415
-
-    preset, seed, index, case, settings = task
-    cpu = time.process_time()
-    res = solve_ecbs(case.gmap, case.starts, case.goals, w=settings["w"],
-                     time_limit=settings["time_limit_s"], node_limit=settings["node_limit"])
-    record = {"preset": preset, "seed": seed, "index": index, "case": case.name,
-              "fingerprint": fingerprint(case), "expert": settings,
-              "height": case.gmap.height, "width": case.gmap.width,
-              "map": map_rows(case.gmap), "starts": [list(c) for c in case.starts],
-              "goals": [list(c) for c in case.goals], "solved": bool(res.success),
-              "reason": res.reason, "makespan": None, "flowtime": None,
-              "lower_bound": res.lower_bound, "expanded": res.expanded,
-              "soc_lower_bound": lower_bound(case, DistanceCache(case.gmap)),
-              "wall_time": res.wall_time, "cpu_time": time.process_time() - cpu,
-              "paths": None}
-    if res.success:
-        record.update(makespan=metrics.makespan(res.paths, case.goals),
-                      flowtime=metrics.flowtime(res.paths, case.goals),
-                      paths=encode_paths(res.paths, case.goals, case.gmap.width))
-    return record
-
-
-def unsolved_record(task: Tuple[str, int, int, Case, dict]) -> dict:
-    """Return the ``experts.jsonl`` record of a case the expert is not asked to solve."""
-    from gatgs_ros.core.astar import DistanceCache  # noqa: PLC0415
-    from gatgs_ros.core.reference import NOT_RUN, lower_bound  # noqa: PLC0415
-
-    preset, seed, index, case, settings = task
-    return {"preset": preset, "seed": seed, "index": index, "case": case.name,
-            "fingerprint": fingerprint(case), "expert": settings,
-            "height": case.gmap.height, "width": case.gmap.width,
-            "map": map_rows(case.gmap), "starts": [list(c) for c in case.starts],
-            "goals": [list(c) for c in case.goals], "solved": False, "reason": NOT_RUN,
-            "makespan": None, "flowtime": None, "lower_bound": None, "expanded": 0,
-            "soc_lower_bound": lower_bound(case, DistanceCache(case.gmap)),
-            "wall_time": 0.0, "cpu_time": 0.0, "paths": None}
-
-
-def expert_case_record(expert: dict, model_id: str, name: str) -> dict:
-    """Build the expert's reference row of ``cases.jsonl`` for one solved case."""
-    return {"preset": expert["preset"], "seed": expert["seed"], "index": expert["index"],
-            "case": expert["case"], "method": name, "model": model_id,
-            "time_limit_factor": None, "agents": len(expert["starts"]), "success": True,
-            "steps": expert["makespan"], "time_limit": None,
-            "makespan": expert["makespan"], "flowtime": expert["flowtime"],
-            "expert_makespan": expert["makespan"], "expert_flowtime": expert["flowtime"],
-            "flowtime_variation": 0.0, "soc_lower_bound": expert.get("soc_lower_bound"),
-            "soc_ratio": metrics.cost_ratio(expert["flowtime"], expert["soc_lower_bound"])
-            if expert.get("soc_lower_bound") is not None else None,
-            "comm_frequency": None,
-            "expert_guided_steps": None, "arrived": len(expert["starts"]),
-            "wall_time": expert["wall_time"], "cpu_time": expert.get("cpu_time")}
 
 
 # -- the learned methods -----------------------------------------------------------
@@ -316,7 +129,7 @@ def _policy(spec: ModelSpec):
     return _POLICIES[key]
 
 
-def run_episode(task: Tuple[ModelSpec, dict, float, Optional[int], Optional[int]]
+def run_episode(task: Tuple[ModelSpec, dict, SimSettings, Optional[int], Optional[int]]
                 ) -> Tuple[dict, dict]:
     """Roll one method out on one cached case; return its ``(cases, episodes)`` records.
 
@@ -328,17 +141,16 @@ def run_episode(task: Tuple[ModelSpec, dict, float, Optional[int], Optional[int]
 
     from .rollouts import roll_out, roll_out_lifelong  # noqa: PLC0415 (imports torch)
 
-    spec, expert, factor, horizon, task_seed = task
+    spec, expert, settings, horizon, task_seed = task
+    factor = settings.time_limit.factor
     case = case_from_record(expert)
-    sim_cfg = deep_update(load_config("sim"), {"time_limit_factor": factor,
-                                               "shielding": ROW_SHIELDS[spec.shield]})
     policies = {spec.method: _policy(spec)}
     if task_seed is None:
         ref = ExpertReference(expert["makespan"], expert["flowtime"], expert["reason"])
-        (rollout,) = roll_out(case, policies, sim_cfg, expert=ref, horizon=horizon)
+        (rollout,) = roll_out(case, policies, settings, expert=ref, horizon=horizon)
     else:
         tasks = task_stream(case.gmap, case.starts, case.goals, task_seed)
-        (rollout,) = roll_out_lifelong(case, policies, sim_cfg, tasks, horizon)
+        (rollout,) = roll_out_lifelong(case, policies, settings, tasks, horizon)
     res, cpu = rollout.result, rollout.cpu_time
     guided = expert_steps(res.modes, case.num_agents)
     arrived = metrics.arrival_steps(res.paths, case.goals)
@@ -386,15 +198,18 @@ class BenchSpec:
     horizon: Optional[int] = None
     solve_expert: bool = True
     task_seed: Optional[int] = None
-    config: dict = field(default_factory=bench_config, repr=False)
+    config: Mapping = field(kw_only=True, repr=False)
+    sim: SimSettings = field(kw_only=True, repr=False)
 
     @classmethod
-    def from_config(cls, out, section: Optional[str] = None, **overrides) -> "BenchSpec":
-        """Defaults of ``config/bench.yaml``, or of its section ``dense`` or ``lifelong``.
+    def from_config(cls, out, config: Mapping, sim: SimSettings, section: Optional[str] = None,
+                    **overrides) -> "BenchSpec":
+        """Take the defaults of ``config`` (``config/bench.yaml``) or of its section.
 
-        ``None`` overrides are ignored.
+        ``section`` is ``dense`` or ``lifelong``; episodes run with ``sim`` under
+        each row's shield; ``None`` overrides are ignored.
         """
-        cfg = bench_config()
+        cfg = config
         if section is not None and section not in SECTIONS:
             raise BenchError(f"unknown bench section {section!r} (known: "
                              f"{', '.join(SECTIONS)})")
@@ -416,7 +231,7 @@ class BenchSpec:
                    horizon=given.pop("horizon", section["horizon"]),
                    solve_expert=bool(given.pop("solve_expert", section["expert"])),
                    task_seed=given.pop("task_seed", section.get("task_seed")),
-                   config=cfg)
+                   config=cfg, sim=sim)
         for key, value in given.items():
             if not hasattr(spec, key):
                 raise TypeError(f"unknown bench setting {key!r}")
@@ -517,11 +332,13 @@ def _bar(spec: BenchSpec, total: int, done: int, desc: str):
                 disable=not spec.progress, dynamic_ncols=True)
 
 
-def _expert_phase(spec, runner, preset, settings, cached, writer) -> List[dict]:
+def _expert_phase(spec, runner, preset, limits, cached, writer) -> List[dict]:
     """Return the expert records of cases ``0..N-1`` of ``preset``, solving uncached ones."""
+    key = cache_key(limits)
+
     def usable(i):
         rec = cached.get((preset, spec.seed, i))
-        return rec if rec is not None and rec.get("expert") == settings else None
+        return rec if rec is not None and rec.get("expert") == key else None
 
     have = {i: usable(i) for i in range(spec.cases)}
     todo = [i for i, rec in have.items() if rec is None]
@@ -533,7 +350,7 @@ def _expert_phase(spec, runner, preset, settings, cached, writer) -> List[dict]:
                 have[i] = None
                 todo.append(i)
         todo.sort()
-        tasks = [(preset, spec.seed, i, cases[i], settings) for i in todo]
+        tasks = [(preset, spec.seed, i, cases[i], limits) for i in todo]
         with _bar(spec, spec.cases, spec.cases - len(todo), f"{preset} expert") as bar:
             for record in runner.map(solve, tasks):
                 writer.write(record)
@@ -545,12 +362,11 @@ def _expert_phase(spec, runner, preset, settings, cached, writer) -> List[dict]:
 def run_bench(spec: BenchSpec) -> BenchResult:
     """Run (or resume) the bench of ``spec`` and write every output; see the module doc."""
     began = time.perf_counter()
-    models = model_specs(spec.methods, spec.models_dir, spec.untrained,
+    models = model_specs(spec.methods, spec.sim, spec.models_dir, spec.untrained,
                          int(spec.config["untrained_seed"]), spec.shields)
     spec.out.mkdir(parents=True, exist_ok=True)
-    settings = expert_settings(spec.expert_time_limit_s) if spec.solve_expert \
-        else {"solver": None}
-    expert_id = f"ecbs:w={settings.get('w')}"
+    limits = spec.sim.expert.within(spec.expert_time_limit_s) if spec.solve_expert else None
+    expert_id = f"ecbs:w={cache_key(limits).get('w')}"
     done_key = _done_key
     cached = latest_by(read_jsonl(spec.file("experts")),
                        lambda r: (r["preset"], r["seed"], r["index"]))
@@ -562,7 +378,7 @@ def run_bench(spec: BenchSpec) -> BenchResult:
                 JsonlWriter(spec.file("cases")) as cases_out, \
                 JsonlWriter(spec.file("episodes")) as episodes_out:
             for preset in spec.presets:
-                experts = _expert_phase(spec, runner, preset, settings, cached, experts_out)
+                experts = _expert_phase(spec, runner, preset, limits, cached, experts_out)
                 solved = [e for e in experts if e["solved"] or not spec.solve_expert]
                 for e in solved:
                     if not e["solved"]:
@@ -579,8 +395,9 @@ def run_bench(spec: BenchSpec) -> BenchResult:
                     todo = [e for e in solved if keys[e["index"]] not in finished]
                     skipped += len(solved) - len(todo)
                     label = row_label(method, spec.config)
-                    tasks = [(model, e, spec.time_limit_factor, spec.horizon, spec.task_seed)
-                             for e in todo]
+                    settings = row_settings(spec.sim, model.shield).with_time_limit_factor(
+                        spec.time_limit_factor)
+                    tasks = [(model, e, settings, spec.horizon, spec.task_seed) for e in todo]
                     with _bar(spec, len(solved), len(solved) - len(todo),
                               f"{preset} {label}") as bar:
                         for record, episode in runner.map(run_episode, tasks):

@@ -28,12 +28,14 @@ import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import List, Optional, Sequence, Set, Tuple
+from typing import List, Mapping, Optional, Sequence, Set, Tuple
 
-from gatgs_ros.core.cases import PRESETS, Case, generate_cases
+from gatgs_ros.core.cases import Case
 from gatgs_ros.core.grid import Cell, GridMap
 from gatgs_ros.core.metrics import pad_paths
+from gatgs_ros.presets import PRESETS, generate_cases
 
+from .bench_experts import case_from_record
 from .rows import BASELINE, ROW_SEP, row_name
 from .store import decode_paths, latest_by, read_jsonl
 
@@ -107,36 +109,35 @@ def _lines(path: Path) -> List[dict]:
 
 
 def load_episode(source, case: Optional[str] = None, method: Optional[str] = None,
-                 hints: Optional[CaseHints] = None, shield: Optional[str] = None) -> Episode:
+                 hints: Optional[CaseHints] = None, shield: Optional[str] = None, *,
+                 bench: Mapping) -> Episode:
     """Load the episode ``case`` x ``method`` of ``source`` (see the module doc).
 
+    ``bench`` is ``config/bench.yaml`` (its file names, expert row and seed).
     ``shield`` (``idle`` / ``pibt``) picks the method's episode under that shield:
     the bench row ``method`` or ``method+pibt``, the eval line of that shield.
     """
     hints = hints or CaseHints()
     source = Path(source)
     if source.is_dir():
-        return _from_bench(source, case, _bench_row(method, shield))
+        return _from_bench(source, case, _bench_row(method, shield, bench), bench)
     if not source.is_file():
         raise EpisodeError(f"no such file or folder: {source}")
     records = _lines(source)
     if not records:
         raise EpisodeError(f"{source} holds no JSON object")
     if "preset" in records[0] and "index" in records[0]:
-        return _from_bench(source.parent, case, _bench_row(method, shield))
+        return _from_bench(source.parent, case, _bench_row(method, shield, bench), bench)
     if shield is not None:
         records = [r for r in records if r.get("shield", "idle") == shield]
         if not records:
             raise EpisodeError(f"{source} holds no episode under the {shield} shield")
-    return _from_records(source, records, case, method, hints)
+    return _from_records(source, records, case, method, hints, int(bench["seed"]))
 
 
-def _bench_row(method: Optional[str], shield: Optional[str]) -> Optional[str]:
+def _bench_row(method: Optional[str], shield: Optional[str], bench: Mapping) -> Optional[str]:
     """Return the bench row of ``method`` under ``shield`` (the expert, the baseline: one)."""
-    from .bench import bench_config  # noqa: PLC0415
-
-    if shield is None or method is None or method in (bench_config()["expert_method"],
-                                                      BASELINE):
+    if shield is None or method is None or method in (bench["expert_method"], BASELINE):
         return method
     return row_name(method.partition(ROW_SEP)[0], shield)
 
@@ -144,10 +145,8 @@ def _bench_row(method: Optional[str], shield: Optional[str]) -> Optional[str]:
 # -- bench folders -----------------------------------------------------------------
 
 
-def _bench_file(folder: Path, name: str) -> Path:
-    from .bench import bench_config  # noqa: PLC0415
-
-    return folder / bench_config()["files"][name]
+def _bench_file(folder: Path, name: str, bench: Mapping) -> Path:
+    return folder / bench["files"][name]
 
 
 def _match_case(record: dict, case: Optional[str]) -> bool:
@@ -156,15 +155,15 @@ def _match_case(record: dict, case: Optional[str]) -> bool:
     return record["case"] == case or str(record["index"]) == str(case)
 
 
-def _from_bench(folder: Path, case: Optional[str], method: Optional[str]) -> Episode:
-    from .bench import bench_config, case_from_record  # noqa: PLC0415
-
-    expert_name = bench_config()["expert_method"]
+def _from_bench(folder: Path, case: Optional[str], method: Optional[str],
+                bench: Mapping) -> Episode:
+    expert_name = bench["expert_method"]
     if case is None or method is None:
         raise EpisodeError("a bench folder holds many episodes: give --case and --method")
-    experts = [r for r in read_jsonl(_bench_file(folder, "experts")) if _match_case(r, case)]
+    experts_file = _bench_file(folder, "experts", bench)
+    experts = [r for r in read_jsonl(experts_file) if _match_case(r, case)]
     if not experts:
-        raise EpisodeError(f"case {case!r} is not in {_bench_file(folder, 'experts')}")
+        raise EpisodeError(f"case {case!r} is not in {experts_file}")
     if method == expert_name:
         expert = experts[-1]
         if not expert["solved"]:
@@ -172,11 +171,12 @@ def _from_bench(folder: Path, case: Optional[str], method: Optional[str]) -> Epi
                                f"({expert['reason']})")
         encoded, guided, label = expert["paths"], [], expert_name
     else:
-        episodes = [r for r in read_jsonl(_bench_file(folder, "episodes"), json.dumps(method))
+        episodes_file = _bench_file(folder, "episodes", bench)
+        episodes = [r for r in read_jsonl(episodes_file, json.dumps(method))
                     if r["method"] == method and _match_case(r, case)]
         if not episodes:
             raise EpisodeError(f"no episode of method {method!r} on case {case!r} in "
-                               f"{_bench_file(folder, 'episodes')}")
+                               f"{episodes_file}")
         episode = episodes[-1]
         by_key = latest_by(experts, lambda r: (r["preset"], r["seed"], r["index"]))
         expert = by_key.get((episode["preset"], episode["seed"], episode["index"]))
@@ -231,7 +231,7 @@ def _select(records: Sequence[dict], case: Optional[str], method: Optional[str])
     return chosen[-1]
 
 
-def _case_for(record: dict, paths, hints: CaseHints, source: Path) -> Case:
+def _case_for(record: dict, paths, hints: CaseHints, source: Path, seed: int) -> Case:
     from gatgs_ros.core.movingai import load_case  # noqa: PLC0415
 
     name = str(record.get("case", ""))
@@ -254,9 +254,7 @@ def _case_for(record: dict, paths, hints: CaseHints, source: Path) -> Case:
     match = re.fullmatch(r"(.+)_(\d+)", name)
     preset = hints.preset or (match.group(1) if match else None)
     if preset in PRESETS and match:
-        from .bench import bench_config  # noqa: PLC0415
-
-        seed = hints.seed if hints.seed is not None else int(bench_config()["seed"])
+        seed = hints.seed if hints.seed is not None else seed
         index = int(match.group(2))
         case = generate_cases(preset, index + 1, seed)[index]
         if list(case.starts) != [p[0] for p in paths]:
@@ -297,10 +295,10 @@ def _from_cases_dir(folder: Path, name: str, agents: int) -> Case:
 
 
 def _from_records(source: Path, records: Sequence[dict], case: Optional[str],
-                  method: Optional[str], hints: CaseHints) -> Episode:
+                  method: Optional[str], hints: CaseHints, seed: int) -> Episode:
     record = _select(records, case, method)
     paths = _paths_of(record)
-    c = _case_for(record, paths, hints, source)
+    c = _case_for(record, paths, hints, source, seed)
     if len(c.goals) != len(paths):
         raise EpisodeError(f"the episode has {len(paths)} agents but its case "
                            f"{len(c.goals)}")

@@ -19,7 +19,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402 (the backend must be chosen first)
 
-from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, PRESETS  # noqa: E402
+from gatgs_ros.presets import CATEGORY_1, CATEGORY_2, PRESETS  # noqa: E402
 
 from .aggregation import Summary  # noqa: E402
 from .rows import ROW_SEP, row_label  # noqa: E402

@@ -8,13 +8,13 @@ circle.  The title counts the step, so no two frames are alike (Pillow would
 merge equal frames).  A lifelong episode draws each step's goals and counts the
 goals reached.  The PNG shows every path, expert-guided moves dashed,
 starts as small dots, goals as squares and agents that did not arrive with a
-cross.  Sizes and colours: ``render:`` in ``config/bench.yaml``.
+cross.  Sizes and colours: ``style``, the ``render:`` section of ``config/bench.yaml``.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List, Tuple
+from typing import List, Mapping, Tuple
 
 import matplotlib
 
@@ -28,12 +28,6 @@ from PIL import Image  # noqa: E402
 from .episodes import Episode  # noqa: E402
 
 LEGEND = "filled: learned   hollow: expert-guided   square: goal"
-
-
-def _config() -> dict:
-    from .bench import bench_config  # noqa: PLC0415
-
-    return bench_config()["render"]
 
 
 def _colours(n: int, cfg: dict) -> np.ndarray:
@@ -68,9 +62,8 @@ def _goals(ax, goals, colours, size: float, cfg: dict):
                       edgecolors=colours, linewidths=1.2)
 
 
-def _canvas(episode: Episode, draw_goals: bool = True):
+def _canvas(episode: Episode, cfg: Mapping, draw_goals: bool = True):
     """Set up what every picture shares: config, colours, the map, the goals."""
-    cfg = _config()
     n = len(episode.paths)
     colours = _colours(n, cfg)
     fig, ax, ppc = _figure(episode, cfg)
@@ -83,14 +76,14 @@ def _frame(fig) -> Image.Image:
     return Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
 
 
-def write_gif(episode: Episode, path) -> Path:
+def write_gif(episode: Episode, path, style: Mapping) -> Path:
     """Write the animation (``T + 1`` frames) to ``path``.
 
     A lifelong episode's goals move: each frame draws every robot's goal of that
     step, and the title counts the goals reached so far.
     """
     lifelong = episode.goal_track is not None
-    cfg, n, colours, fig, ax, ppc = _canvas(episode, draw_goals=not lifelong)
+    cfg, n, colours, fig, ax, ppc = _canvas(episode, style, draw_goals=not lifelong)
     goals = None
     if lifelong:
         goals = _goals(ax, episode.goals_at(0), colours, (cfg["goal_size"] * ppc) ** 2, cfg)
@@ -139,17 +132,17 @@ def _segments(path, guided) -> Tuple[list, list]:
     return learned, expert
 
 
-def write_paths_png(episode: Episode, path) -> Path:
+def write_paths_png(episode: Episode, path, style: Mapping) -> Path:
     """Write the final-paths picture to ``path``."""
-    cfg, n, colours, fig, ax, ppc = _canvas(episode)
+    cfg, n, colours, fig, ax, ppc = _canvas(episode, style)
     lines = {"solid": ([], []), "dashed": ([], [])}
     for i, p in enumerate(episode.paths):
-        for style, segs in zip(lines, _segments(p, episode.expert[i])):
-            lines[style][0].extend([(a[1], a[0]), (b[1], b[0])] for a, b in segs)
-            lines[style][1].extend([colours[i]] * len(segs))
-    for width, (style, (segs, cols)) in zip((1, 2), lines.items()):
+        for kind, segs in zip(lines, _segments(p, episode.expert[i])):
+            lines[kind][0].extend([(a[1], a[0]), (b[1], b[0])] for a, b in segs)
+            lines[kind][1].extend([colours[i]] * len(segs))
+    for width, (kind, (segs, cols)) in zip((1, 2), lines.items()):
         if segs:
-            ax.add_collection(LineCollection(segs, colors=cols, linestyles=style,
+            ax.add_collection(LineCollection(segs, colors=cols, linestyles=kind,
                                              linewidths=cfg["path_width"] * width))
     ax.scatter(*_xy(episode.starts).T, s=(cfg["agent_size"] * ppc / 3) ** 2, c=colours,
                zorder=3)

@@ -14,7 +14,7 @@ import math
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence, Tuple
 
-from gatgs_ros.core.cases import CATEGORY_1, CATEGORY_2, DENSE, PRESETS
+from gatgs_ros.presets import CATEGORY_1, CATEGORY_2, DENSE, PRESETS
 
 from .aggregation import COLUMNS, PairedFlowtime, Summary, communication_ratio
 from .rows import row_label

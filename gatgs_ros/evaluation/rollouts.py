@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Callable, Iterable, Iterator, Mapping, Optional, Tuple
 
 from gatgs_ros.core.astar import DistanceCache
+from gatgs_ros.core.episode_settings import SimSettings
 from gatgs_ros.core.reference import ExpertReference, expert_reference, no_expert
 from gatgs_ros.policy.api import Policy
 from gatgs_ros.policy.simulator import EpisodeResult, simulate, simulate_lifelong
@@ -28,27 +29,27 @@ class Rollout:
     cpu_time: float
 
 
-def roll_out(case, policies: Mapping[str, Optional[Policy]], sim_config: dict,
+def roll_out(case, policies: Mapping[str, Optional[Policy]], settings: SimSettings,
              expert: Optional[ExpertReference] = None,
              distances: Optional[DistanceCache] = None,
              horizon: Optional[int] = None) -> Iterator[Rollout]:
     """Yield one :class:`Rollout` per ``method: policy`` (``None``: the pibt baseline).
 
-    Every method runs against the same ``expert`` (solved here with the limits of
-    ``config/sim.yaml`` when not given) and shares the case's ``distances``;
+    Every method runs against the same ``expert`` (solved here within
+    ``settings.expert`` when not given) and shares the case's ``distances``;
     ``horizon`` fixes every episode's length (else the expert's makespan sets it).
     """
     distances = distances if distances is not None else DistanceCache(case.gmap)
     if expert is None:
-        expert = expert_reference(case, distances)
+        expert = expert_reference(case, settings.expert, distances)
     for method, policy in policies.items():
         cpu = time.process_time()
         result = simulate(case, policy, time_limit=horizon, expert=expert,
-                          distances=distances, sim_config=sim_config)
+                          distances=distances, settings=settings)
         yield Rollout(method, result, time.process_time() - cpu)
 
 
-def roll_out_lifelong(case, policies: Mapping[str, Optional[Policy]], sim_config: dict,
+def roll_out_lifelong(case, policies: Mapping[str, Optional[Policy]], settings: SimSettings,
                       tasks, horizon: int,
                       distances: Optional[DistanceCache] = None) -> Iterator[Rollout]:
     """:func:`roll_out` for lifelong episodes: every method gets the same ``tasks``."""
@@ -56,11 +57,11 @@ def roll_out_lifelong(case, policies: Mapping[str, Optional[Policy]], sim_config
     for method, policy in policies.items():
         cpu = time.process_time()
         result = simulate_lifelong(case, policy, tasks, horizon, distances=distances,
-                                   sim_config=sim_config)
+                                   settings=settings)
         yield Rollout(method, result, time.process_time() - cpu)
 
 
-def evaluate(cases: Iterable, policies: Mapping[str, Optional[Policy]], sim_config: dict,
+def evaluate(cases: Iterable, policies: Mapping[str, Optional[Policy]], settings: SimSettings,
              horizon: Optional[int] = None, solve_expert: bool = True,
              tasks_for: Optional[Callable] = None
              ) -> Iterator[Tuple[object, Rollout, Optional[ExpertReference]]]:
@@ -74,11 +75,12 @@ def evaluate(cases: Iterable, policies: Mapping[str, Optional[Policy]], sim_conf
         distances = DistanceCache(case.gmap)
         if tasks_for is not None:
             tasks = tasks_for(case)
-            for rollout in roll_out_lifelong(case, policies, sim_config, tasks, horizon,
+            for rollout in roll_out_lifelong(case, policies, settings, tasks, horizon,
                                              distances):
                 yield case, rollout, None
             continue
-        expert = expert_reference(case, distances) if solve_expert else no_expert()
-        for rollout in roll_out(case, policies, sim_config, expert=expert,
+        expert = (expert_reference(case, settings.expert, distances) if solve_expert
+                  else no_expert())
+        for rollout in roll_out(case, policies, settings, expert=expert,
                                 distances=distances, horizon=horizon):
             yield case, rollout, expert

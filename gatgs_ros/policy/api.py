@@ -19,7 +19,7 @@ Two levels, one implementation:
 * :class:`Planner` is **all robots of one case** for an in-process simulator::
 
       policy = Policy.load("models/gat_gs.pt")      # or Policy.untrained("gat_gs", seed=0)
-      planner = Planner(policy, gmap, goals)
+      planner = Planner(policy, gmap, goals, sim_settings().shielding)
       positions = list(starts)
       for t in range(time_limit):
           if positions == list(goals):
@@ -53,13 +53,13 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
 import numpy as np
 import torch
 
-from gatgs_ros.config import load_config
 from gatgs_ros.core.astar import DistanceCache, detour_path, path_along_field
 from gatgs_ros.core.grid import STAY, Cell, GridMap
 from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
 from gatgs_ros.core.preferences import (
     PreferenceRule, distance_preferences, logit_preferences, uniforms,
 )
+from gatgs_ros.settings import load_variant
 
 from .exact import DT, ExactEngine, argmax_actions
 from .model import PolicyNet, build_net
@@ -72,7 +72,7 @@ from .selection import (
     within_range,
 )
 from .switching import EXPERT, FOV_DETOUR, LEARNED, StrategySwitch
-from .variants import VariantConfig, load_variant
+from .variants import VariantConfig
 
 
 class Policy:
@@ -532,20 +532,17 @@ class StepResult:
 class Planner:
     """All agents of one case, stepped together through the per-agent API.
 
-    ``shielding`` (default: ``config/sim.yaml``'s section) picks the arbiter;
+    ``shielding`` (``config/sim.yaml``'s section, resolved by the caller) picks the arbiter;
     :meth:`step` is one episode step, so call it in step order from the starts.
     """
 
     def __init__(self, policy: Policy, gmap: GridMap, goals: Sequence[Cell],
-                 distances: Optional[DistanceCache] = None,
-                 shielding: Optional[ShieldSettings] = None):
+                 shielding: ShieldSettings, distances: Optional[DistanceCache] = None):
         self.policy = policy
         self.gmap = gmap
         self.goals = [(int(g[0]), int(g[1])) for g in goals]
         self.distances = distances if distances is not None else DistanceCache(gmap)
         self.windows = ObstacleWindows(gmap, policy.variant.fov)
-        if shielding is None:
-            shielding = ShieldSettings.from_config(load_config("sim")["shielding"])
         self.arbiter = Arbiter(shielding, gmap, self.goals, self.distances)
         self.brains = [AgentBrain(policy, gmap, g, i, self.distances, self.windows)
                        for i, g in enumerate(self.goals)]

@@ -21,10 +21,11 @@ from typing import Any, Dict, Optional, Tuple, Union
 
 import torch
 
-from gatgs_ros.config import load_config, share_dir, thaw
+from gatgs_ros.config import thaw
+from gatgs_ros.settings import load_variant, shipped_models_dir
 
 from .model import PolicyNet
-from .variants import VariantConfig, load_variant
+from .variants import VariantConfig
 
 FORMAT = "gatgs_ros.policy"
 VERSION = 1
@@ -32,11 +33,6 @@ VERSION = 1
 
 class CheckpointError(ValueError):
     """A checkpoint that is missing, corrupt, or does not fit the requested variant."""
-
-
-def shipped_models_dir() -> Path:
-    """Return the shipped checkpoints' folder (``models/`` of the source or share folder)."""
-    return share_dir() / load_config("policy")["eval"]["models_dir"]
 
 
 def file_sha256(path) -> str:

@@ -32,9 +32,9 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Dict, List, Optional
 
-from gatgs_ros.config import load_config
 from gatgs_ros.core import metrics
 from gatgs_ros.core.arbiter import BASELINE, Arbiter, ShieldSettings
+from gatgs_ros.core.episode_settings import SimSettings
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.grid import STAY, Cell
 from gatgs_ros.core.preferences import distance_preferences, uniforms
@@ -148,14 +148,14 @@ def _planner(case, policy: Optional[Policy], goals, distances, settings):
     """Return the planner of ``policy`` (``None``: the baseline), its variant and shield."""
     if policy is None:
         return BaselinePlanner(case.gmap, goals, distances, settings), BASELINE, "pibt"
-    return (Planner(policy, case.gmap, goals, distances, settings), policy.variant.name,
+    return (Planner(policy, case.gmap, goals, settings, distances), policy.variant.name,
             settings.shield)
 
 
 def simulate(case, policy: Optional[Policy], time_limit: Optional[int] = None,
              expert: Optional[ExpertReference] = None,
-             distances: Optional[DistanceCache] = None,
-             sim_config: Optional[Dict[str, Any]] = None) -> EpisodeResult:
+             distances: Optional[DistanceCache] = None, *,
+             settings: SimSettings) -> EpisodeResult:
     """Roll ``policy`` out on ``case`` (a :class:`gatgs_ros.core.cases.Case`).
 
     ``policy=None`` is the ``pibt`` baseline (always under the PIBT shield).
@@ -163,24 +163,23 @@ def simulate(case, policy: Optional[Policy], time_limit: Optional[int] = None,
     fresh ECBS solve) sets it.  ``distances`` may be shared between runs on the
     same map (the planner and the expert both use it).
     """
-    cfg = sim_config or load_config("sim")
-    settings = ShieldSettings.from_config(cfg["shielding"])
     distances = distances if distances is not None else DistanceCache(case.gmap)
     if time_limit is None:
         if expert is None:
-            expert = expert_reference(case, distances)
-        time_limit, source = episode_time_limit(case, expert, distances, cfg)
+            expert = expert_reference(case, settings.expert, distances)
+        time_limit, source = episode_time_limit(case, expert, distances, settings.time_limit)
     else:
         source = "given"
     began = time.perf_counter()
-    planner, variant, shield_name = _planner(case, policy, case.goals, distances, settings)
+    planner, variant, shield_name = _planner(case, policy, case.goals, distances,
+                                             settings.shielding)
     goals = list(case.goals)
     run = _Rollout(planner, case.starts)
     while run.steps < time_limit and run.positions != goals:
         run.step()
     wall = time.perf_counter() - began
     paths = run.paths
-    if cfg.get("validate", True):
+    if settings.validate:
         validate_paths(case.gmap, paths, case.starts)
     ok = run.positions == goals
     flow = metrics.flowtime(paths, goals)
@@ -202,8 +201,8 @@ def simulate(case, policy: Optional[Policy], time_limit: Optional[int] = None,
 
 
 def simulate_lifelong(case, policy: Optional[Policy], tasks, horizon: int,
-                      distances: Optional[DistanceCache] = None,
-                      sim_config: Optional[Dict[str, Any]] = None) -> EpisodeResult:
+                      distances: Optional[DistanceCache] = None, *,
+                      settings: SimSettings) -> EpisodeResult:
     """Roll ``policy`` out for ``horizon`` steps, handing out goals from ``tasks``.
 
     ``tasks`` is a :class:`gatgs_ros.core.tasks.TaskList` or ``TaskStream`` (its
@@ -217,13 +216,11 @@ def simulate_lifelong(case, policy: Optional[Policy], tasks, horizon: int,
     """
     if horizon <= 0:
         raise ValueError(f"a lifelong episode needs a positive horizon, got {horizon}")
-    cfg = sim_config or load_config("sim")
-    settings = ShieldSettings.from_config(cfg["shielding"])
     distances = distances if distances is not None else DistanceCache(case.gmap)
     began = time.perf_counter()
     tracker = GoalTracker(tasks)
     planner, variant, shield_name = _planner(case, policy, list(tracker.goals), distances,
-                                             settings)
+                                             settings.shielding)
     run = _Rollout(planner, case.starts)
 
     def arrivals():
@@ -235,7 +232,7 @@ def simulate_lifelong(case, policy: Optional[Policy], tasks, horizon: int,
         run.step()
         arrivals()
     wall = time.perf_counter() - began
-    if cfg.get("validate", True):
+    if settings.validate:
         validate_paths(case.gmap, run.paths, case.starts)
     makespan, flowtime = tracker.costs()
     return EpisodeResult(

@@ -5,7 +5,7 @@ section): GAT-GS, GAT-S (no path channel, quadrants from the goal only), GAT-G
 (every FOV neighbour, no selection), GAT-GS-noS (no strategy switch, GAT-GS
 weights), the GNN baseline (K-tap graph filter over every agent in
 communication range) and MAGAT-B (key-query attention, 32-feature bottleneck,
-skip concatenation).  :func:`load_variant` merges a variant's ``model:`` over
+skip concatenation).  :func:`variant_from_config` merges a variant's ``model:`` over
 the shared one and validates the result.
 
 ``architecture`` is what the weights depend on (model sizes, aggregator, path
@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
-from typing import Any, Dict, List
+from typing import Any, Dict, Mapping
 
-from gatgs_ros.config import deep_update, load_config
+from gatgs_ros.config import deep_update
 
 from .observation import fov_shape, half_widths
 from .selection import SELECTIONS
@@ -75,11 +75,6 @@ class VariantConfig:
                 "exact": dict(self.exact), "inference": dict(self.inference)}
 
 
-def variant_names() -> List[str]:
-    """List the variants defined in ``config/policy.yaml``, in file order."""
-    return list(load_config("policy").get("variants", {}))
-
-
 def _check(cfg: VariantConfig) -> None:
     m = cfg.model
     if cfg.selection not in SELECTIONS:
@@ -113,13 +108,8 @@ def _check(cfg: VariantConfig) -> None:
         raise ValueError(f"variant {cfg.name}: switching.route must be one of {ROUTES}")
 
 
-def load_variant(name: str, overrides: Dict[str, Any] = None) -> VariantConfig:
-    """Resolve variant ``name`` from ``config/policy.yaml`` (``overrides`` merged first).
-
-    ``overrides`` has the file's layout, e.g. ``{"switching": {"delta": 2}}`` or
-    ``{"variants": {"gat_gs": {"strategy_switch": False}}}``.
-    """
-    doc = load_config("policy", overrides or {})
+def variant_from_config(doc: Mapping[str, Any], name: str) -> VariantConfig:
+    """Build and check variant ``name`` of ``doc`` (``config/policy.yaml``'s mapping)."""
     variants = doc.get("variants", {})
     if name not in variants:
         raise KeyError(f"unknown variant {name!r}; known: {', '.join(variants)}")

@@ -51,10 +51,10 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
 from rclpy.task import Future
 
-from gatgs_ros.config import load_config, load_node_config
-from gatgs_ros.core.arbiter import ShieldSettings
+from gatgs_ros.config import load_node_config
 from gatgs_ros.core.grid import STAY
 from gatgs_ros.core.preferences import PreferenceRule
+from gatgs_ros.settings import sim_settings
 
 from . import protocol
 from .alarms import Alarms
@@ -91,7 +91,7 @@ def preference_rule(settings: dict) -> PreferenceRule:
                  "distance_weight": settings["distance_weight"]
                  if settings["distance_weight"] != -1 else None}
     try:
-        return ShieldSettings.from_config(load_config("sim")["shielding"], overrides).rule
+        return sim_settings().with_shielding(overrides).shielding.rule
     except ValueError as err:
         raise NodeExit(EXIT_BAD_INPUT, f"bad preference rule: {err}")
 
@@ -103,7 +103,7 @@ def resolve_model(settings: dict):
 
     from gatgs_ros.policy.api import Policy
     from gatgs_ros.policy.checkpoint import CheckpointError
-    from gatgs_ros.policy.variants import load_variant
+    from gatgs_ros.settings import load_variant
 
     torch.set_num_threads(max(1, int(settings["torch_threads"])))
     overrides = {}

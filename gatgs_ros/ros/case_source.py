@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from typing import Optional
 
-from gatgs_ros.core.cases import Case, InvalidCaseError, generate_cases, get_preset
+from gatgs_ros.core.cases import Case, InvalidCaseError
+from gatgs_ros.presets import generate_cases, get_preset
 
 
 class CaseInputError(ValueError):

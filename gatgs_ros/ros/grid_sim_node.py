@@ -51,11 +51,12 @@ from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
 from gatgs_ros.config import load_config, load_node_config
-from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
+from gatgs_ros.core.arbiter import Arbiter
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.reference import episode_time_limit, expert_reference
 from gatgs_ros.core.shielding import apply_actions
 from gatgs_ros.core.tasks import GoalTracker, TaskError, read_task_file, task_stream
+from gatgs_ros.settings import sim_settings
 
 from . import protocol
 from .case_source import CaseInputError, describe, load_case
@@ -160,10 +161,9 @@ class GridSimNode(DomainWatch, Node):
     def _load_world(self) -> None:
         """Load the case, the sensor and the shield; raise :class:`NodeExit` on bad ones."""
         cfg = self.cfg
-        self.sim_cfg = load_config("sim")
         try:
-            self.shielding = ShieldSettings.from_config(self.sim_cfg["shielding"],
-                                                        {"shield": cfg["shield"] or None})
+            self.sim = sim_settings().with_shielding({"shield": cfg["shield"] or None})
+            self.shielding = self.sim.shielding
         except ValueError as err:
             raise NodeExit(EXIT_BAD_INPUT, f"bad shield: {err}")
         source = dict(map_file=cfg["map"], scen_file=cfg["scen"], agents=cfg["agents"],
@@ -288,10 +288,10 @@ class GridSimNode(DomainWatch, Node):
             if self.serve:  # runs until stopped
                 self.book.time_limit, self.limit_source = SERVE_FOREVER, "serve"
                 return
-            self.expert = expert_reference(self.case, self.distances,
-                                           float(self.cfg["expert_time_limit_s"]))
+            limits = self.sim.expert.within(float(self.cfg["expert_time_limit_s"]))
+            self.expert = expert_reference(self.case, limits, self.distances)
             limit, self.limit_source = episode_time_limit(self.case, self.expert,
-                                                          self.distances, self.sim_cfg)
+                                                          self.distances, self.sim.time_limit)
             self.book.time_limit = int(limit)
         except Exception as err:  # noqa: BLE001 - raised again on the node's thread
             self._reference_error = err

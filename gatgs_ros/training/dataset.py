@@ -44,18 +44,18 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Dict, Iterator, List, Optional, Sequence
 
 import numpy as np
 
-from gatgs_ros.config import load_preset
-from gatgs_ros.core.cases import Case, draw_distinct_cases, get_preset, random_case, random_map
-from gatgs_ros.core.ecbs import solve_ecbs
+from gatgs_ros.core.cases import Case, draw_distinct_cases, random_case, random_map
+from gatgs_ros.core.ecbs import SearchLimits, solve_ecbs
 from gatgs_ros.core.grid import GridMap, action_between
 from gatgs_ros.core.metrics import pad_paths
+from gatgs_ros.presets import get_preset
 
 SPLITS = ("train", "validation", "test")
 SOLVED = "solved"
@@ -65,12 +65,6 @@ SHARD_FORMAT = "map_{index:05d}.npz"
 
 class DatasetError(ValueError):
     """A dataset folder that is missing, corrupt, or made with other settings."""
-
-
-def dataset_config(preset: str = "default", overrides: Optional[Dict[str, Any]] = None
-                   ) -> Dict[str, Any]:
-    """Return the ``dataset:`` section of ``config/training.yaml`` resolved for ``preset``."""
-    return load_preset("training", "dataset", preset, overrides)
 
 
 def identity(cfg: Dict[str, Any]) -> Dict[str, Any]:
@@ -105,7 +99,7 @@ def draw_map_cases(ident: Dict[str, Any], index: int) -> List[Case]:
     return draw_distinct_cases(
         lambda kept: random_case(gmap, preset.num_agents, rng,
                                  name=f"map{index:05d}_case{kept:03d}"),
-        int(ident["cases_per_map"]))
+        int(ident["cases_per_map"]), preset.draws_per_case)
 
 
 def expert_actions(paths: Sequence[Sequence]) -> np.ndarray:
@@ -119,10 +113,9 @@ def expert_actions(paths: Sequence[Sequence]) -> np.ndarray:
     return out
 
 
-def solve_case(case: Case, time_limit: float, node_limit: Optional[int]):
+def solve_case(case: Case, limits: SearchLimits):
     """ECBS on ``case``: ``(reason, padded paths [T + 1][M] or None)``."""
-    res = solve_ecbs(case.gmap, case.starts, case.goals, time_limit=time_limit,
-                     node_limit=node_limit)
+    res = solve_ecbs(case.gmap, case.starts, case.goals, limits)
     if not res.success:
         return res.reason, None
     return SOLVED, pad_paths(res.paths)
@@ -159,9 +152,9 @@ def write_npz(path: Path, arrays: Dict[str, np.ndarray]) -> None:
 
 def _solve_map(job) -> Dict[str, Any]:
     """Worker: draw, solve and write one map; returns its per-status counts."""
-    root, ident, index, split, time_limit, node_limit = job
+    root, ident, index, split, limits = job
     cases = draw_map_cases(ident, index)
-    solutions = [solve_case(c, time_limit, node_limit) for c in cases]
+    solutions = [solve_case(c, limits) for c in cases]
     gmap = cases[0].gmap if cases else GridMap(np.zeros((1, 1), np.uint8))
     write_npz(Path(root) / MAPS_DIR / SHARD_FORMAT.format(index=index),
               _pack(index, split, gmap, cases, solutions))
@@ -191,9 +184,12 @@ def _shard_ok(path: Path) -> bool:
         return False
 
 
-def generate(root, cfg: Dict[str, Any], workers: Optional[int] = None,
+def generate(root, cfg: Dict[str, Any], expert: SearchLimits, workers: Optional[int] = None,
              progress: Optional[bool] = None) -> Dict[str, Any]:
     """Generate (or finish) the dataset ``cfg`` in folder ``root``; return the summary.
+
+    ``expert`` is ``config/expert.yaml``'s ECBS; the dataset's own
+    ``expert_time_limit_s`` and ``expert_node_limit`` (when set) replace its limits.
 
     ``workers`` = 1 solves in this process (the tests rely on that to count
     solves); more use a process pool.  Raises :class:`DatasetError` when
@@ -211,8 +207,10 @@ def generate(root, cfg: Dict[str, Any], workers: Optional[int] = None,
     splits = split_of_maps(ident["maps"], ident["split"], ident["seed"])
     todo = [k for k in range(ident["maps"])
             if not _shard_ok(root / MAPS_DIR / SHARD_FORMAT.format(index=k))]
-    jobs = [(str(root), ident, k, splits[k], float(cfg["expert_time_limit_s"]),
-             cfg.get("expert_node_limit")) for k in todo]
+    limits = expert.within(float(cfg["expert_time_limit_s"]))
+    if cfg.get("expert_node_limit") is not None:
+        limits = replace(limits, node_limit=int(cfg["expert_node_limit"]))
+    jobs = [(str(root), ident, k, splits[k], limits) for k in todo]
     workers = int(workers or cfg.get("workers") or os.cpu_count() or 1)
     show = cfg.get("progress", True) if progress is None else progress
     from tqdm import tqdm  # noqa: PLC0415 (only the generator needs it)

@@ -24,11 +24,11 @@ from typing import Any, Dict, List, Optional, Sequence
 
 import numpy as np
 
-from gatgs_ros.config import deep_update, load_config
 from gatgs_ros.core import metrics
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.cases import Case
-from gatgs_ros.core.ecbs import solve_ecbs
+from gatgs_ros.core.ecbs import SearchLimits, solve_ecbs
+from gatgs_ros.core.episode_settings import SimSettings
 from gatgs_ros.core.metrics import pad_paths
 from gatgs_ros.policy.api import Policy
 from gatgs_ros.core.reference import ExpertReference
@@ -97,11 +97,10 @@ def stuck_state(paths: Sequence[Sequence], stuck_steps: int) -> List[tuple]:
     return list(states[-1])
 
 
-def continue_with_expert(case: Case, positions: Sequence, time_limit: float,
+def continue_with_expert(case: Case, positions: Sequence, limits: SearchLimits,
                          distances: Optional[DistanceCache] = None):
     """ECBS from ``positions`` to the case's goals: ``(paths [T+1, M, 2], actions)`` or None."""
-    res = solve_ecbs(case.gmap, positions, case.goals, time_limit=time_limit,
-                     distance_cache=distances)
+    res = solve_ecbs(case.gmap, positions, case.goals, limits, distance_cache=distances)
     if not res.success:
         return None
     padded = pad_paths(res.paths)
@@ -109,35 +108,31 @@ def continue_with_expert(case: Case, positions: Sequence, time_limit: float,
             expert_actions(padded))
 
 
-def rollout_config(shield: str = "idle") -> Dict[str, Any]:
-    """``config/sim.yaml`` with the rollouts' shield (``idle`` or ``pibt``)."""
-    return deep_update(load_config("sim"), {"shielding": {"shield": shield}})
-
-
 def run_check(policy: Policy, cases: Sequence[ExpertCase], cfg: Dict[str, Any],
-              distances: Optional[Dict[int, DistanceCache]] = None,
+              sim: SimSettings, distances: Optional[Dict[int, DistanceCache]] = None,
               progress: bool = False) -> Report:
     """Roll ``policy`` out on ``cases`` and collect the trajectories to add (module doc).
 
-    ``cfg["shield"]`` (default ``idle``) is the shield of the rollouts.
+    ``cfg`` is the ``online_expert`` section; the rollouts run with ``sim`` under
+    ``cfg["shield"]`` (default ``idle``).
     """
     from tqdm import tqdm  # noqa: PLC0415
 
     report = Report()
-    sim_cfg = rollout_config(cfg.get("shield", "idle"))
+    settings = sim.with_shielding({"shield": cfg.get("shield", "idle")})
+    limits = sim.expert.within(float(cfg["expert_time_limit_s"]))
     distances = distances if distances is not None else {}
     for ec in tqdm(cases, desc="online expert", unit="case", disable=not progress,
                    leave=False):
         dist = distances.setdefault(ec.map_key, DistanceCache(ec.case.gmap))
         episode = simulate(ec.case, policy, expert=ec.reference(), distances=dist,
-                           sim_config=sim_cfg)
+                           settings=settings)
         report.checked += 1
         goals = np.asarray(ec.case.goals, dtype=np.int16)
         if not episode.success:
             report.failed += 1
             state = stuck_state(episode.paths, int(cfg["stuck_steps"]))
-            found = continue_with_expert(ec.case, state, float(cfg["expert_time_limit_s"]),
-                                         dist)
+            found = continue_with_expert(ec.case, state, limits, dist)
             if found is None:
                 report.unsolved += 1
                 continue
@@ -153,19 +148,22 @@ def run_check(policy: Policy, cases: Sequence[ExpertCase], cfg: Dict[str, Any],
     return report
 
 
-def validate(policy: Policy, cases: Sequence[ExpertCase],
+def validate(policy: Policy, cases: Sequence[ExpertCase], sim: SimSettings,
              distances: Optional[Dict[int, DistanceCache]] = None,
              progress: bool = False, shield: str = "idle") -> Dict[str, Any]:
-    """Success rate and mean ``f_v`` (over successes) of ``policy`` on ``cases``."""
+    """Success rate and mean ``f_v`` (over successes) of ``policy`` on ``cases``.
+
+    The episodes run with ``sim`` under ``shield``.
+    """
     from tqdm import tqdm  # noqa: PLC0415
 
-    sim_cfg = rollout_config(shield)
+    settings = sim.with_shielding({"shield": shield})
     distances = distances if distances is not None else {}
     ok, fvs = 0, []
     for ec in tqdm(cases, desc="validation", unit="case", disable=not progress, leave=False):
         dist = distances.setdefault(ec.map_key, DistanceCache(ec.case.gmap))
         episode = simulate(ec.case, policy, expert=ec.reference(), distances=dist,
-                           sim_config=sim_cfg)
+                           settings=settings)
         if episode.success:
             ok += 1
             if episode.flowtime_variation is not None:

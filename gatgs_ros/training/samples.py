@@ -32,7 +32,8 @@ from gatgs_ros.core.grid import GridMap
 from gatgs_ros.policy.api import AgentBrain, Policy
 from gatgs_ros.policy.observation import ObstacleWindows, build_observations, visible_neighbours
 from gatgs_ros.policy.selection import asked
-from gatgs_ros.policy.variants import VariantConfig, load_variant
+from gatgs_ros.policy.variants import VariantConfig
+from gatgs_ros.settings import load_variant
 
 from . import symmetry
 from .timing import StageTimer

@@ -26,11 +26,9 @@ simulator, so the success they measure is the one ``gatgs eval`` sees.
 from __future__ import annotations
 
 import copy
-import csv
 import json
 import multiprocessing
 import os
-import random
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -40,17 +38,18 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from gatgs_ros.config import load_preset
 from gatgs_ros.core.astar import DistanceCache
+from gatgs_ros.core.episode_settings import SimSettings
 from gatgs_ros.policy.api import Policy
 from gatgs_ros.policy.checkpoint import (
     CheckpointError, file_sha256, load_checkpoint, save_checkpoint,
 )
 from gatgs_ros.policy.model import build_net
-from gatgs_ros.policy.variants import load_variant
+from gatgs_ros.settings import load_variant
 
 from . import dataset as ds
-from . import symmetry
+from . import run_files, symmetry
+from .run_files import TrainingError
 from .online_expert import ExpertCase, Report, Trajectory, run_check, validate
 from .samples import (
     COUNTERFACTUAL, SampleSet, add_trajectory, make_batch, selection_policy,
@@ -75,22 +74,6 @@ LEGACY_DEFAULTS = {"batch_agents": "all", "augment": "none", "request_sets": "se
 # data, two of its 75 validation maps), "spread" = as many spread evenly over
 # all of them (so over every map).  New runs take the last; run.json records it.
 VALIDATION_PICKS = ("first", "spread")
-LOG_FIELDS = ("epoch", "lr", "loss", "accuracy", "team_steps", "decisions",
-              "trajectories", "added_failed", "added_deviated", "online_unsolved",
-              "val_success", "val_flowtime_variation", "epoch_s", "elapsed_s")
-
-
-class TrainingError(ValueError):
-    """Bad training input: unknown variant, a run folder of another training, ..."""
-
-
-def train_config(preset: str = "default", overrides: Optional[Dict[str, Any]] = None
-                 ) -> Dict[str, Any]:
-    """Return the ``train:`` section of ``config/training.yaml`` resolved for ``preset``."""
-    try:
-        return load_preset("training", "train", preset, overrides)
-    except KeyError as err:
-        raise TrainingError(err.args[0]) from None
 
 
 def resolve_variant(name: str) -> str:
@@ -197,34 +180,6 @@ def _map_samples(job) -> SampleSet:
     return samples
 
 
-def save_additions(path: Path, added: List[Trajectory]) -> None:
-    """Write the online-expert trajectories (concatenated along time, with lengths)."""
-    arrays = {"map_key": np.array([t.map_key for t in added], dtype=np.int64),
-              "why": np.array([t.why for t in added], dtype="U16"),
-              "steps": np.array([t.actions.shape[0] for t in added], dtype=np.int64)}
-    if added:
-        arrays["goals"] = np.stack([t.goals for t in added]).astype(np.int16)
-        arrays["paths"] = np.concatenate([t.paths for t in added]).astype(np.int16)
-        arrays["actions"] = np.concatenate([t.actions for t in added]).astype(np.uint8)
-    ds.write_npz(path, arrays)
-
-
-def load_additions(path: Path) -> List[Trajectory]:
-    """Read :func:`save_additions`' file (missing file: none)."""
-    if not path.is_file():
-        return []
-    out = []
-    with np.load(path) as z:
-        p = a = 0
-        for k, steps in enumerate(z["steps"].tolist()):
-            out.append(Trajectory(int(z["map_key"][k]), z["goals"][k],
-                                  z["paths"][p:p + steps + 1], z["actions"][a:a + steps],
-                                  str(z["why"][k])))
-            p += steps + 1
-            a += steps
-    return out
-
-
 # -- the run ----------------------------------------------------------------------
 
 def _warm_start(path, variant: str):
@@ -246,48 +201,6 @@ def _inference_policy(net, variant) -> Policy:
     return Policy(copy.deepcopy(net).cpu().eval(), variant)
 
 
-def _atomic_save(obj, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
-def _rng_state() -> Dict[str, Any]:
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state()[1].tolist(),
-            "python": list(random.getstate()[1])}
-
-
-def _set_rng_state(state: Dict[str, Any]) -> None:
-    torch.set_rng_state(state["torch"])
-    np.random.set_state(("MT19937", np.asarray(state["numpy"], dtype=np.uint32), 624, 0, 0.0))
-    random.setstate((3, tuple(state["python"]), None))
-
-
-def _restore(files: Dict[str, Path], net, opt, sched):
-    """Load ``state.pt`` (and its ``additions.npz``) into the run; ``(epoch, best, added)``.
-
-    Any unreadable or foreign file is one :class:`TrainingError` naming it.
-    """
-    path = files["state"]
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-        net.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        sched.load_state_dict(state["scheduler"])
-        _set_rng_state(state["rng"])
-        epoch, best, count = int(state["epoch"]), state["best"], int(state["additions"])
-    except Exception as err:  # noqa: BLE001 - whatever breaks, the file is corrupt
-        raise TrainingError(f"cannot resume from {path}: corrupt or not this run's "
-                            f"state ({type(err).__name__}: {err})") from None
-    path = files["additions"]
-    try:
-        added = load_additions(path)[:count]
-    except Exception as err:  # noqa: BLE001
-        raise TrainingError(f"cannot resume from {path}: corrupt ({type(err).__name__}: "
-                            f"{err})") from None
-    return epoch, best, added
-
-
 def _better(new: Dict[str, Any], old: Optional[Dict[str, Any]]) -> bool:
     if old is None:
         return True
@@ -296,51 +209,6 @@ def _better(new: Dict[str, Any], old: Optional[Dict[str, Any]]) -> bool:
     fv_new = new["flowtime_variation"]
     fv_old = old["flowtime_variation"]
     return fv_new is not None and (fv_old is None or fv_new < fv_old)
-
-
-def _read_log(path: Path, upto: int) -> List[Dict[str, str]]:
-    if not path.is_file():
-        return []
-    with path.open() as fh:
-        return [r for r in csv.DictReader(fh) if int(r["epoch"]) <= upto]
-
-
-def _write_log(path: Path, rows: List[Dict[str, Any]]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, LOG_FIELDS)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r.get(k, "") for k in LOG_FIELDS})
-    os.replace(tmp, path)
-
-
-def plot_log(rows: List[Dict[str, Any]], path: Path, title: str) -> None:
-    """Loss, validation success and dataset size per epoch as a PNG (matplotlib Agg)."""
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    ep = [int(r["epoch"]) for r in rows]
-    fig, axes = plt.subplots(3, 1, figsize=(6, 7), sharex=True)
-    axes[0].plot(ep, [float(r["loss"]) for r in rows])
-    axes[0].set_ylabel("loss")
-    val = [(int(r["epoch"]), float(r["val_success"])) for r in rows
-           if r.get("val_success") not in ("", None)]
-    if val:
-        axes[1].plot(*zip(*val), marker="o")
-    axes[1].set_ylabel("val success")
-    axes[1].set_ylim(0, 1)
-    axes[2].plot(ep, [int(r["team_steps"]) for r in rows])
-    axes[2].set_ylabel("team steps")
-    axes[2].set_xlabel("epoch")
-    fig.suptitle(title)
-    fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=80)
-    plt.close(fig)
-    os.replace(tmp, path)
 
 
 def _identity_config(cfg: Dict[str, Any]) -> Dict[str, Any]:
@@ -361,10 +229,12 @@ def _identity_config(cfg: Dict[str, Any]) -> Dict[str, Any]:
     return out
 
 
-def train(variant: str, data_dir, out_dir, preset: str = "default",
-          overrides: Optional[Dict[str, Any]] = None, resume: bool = False,
-          log=print) -> Dict[str, Any]:
+def train(variant: str, data_dir, out_dir, cfg: Dict[str, Any], sim: SimSettings,
+          resume: bool = False, log=print) -> Dict[str, Any]:
     """Train ``variant`` on ``data_dir`` into ``out_dir``; return the final status.
+
+    ``cfg`` is the resolved ``train:`` section (:func:`gatgs_ros.settings.train_config`),
+    ``sim`` the settings of the validation and online-expert rollouts.
 
     ``resume`` continues a run from its ``state.pt`` (the same command line);
     without it, a folder that already holds a run is an error.  Stops after
@@ -373,7 +243,7 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     """
     began = time.perf_counter()
     variant = resolve_variant(variant)
-    cfg = _checked_config(variant, preset, overrides)
+    cfg = _checked_config(variant, cfg)
     torch.set_num_threads(int(cfg["threads"]))
     device = training_device(cfg["device"])
     out = Path(out_dir)
@@ -385,11 +255,11 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
     net, opt, sched = _optimiser(data.variant, cfg, init_net, device)
     epoch, best, added = 0, None, []
     if resume and files["state"].is_file():
-        epoch, best, added = _restore(files, net, opt, sched)
+        epoch, best, added = run_files.restore(files, net, opt, sched)
         for traj in added:
             data.add(traj)
         log(f"resumed {out} at epoch {epoch} ({len(added)} online-expert trajectories)")
-    rows = _read_log(files["log_csv"], epoch)
+    rows = run_files.read_log(files["log_csv"], epoch)
     seed = int(cfg["seed"])
     status = "finished"
     while epoch < int(cfg["epochs"]):
@@ -416,7 +286,8 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
             # resumed trains exactly like one that never stopped); the last
             # epoch, and one that stops for the time budget, is validated in
             # any case (so best.pt exists).
-            report, metrics = _check_and_validate(net, data, variant, cfg, epoch, check, pick)
+            report, metrics = _check_and_validate(net, data, variant, cfg, sim, epoch, check,
+                                                  pick)
             added.extend(report.added)
             row.update(added_failed=report.failed - report.unsolved,
                        added_deviated=report.deviated, online_unsolved=report.unsolved,
@@ -433,9 +304,9 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
         rows.append(row)
         save_checkpoint(files["last"], net, load_variant(variant),
                         _meta(cfg, summary, best, epoch, variant, data))
-        _save_state(files, net, opt, sched, epoch, best, added)
-        _write_log(files["log_csv"], rows)
-        plot_log(rows, files["log_png"], f"{variant} ({preset})")
+        run_files.save_state(files, net, opt, sched, epoch, best, added)
+        run_files.write_log(files["log_csv"], rows)
+        run_files.plot_log(rows, files["log_png"], f"{variant} ({cfg['preset']})")
         log(f"epoch {epoch}: loss {row['loss']:.4f}, accuracy {row['accuracy']:.3f}, "
             f"{row['team_steps']} team steps, {row['epoch_s']} s")
         if out_of_time and epoch < int(cfg["epochs"]):
@@ -445,9 +316,8 @@ def train(variant: str, data_dir, out_dir, preset: str = "default",
             "team_steps": len(data.samples), "trajectories": data.trajectories}
 
 
-def _checked_config(variant: str, preset: str, overrides) -> Dict[str, Any]:
-    """Resolve the run's config and reject combinations that cannot train."""
-    cfg = train_config(preset, overrides)
+def _checked_config(variant: str, cfg: Dict[str, Any]) -> Dict[str, Any]:
+    """Reject the combinations of the run's config that cannot train; return it."""
     for key, choices in (("request_sets", REQUEST_SETS), ("augment", AUGMENT),
                          ("batch_agents", BATCH_AGENTS)):
         if cfg[key] not in choices:
@@ -663,6 +533,7 @@ def validation_cases(cases: Sequence, n: int, pick: str) -> list:
 
 
 def _check_and_validate(net, data: TrainingData, variant: str, cfg: Dict[str, Any],
+                        sim: SimSettings,
                         epoch: int, check: bool, pick: str):
     """Run the online expert (when ``check``) and the validation of ``epoch``.
 
@@ -676,26 +547,17 @@ def _check_and_validate(net, data: TrainingData, variant: str, cfg: Dict[str, An
             len(data.train_cases), min(int(oe["cases"]), len(data.train_cases)),
             replace=False)
         report = run_check(_inference_policy(net, data.variant),
-                           [data.train_cases[int(k)] for k in picks], oe,
+                           [data.train_cases[int(k)] for k in picks], oe, sim,
                            data.distances, progress)
         for traj in report.added:
             data.add(traj)
     val_variant = load_variant(variant) if vcfg["strategy_switch"] else data.variant
     metrics = validate(_inference_policy(net, val_variant),
                        validation_cases(data.val_cases, int(vcfg["cases"]), pick),
-                       data.distances, progress,
+                       sim, data.distances, progress,
                        vcfg.get("shield", "idle"))
     metrics["epoch"] = epoch
     return report, metrics
-
-
-def _save_state(files: Dict[str, Path], net, opt, sched, epoch: int, best, added) -> None:
-    """Write what a resume needs (``state.pt`` last, so it never points past the rest)."""
-    save_additions(files["additions"], added)
-    _atomic_save({"model": net.state_dict(), "optimizer": opt.state_dict(),
-                  "scheduler": sched.state_dict(), "rng": _rng_state(),
-                  "epoch": epoch, "best": best, "additions": len(added)},
-                 files["state"])
 
 
 def dataset_loss(net, samples: SampleSet, batch_team_steps: int, skip: bool = False) -> float:
