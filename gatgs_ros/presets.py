@@ -32,7 +32,6 @@ def _load() -> Tuple[Dict[str, Preset], Dict[str, Tuple[str, ...]]]:
 PRESETS, GROUPS = _load()
 CATEGORY_1, CATEGORY_2 = GROUPS["category_1"], GROUPS["category_2"]
 DENSE, LIFELONG = GROUPS["dense"], GROUPS["lifelong"]
-DRAWS_PER_CASE = int(load_config("cases")["max_draws_per_case"])
 
 
 def get_preset(preset: Union[str, Preset]) -> Preset:

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from gatgs_ros.policy.api import Policy
-from gatgs_ros.policy.exact import ExactEngine, UnsupportedModelError, exp_det, sigmoid_det
+from gatgs_ros.policy.exact import ExactEngine, UnsupportedModelError
+from gatgs_ros.policy.exact_math import exp_det, sigmoid_det
 from gatgs_ros.policy.model import cnn_sizes, dense_conv, dense_taps
 from gatgs_ros.settings import load_variant
 

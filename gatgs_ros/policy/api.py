@@ -61,7 +61,8 @@ from gatgs_ros.core.preferences import (
 )
 from gatgs_ros.settings import load_variant
 
-from .exact import DT, ExactEngine, argmax_actions
+from .exact import ExactEngine, argmax_actions
+from .exact_math import DT
 from .model import PolicyNet, build_net
 from .observation import (
     NUM_CHANNELS, Neighbour, ObstacleWindows, build_observations, fov_shape, goal_projection,

@@ -1,0 +1,142 @@
+"""What an ``agent`` process resolves once at its start: parameters, robots, goals, model.
+
+:mod:`.agent_node` builds its nodes from these; each bad input is one
+:class:`~.node_runtime.NodeExit` line (exit 2), before any node exists.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Dict, List, Optional, Tuple
+
+from rclpy.node import Node
+
+from gatgs_ros.config import load_node_config
+from gatgs_ros.core.preferences import PreferenceRule
+from gatgs_ros.settings import sim_settings
+
+from . import protocol
+from .case_source import CaseInputError, describe, goal_of, load_case
+from .node_runtime import EXIT_BAD_INPUT, NodeExit
+from .params import UnknownParameterError, check_overrides, declare_config
+
+LIST_TYPES = {"robot_ids": int, "fov": int, "goal": int}
+PRECONNECT = ("all", "visible", "none")  # whose feature clients a robot makes up front
+
+
+def read_settings() -> dict:
+    """Return the process's parameters: ``config/agent.yaml`` with the ``--ros-args`` overrides.
+
+    An unknown parameter, a value of the wrong type, a bad ``preconnect`` or
+    ``episode_id`` is one :class:`NodeExit` line.
+    """
+    probe = Node(f"agent_launcher_{os.getpid()}", start_parameter_services=False,
+                 enable_rosout=False)
+    try:
+        defaults = load_node_config("agent")
+        check_overrides(probe, defaults, "agent")
+        settings = declare_config(probe, defaults, LIST_TYPES)
+    except UnknownParameterError as err:
+        raise NodeExit(EXIT_BAD_INPUT, str(err))
+    except Exception as err:  # noqa: BLE001 - any bad override is one clear line
+        raise NodeExit(EXIT_BAD_INPUT, f"bad parameter: {err}")
+    finally:
+        probe.destroy_node()
+    if settings["preconnect"] not in PRECONNECT:
+        raise NodeExit(EXIT_BAD_INPUT, f"preconnect must be one of {', '.join(PRECONNECT)}, "
+                       f"got {settings['preconnect']!r}")
+    if settings["episode_id"]:
+        bad = protocol.check_token(settings["episode_id"], "episode_id")
+        if bad is not None:
+            raise NodeExit(EXIT_BAD_INPUT, bad)
+    return settings
+
+
+def preference_rule(settings: dict) -> PreferenceRule:
+    """Return the rule turning logits into orders: sim.yaml's, with this node's overrides.
+
+    ``preferences: ""``, ``temperature: 0``, ``preference_seed: -1`` and
+    ``distance_weight: -1`` keep ``config/sim.yaml``'s value; a bad value raises
+    :class:`NodeExit`.
+    """
+    overrides = {"preferences": settings["preferences"] or None,
+                 "temperature": settings["temperature"] if settings["temperature"] != 0
+                 else None,
+                 "seed": settings["preference_seed"] if settings["preference_seed"] != -1
+                 else None,
+                 "distance_weight": settings["distance_weight"]
+                 if settings["distance_weight"] != -1 else None}
+    try:
+        return sim_settings().with_shielding(overrides).shielding.rule
+    except ValueError as err:
+        raise NodeExit(EXIT_BAD_INPUT, f"bad preference rule: {err}")
+
+
+def resolve_model(settings: dict):
+    """Load the policy the settings name; raise :class:`NodeExit` on a bad model."""
+    model = settings["model"]
+    import torch
+
+    from gatgs_ros.policy.api import Policy
+    from gatgs_ros.policy.checkpoint import CheckpointError
+    from gatgs_ros.settings import load_variant
+
+    torch.set_num_threads(max(1, int(settings["torch_threads"])))
+    overrides = {}
+    if settings["fov"]:
+        if len(settings["fov"]) != 2:
+            raise NodeExit(EXIT_BAD_INPUT, f"fov must be [rows, cols], got {settings['fov']}")
+        overrides = {"model": {"observation": {"fov": [int(x) for x in settings["fov"]]}}}
+    try:
+        variant = load_variant(settings["variant"], overrides)
+    except (KeyError, ValueError) as err:
+        raise NodeExit(EXIT_BAD_INPUT, f"bad variant/fov: {err.args[0] if err.args else err}")
+    if model == "untrained":
+        return Policy.untrained(variant, int(settings["untrained_seed"]),
+                                float(settings["untrained_gain"])), "untrained"
+    from gatgs_ros.policy.checkpoint import ModelNotFound, resolve_model_file
+
+    try:
+        model = str(resolve_model_file(variant, model))
+    except ModelNotFound as err:
+        raise NodeExit(EXIT_BAD_INPUT, f"{err} (model:=untrained runs random weights for a "
+                       "smoke test)")
+    try:
+        return Policy.load(model, variant), model
+    except (CheckpointError, ValueError) as err:
+        raise NodeExit(EXIT_BAD_INPUT, f"model {model} does not fit: {err}")
+
+
+def robot_ids(settings: dict) -> List[int]:
+    """Return the ids of the robots this process hosts (``robot_ids`` or ``robot_id``)."""
+    ids = [int(i) for i in settings["robot_ids"]] or [int(settings["robot_id"])]
+    bad = [i for i in ids if i < 0]
+    if bad:
+        raise NodeExit(EXIT_BAD_INPUT, "no robot id: set robot_id:=N or robot_ids:=[...] "
+                       f"(got {ids})")
+    if len(set(ids)) != len(ids):
+        raise NodeExit(EXIT_BAD_INPUT, f"robot_ids has duplicates: {ids}")
+    return ids
+
+
+def robot_goals(settings: dict, ids: List[int]
+                ) -> Tuple[Dict[int, Optional[tuple]], Optional[str]]:
+    """Return each robot's goal and the case's digest (``None`` for a goal given alone)."""
+    if settings["goal"]:
+        if len(ids) != 1 or len(settings["goal"]) != 2:
+            raise NodeExit(EXIT_BAD_INPUT, "goal:=[row, col] is for one robot; several "
+                           "robots read their goals from the case")
+        return {ids[0]: tuple(int(x) for x in settings["goal"])}, None
+    source = {k: settings[k] for k in ("preset", "seed", "case_index", "agents")}
+    source.update(map_file=settings["map"], scen_file=settings["scen"])
+    try:
+        case = load_case(**source)
+    except CaseInputError as err:
+        raise NodeExit(EXIT_BAD_INPUT, f"no goal: {err}")
+    goals = {}
+    for i in ids:
+        goals[i] = goal_of(case, i)
+        if goals[i] is None:
+            raise NodeExit(EXIT_BAD_INPUT, f"robot id {i} is not in the case "
+                           f"{describe(**source)} ({case.num_agents} robots)")
+    return goals, protocol.case_digest(case.gmap.grid, case.starts, case.goals)
