@@ -14,7 +14,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
-        (f"share/{PACKAGE}/models", sorted(glob("models/*.pt"))),
+        (f"share/{PACKAGE}/models", sorted(glob("models/*.pt") + glob("models/*.npz"))),
         (f"share/{PACKAGE}/scripts", sorted(glob("scripts/*.sh"))),
     ],
     install_requires=["setuptools"],

@@ -18,6 +18,11 @@
     # a random policy react to its neighbours), for smoke tests only.
     variant: gat_gs
     model: ""
+    # How the robot runs the policy (the same decisions, bit for bit, either way):
+    # numpy = the checkpoint's torch-free export (model:=FILE.npz, or the .npz beside
+    # the .pt, made from its very bytes by `gatgs export`): torch is never imported;
+    # torch = the .pt through torch; auto = numpy where the export is there, else torch.
+    inference: auto
     untrained_seed: 0
     untrained_gain: 1.0
     # The FOV [rows, cols] the robot's sensor has; [] = the checkpoint's.  A FOV the
@@ -79,8 +84,9 @@
     # The rclpy executor: single_threaded (rclpy's classic one) or events
     # (rclpy.experimental.EventsExecutor: no wait set rebuilt on every spin).
     executor: events
-    # Threads torch may use in this process (many agents share few cores).
-    torch_threads: 1
+    # Threads the policy's math may use in this process: numpy's BLAS, and torch's
+    # with inference torch (many agents share few cores: more threads only spin).
+    math_threads: 1
     # Leave when /episode_status says the episode ended.
     exit_on_episode_end: true
     # The standard parameter services of every node (12 DDS endpoints each); off by

@@ -64,6 +64,17 @@ def model_for_tests(folder: Path, variant: str = "gat_gs") -> Path:
     return save_checkpoint(folder / f"{variant}_test.pt", net, v, {"made_by": "tests"})
 
 
+def without_torch(folder: Path) -> Dict[str, str]:
+    """Return an environment whose Python processes cannot import torch (it raises)."""
+    blocker = folder / "no_torch" / "torch"
+    blocker.mkdir(parents=True, exist_ok=True)
+    (blocker / "__init__.py").write_text('raise ImportError("torch is blocked here")\n')
+    env = os.environ.copy()
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(blocker.parent),
+                                                      env.get("PYTHONPATH")]))
+    return env
+
+
 def in_process(case, model: Path, variant: str, time_limit: int, **shielding):
     """Run the in-process simulator on the same case, model and limit.
 
@@ -202,14 +213,15 @@ def kill_leftovers(pids) -> None:
 class Proc:
     """One started process: its output is collected line by line in a thread."""
 
-    def __init__(self, name: str, argv: Sequence[str], log: Path):
+    def __init__(self, name: str, argv: Sequence[str], log: Path,
+                 env: Optional[Dict[str, str]] = None):
         self.name = name
         self.log = log
         self.lines: List[str] = []
         self._cond = threading.Condition()
         self.popen = subprocess.Popen(
             [str(a) for a in argv], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True, env=os.environ.copy(), start_new_session=True)
+            text=True, env=dict(env or os.environ), start_new_session=True)
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()
 
@@ -272,12 +284,14 @@ class Fleet:
     """grid_sim plus agent processes on one case (a context manager that cleans up)."""
 
     def __init__(self, folder: Path, case_args: Dict[str, object],
-                 sim_params: Dict[str, object] = None, agent_params: Dict[str, object] = None):
+                 sim_params: Dict[str, object] = None, agent_params: Dict[str, object] = None,
+                 agent_env: Optional[Dict[str, str]] = None):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.case_args = dict(case_args)
         self.sim_params = dict(sim_params or {})
         self.agent_params = dict(agent_params or {})
+        self.agent_env = agent_env
         self.result_file = self.folder / "result.json"
         self.sim: Optional[Proc] = None
         self.agents: Dict[str, Proc] = {}
@@ -295,7 +309,8 @@ class Fleet:
         tag = tag or "agents_" + "_".join(str(i) for i in robot_ids)
         params = {**self.case_args, **self.agent_params, "robot_ids": list(robot_ids),
                   **extra}
-        proc = Proc(tag, [BIN / "agent", *ros_args(params)], self.folder / f"{tag}.log")
+        proc = Proc(tag, [BIN / "agent", *ros_args(params)], self.folder / f"{tag}.log",
+                    self.agent_env)
         self.agents[tag] = proc
         return proc
 

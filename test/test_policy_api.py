@@ -40,7 +40,7 @@ def _robots_step(brains, positions, fov, arbiter, t):
     rounds = brains[0].rounds
     if rounds > 1:  # the GNN: one message per neighbour per round
         for r in range(rounds):
-            msgs = {b.agent_id: b.message(r).numpy().astype(np.float32) for b in brains}
+            msgs = {b.agent_id: b.message(r).astype(np.float32) for b in brains}
             for b, req in zip(brains, requests):
                 b.receive(r, {j: msgs[j] for j in req})
         proposed = [b.decide() for b in brains]

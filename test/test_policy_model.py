@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from gatgs_ros.policy.api import Policy
-from gatgs_ros.policy.exact import ExactEngine, UnsupportedModelError
+from gatgs_ros.policy.exact import UnsupportedModelError
+from gatgs_ros.policy.exact_engine import ExactEngine
 from gatgs_ros.policy.exact_math import exp_det, sigmoid_det
 from gatgs_ros.policy.model import cnn_sizes, dense_conv, dense_taps
 from gatgs_ros.settings import load_variant
@@ -215,7 +216,7 @@ def test_the_engine_refuses_a_module_or_setting_it_does_not_run(change, name):
     net = copy.deepcopy(Policy.untrained("gat_gs", seed=0).net)
     change(net)
     with pytest.raises(UnsupportedModelError, match=name.replace(".", r"\.")):
-        ExactEngine(net, load_variant("gat_gs").exact)
+        ExactEngine.from_net(net, load_variant("gat_gs").exact)
 
 
 @pytest.mark.parametrize("ceil_mode, sizes", [(True, [(5, 5), (3, 3), (2, 2)]),

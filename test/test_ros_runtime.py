@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ros_support import (  # noqa: E402
     BIN, CALM_AGENT, CALM_STEP_DEADLINE_S, HANG_GUARD_S, REPO, Fleet, alive,
     assert_same_as_in_process, in_process, in_process_lifelong, kill_leftovers,
-    model_for_tests, pids_of_run, write_case,
+    model_for_tests, pids_of_run, without_torch, write_case,
 )
 
 TIME_LIMIT = 40
@@ -47,9 +47,10 @@ def cases(tmp_path_factory):
 
 
 def _run_fleet(folder, case_args, n, variant, model, per_process=None, sim=None,
-               agent=None):
+               agent=None, agent_env=None):
     with Fleet(folder, case_args, {**CALM_SIM, **(sim or {})},
-               {"variant": variant, "model": model, **CALM_AGENT, **(agent or {})}) as fleet:
+               {"variant": variant, "model": model, **CALM_AGENT, **(agent or {})},
+               agent_env) as fleet:
         fleet.start_sim()
         ids = list(range(n))
         step = per_process or n
@@ -170,12 +171,18 @@ def test_idle_shield_equals_in_process(variant, contrast, cases, model, tmp_path
 @pytest.mark.timeout(200)
 @pytest.mark.parametrize("variant", ["gat_s", "gat_gs_nos", "gat_gq", "magat_b", "gnn"])
 def test_other_variants_equal_in_process(variant, cases, tmp_path):
-    """Check the ablations and baselines too, the GNN's three exchange rounds included."""
+    """Check the ablations and baselines too, the GNN's three exchange rounds included,
+    with torch-free agents: the checkpoint's export, torch blocked in their processes."""
+    from gatgs_ros.policy.export import export_checkpoint
+
     model = model_for_tests(tmp_path, variant)
     case_args, case = cases["small"]
-    expected = in_process(case, model, variant, TIME_LIMIT)
-    code, result, fleet = _run_fleet(tmp_path, case_args, case.num_agents, variant, model)
+    expected = in_process(case, model, variant, TIME_LIMIT)  # torch, from the .pt
+    code, result, fleet = _run_fleet(tmp_path, case_args, case.num_agents, variant,
+                                     export_checkpoint(model), agent={"inference": "numpy"},
+                                     agent_env=without_torch(tmp_path))
     try:
+        assert "torch-free inference" in fleet.logs()
         assert_same_as_in_process(result, expected, code)
     except AssertionError:
         print(fleet.logs())

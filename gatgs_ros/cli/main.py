@@ -21,6 +21,7 @@ SUBCOMMANDS = (
     "eval",
     "dataset",
     "train",
+    "export",
     "bench",
     "render",
 )

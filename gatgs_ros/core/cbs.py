@@ -66,13 +66,8 @@ def _space_time_astar(gmap: GridMap, start: Cell, goal: Cell, field, constraints
     return None
 
 
-def solve_cbs(
-    gmap: GridMap,
-    starts: Sequence[Cell],
-    goals: Sequence[Cell],
-    limits: SearchLimits,
-    distance_cache: Optional[DistanceCache] = None,
-) -> SolveResult:
+def solve_cbs(gmap: GridMap, starts: Sequence[Cell], goals: Sequence[Cell], limits: SearchLimits,
+              distance_cache: Optional[DistanceCache] = None) -> SolveResult:
     """Solve optimally (minimum sum of costs) with plain CBS, within ``limits``.
 
     Inputs and result follow :func:`gatgs_ros.core.ecbs.solve_ecbs`; on success

@@ -517,13 +517,8 @@ def _prepare(gmap, starts, goals, cache):
     return starts, goals, cache
 
 
-def solve_ecbs(
-    gmap: GridMap,
-    starts: Sequence[Cell],
-    goals: Sequence[Cell],
-    limits: SearchLimits,
-    distance_cache: Optional[DistanceCache] = None,
-) -> SolveResult:
+def solve_ecbs(gmap: GridMap, starts: Sequence[Cell], goals: Sequence[Cell], limits: SearchLimits,
+               distance_cache: Optional[DistanceCache] = None) -> SolveResult:
     """Solve the instance with ECBS within ``limits`` (bound ``limits.w``).
 
     ``starts`` are any distinct free cells (a mid-episode state works as is),

@@ -51,7 +51,6 @@ from dataclasses import dataclass, field
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
-import torch
 
 from gatgs_ros.core.astar import DistanceCache, detour_path, path_along_field
 from gatgs_ros.core.grid import STAY, Cell, GridMap
@@ -61,9 +60,8 @@ from gatgs_ros.core.preferences import (
 )
 from gatgs_ros.settings import load_variant
 
-from .exact import ExactEngine, argmax_actions
-from .exact_math import DT
-from .model import PolicyNet, build_net
+from .exact_engine import ExactEngine, argmax_actions
+from .exact_math import DT, as_float64
 from .observation import (
     NUM_CHANNELS, Neighbour, ObstacleWindows, build_observations, fov_shape, goal_projection,
     half_widths, intercepted_path, visible_neighbours,
@@ -77,15 +75,24 @@ from .variants import VariantConfig
 
 
 class Policy:
-    """A trained (or untrained) net bound to one variant, ready for inference."""
+    """A trained (or untrained) net bound to one variant, ready for inference.
 
-    def __init__(self, net: PolicyNet, variant: Union[str, VariantConfig]):
+    ``net`` is the torch :class:`~gatgs_ros.policy.model.PolicyNet` (training and
+    the tools keep it), or ``None`` with ``engine`` given: a policy run without
+    torch from a checkpoint's export (:meth:`load` of an ``.npz``).
+    """
+
+    def __init__(self, net, variant: Union[str, VariantConfig],
+                 engine: Optional[ExactEngine] = None):
         self.variant = load_variant(variant) if isinstance(variant, str) else variant
-        if net.architecture != self.variant.architecture():
+        if net is not None and net.architecture != self.variant.architecture():
             raise ValueError(f"the net's architecture does not match variant "
                              f"{self.variant.name!r}")
-        self.net = net.eval()
-        self.engine = ExactEngine(self.net, self.variant.exact)
+        if net is None and engine is None:
+            raise ValueError("a policy needs a net or an engine")
+        self.net = None if net is None else net.eval()
+        self.engine = engine if engine is not None else \
+            ExactEngine.from_net(self.net, self.variant.exact)
         self.cache_size = int(self.variant.inference.get("embedding_cache", 0))
         self._cache: Dict[bytes, np.ndarray] = {}
         self.cache_hits = self.cache_misses = 0
@@ -94,12 +101,25 @@ class Policy:
     def untrained(cls, variant: Union[str, VariantConfig] = "gat_gs", seed: int = 0,
                   gain: float = 1.0) -> "Policy":
         """Random but reproducible weights, for smoke tests and benchmarks (see ``build_net``)."""
+        from .model import build_net  # noqa: PLC0415 (imports torch)
+
         v = load_variant(variant) if isinstance(variant, str) else variant
         return cls(build_net(v.architecture(), seed, gain), v)
 
     @classmethod
     def load(cls, path, variant: Union[str, VariantConfig, None] = None) -> "Policy":
-        """Load a checkpoint; ``variant`` defaults to the one it was trained as."""
+        """Load a checkpoint; ``variant`` defaults to the one it was trained as.
+
+        A ``.npz`` file is a checkpoint's export (:mod:`gatgs_ros.policy.export`):
+        it loads without torch and decides the same bits.
+        """
+        if str(path).endswith(".npz"):
+            from .export import load_export  # noqa: PLC0415 (avoid an import cycle)
+
+            spec, meta = load_export(path, variant)
+            v = variant if variant is not None else meta["variant"]
+            v = load_variant(v) if isinstance(v, str) else v
+            return cls(None, v, ExactEngine(spec, v.exact))
         from .checkpoint import load_checkpoint  # noqa: PLC0415 (avoid an import cycle)
 
         net, meta = load_checkpoint(path, variant)
@@ -188,9 +208,7 @@ def _stack_neighbours(rows: Sequence[Sequence], width: int) -> np.ndarray:
 
 def _as_feature(x) -> np.ndarray:
     """Return a received feature (numpy or torch, float32 or float64) as float64 (exact)."""
-    if torch.is_tensor(x):
-        x = x.detach().cpu().numpy()
-    return np.asarray(x, dtype=DT)
+    return as_float64(x)
 
 
 class AgentBrain:
@@ -351,12 +369,12 @@ class AgentBrain:
         """The own feature as ``float32`` (exact: the engine puts it on a 24-bit grid)."""
         return self.feature.astype(np.float32)
 
-    def message(self, round_: int = 0) -> torch.Tensor:
+    def message(self, round_: int = 0) -> np.ndarray:
         """Return what this agent serves in exchange round ``round_`` (feature or ``x^(r)``).
 
-        A float64 tensor whose values are exactly float32 (send it as float32).
+        A float64 array whose values are exactly float32 (send it as float32).
         """
-        return torch.from_numpy(self._taps[round_])
+        return self._taps[round_]
 
     def drop_unanswered(self, answered: Mapping[int, object]) -> Tuple[int, ...]:
         """Keep only the requests ``answered`` has a reply for; return the new ``S_i``.

@@ -19,12 +19,9 @@ import hashlib
 from pathlib import Path
 from typing import Any, Dict, Optional, Tuple, Union
 
-import torch
-
 from gatgs_ros.config import thaw
 from gatgs_ros.settings import load_variant, shipped_models_dir
 
-from .model import PolicyNet
 from .variants import VariantConfig
 
 FORMAT = "gatgs_ros.policy"
@@ -79,9 +76,11 @@ def resolve_model_file(variant: Union[str, VariantConfig], given=None) -> Path:
     return path
 
 
-def save_checkpoint(path, net: PolicyNet, variant: Union[str, VariantConfig],
+def save_checkpoint(path, net, variant: Union[str, VariantConfig],
                     meta: Optional[Dict[str, Any]] = None) -> Path:
     """Write ``net`` (trained as ``variant``) to ``path``; returns the path."""
+    import torch  # noqa: PLC0415 (this module is imported by torch-free agents too)
+
     v = load_variant(variant) if isinstance(variant, str) else variant
     if net.architecture != v.architecture():
         raise CheckpointError(f"the net does not have variant {v.name!r}'s architecture")
@@ -94,12 +93,13 @@ def save_checkpoint(path, net: PolicyNet, variant: Union[str, VariantConfig],
     return path
 
 
-def _diff(a, b, prefix="") -> str:
+def architecture_diff(a, b, prefix="") -> str:
+    """Return the first dotted key where architectures ``a`` and ``b`` differ ("" if none)."""
     if isinstance(a, dict) and isinstance(b, dict):
         for key in sorted(set(a) | set(b), key=str):
             if key not in a or key not in b:
                 return f"{prefix}{key}"
-            found = _diff(a[key], b[key], f"{prefix}{key}.")
+            found = architecture_diff(a[key], b[key], f"{prefix}{key}.")
             if found:
                 return found
         return ""
@@ -107,12 +107,16 @@ def _diff(a, b, prefix="") -> str:
 
 
 def load_checkpoint(path, variant: Union[str, VariantConfig, None] = None
-                    ) -> Tuple[PolicyNet, Dict[str, Any]]:
+                    ) -> Tuple[Any, Dict[str, Any]]:
     """Read a checkpoint; returns ``(net in eval mode, the whole checkpoint dict)``.
 
     With ``variant`` the stored architecture must equal that variant's (e.g. a
     ``gat_gs`` checkpoint serves ``gat_gs_nos``, not ``gat_g`` if sizes differ).
     """
+    import torch  # noqa: PLC0415 (this module is imported by torch-free agents too)
+
+    from .model import PolicyNet  # noqa: PLC0415
+
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint not found: {path}")
@@ -132,7 +136,7 @@ def load_checkpoint(path, variant: Union[str, VariantConfig, None] = None
         if arch != want:
             raise CheckpointError(
                 f"{path} (trained as {data.get('variant')}) does not fit variant {v.name}: "
-                f"'{_diff(arch, want)}' differs")
+                f"'{architecture_diff(arch, want)}' differs")
     net = PolicyNet(arch)
     try:
         net.load_state_dict(data["state_dict"])

@@ -64,7 +64,6 @@ receiver recovers the same number (GNN messages likewise).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -73,10 +72,8 @@ from torch import nn
 
 from gatgs_ros.core.grid import NUM_ACTIONS
 
-from .exact_math import (
-    DT, ExactLinear, as_float64, as_mask, dot_det, masked_mean_det, masked_softmax_det,
-    max_pool, round_to_bits, sigmoid_det, weighted_sum_det,
-)
+from .exact_engine import ConvGeometry, EngineSpec
+from .exact_math import DT, as_float64
 from .model import CNN, MLP, GATLayer, GraphFilter, MagatLayer, PolicyNet, pool_size
 from .observation import NUM_CHANNELS, fov_shape
 
@@ -199,205 +196,102 @@ def _check_modules(net: PolicyNet, used: Sequence[str]) -> None:
                                     f"{', '.join(extra)} of the net")
 
 
-class ExactEngine:
-    """The inference side of a :class:`PolicyNet`: exact, batch-invariant, float64."""
+def read_net(net: PolicyNet) -> EngineSpec:
+    """Check ``net``'s modules and read them into an :class:`EngineSpec` (float64 arrays).
 
-    def __init__(self, net: PolicyNet, cfg: Dict):
-        self.cfg = dict(cfg)
-        self.kind = net.aggregator_kind
-        self.feature_bits = int(cfg["feature_bits"])
-        self.clamp = float(cfg["exp_clamp"])
-        for name, kind in (("cnn", CNN), ("mlp", MLP)):
-            _expect(getattr(net, name), kind, name, f"the {kind.__name__} of gatgs_ros."
-                    "policy.model")
-        used = self._build_cnn(net)
-        used += self._build_aggregator(net)
-        width = self.aggregated_features
-        self.mlp = []
-        for i, layer in enumerate(net.mlp.layers):
-            lin = _linear(layer, f"mlp.layers.{i}", width)
-            self.mlp.append(ExactLinear(lin.weight, lin.bias, cfg))
-            width = lin.out_features
-            used.append(f"mlp.layers.{i}")
-        if width != NUM_ACTIONS:
-            raise UnsupportedModelError(f"the MLP gives {width} outputs, not {NUM_ACTIONS} "
-                                        "action logits")
-        _check_modules(net, used)
+    BatchNorm is folded into each convolution (eval statistics); the convolution
+    weights are laid out for the engine's patches ``(kh, kw, c_in)`` and the fc
+    weight for its NHWC input.  Any module or setting the engine does not
+    reproduce is one :class:`UnsupportedModelError`.
+    """
+    for name, kind in (("cnn", CNN), ("mlp", MLP)):
+        _expect(getattr(net, name), kind, name, f"the {kind.__name__} of gatgs_ros."
+                "policy.model")
+    arrays: Dict[str, np.ndarray] = {}
+    convs, used, features = _read_cnn(net, arrays)
+    kind = net.aggregator_kind
+    params, width, more = _read_aggregator(net, kind, features, arrays)
+    used += more
+    for i, layer in enumerate(net.mlp.layers):
+        lin = _linear(layer, f"mlp.layers.{i}", width)
+        arrays[f"mlp{i}.weight"] = as_float64(lin.weight)
+        if lin.bias is not None:
+            arrays[f"mlp{i}.bias"] = as_float64(lin.bias)
+        width = lin.out_features
+        used.append(f"mlp.layers.{i}")
+    if width != NUM_ACTIONS:
+        raise UnsupportedModelError(f"the MLP gives {width} outputs, not {NUM_ACTIONS} "
+                                    "action logits")
+    _check_modules(net, used)
+    return EngineSpec(kind, convs, arrays, params)
 
-    def _build_cnn(self, net: PolicyNet) -> List[str]:
-        """Fold each checked block into an exact convolution; return the modules read."""
-        cnn, cfg = net.cnn, self.cfg
-        h, w = fov_shape(net.architecture["model"]["observation"]["fov"])
-        self.convs: List[Tuple[ExactLinear, ConvBlock]] = []
-        used = []
-        for block in conv_blocks(cnn):
-            conv, bn = block.conv, block.bn
-            gamma = as_float64(bn.weight) if bn.weight is not None else np.ones(bn.num_features)
-            beta = as_float64(bn.bias) if bn.bias is not None else np.zeros(bn.num_features)
-            scale = gamma / np.sqrt(as_float64(bn.running_var) + bn.eps)
-            wt = as_float64(conv.weight) * scale[:, None, None, None]
-            b = as_float64(conv.bias) if conv.bias is not None else np.zeros_like(scale)
-            b = (b - as_float64(bn.running_mean)) * scale + beta
-            # patches are laid out (kh, kw, c_in): match the weight to it.  The
-            # observation is binary, so the first layer's input is exact on any
-            # grid 2^-q with q >= 0: no remainder term is needed.
-            first = not self.convs
-            lin = ExactLinear(wt.transpose(0, 2, 3, 1).reshape(wt.shape[0], -1), b, cfg,
-                              terms=1 if first else None)
-            if first and int(lin.grid(np.ones((), dtype=DT))[0]) < 0:
-                raise ValueError("first convolution too large for exact binary inputs")
-            self.convs.append((lin, block))
-            h, w = block.out_size(h, w)
-            index = int(block.name.rsplit(".", 1)[1])
-            used += [f"cnn.blocks.{index + k}" for k in range(len(CNN_BLOCK))]
-        ch = self.convs[-1][1].conv.out_channels
-        fc = _linear(cnn.fc, "cnn.fc", ch * h * w)
-        fcw = as_float64(fc.weight).reshape(-1, ch, h, w).transpose(0, 2, 3, 1)
-        self.fc = ExactLinear(fcw.reshape(fcw.shape[0], -1), fc.bias, cfg)
-        self.features = int(fc.out_features)
-        return used + ["cnn.fc"]
 
-    def _build_aggregator(self, net: PolicyNet) -> List[str]:
-        """Read the aggregator the net's kind names; return the modules read."""
-        agg, cfg, h = net.aggregator, self.cfg, self.features
-        kinds = {"gat": GATLayer, "graph_filter": GraphFilter, "magat": MagatLayer}
-        if self.kind not in kinds:
-            raise UnsupportedModelError(f"unsupported aggregator kind {self.kind!r}")
-        _expect(agg, kinds[self.kind], "aggregator", f"the {self.kind} aggregator")
-        if self.kind == "gat":
-            k, hf = agg.heads, agg.head_features
-            self.heads, self.head_features, self.slope = k, hf, agg.slope
-            self.gat_w = ExactLinear(_linear(agg.W, "aggregator.W", h, False).weight, None,
-                                     cfg)
-            if agg.W.out_features != k * hf or tuple(agg.a_self.shape) != (k, hf) or \
-                    tuple(agg.a_neigh.shape) != (k, hf):
-                raise UnsupportedModelError(f"aggregator: W and the attention vectors do "
-                                            f"not have {k} heads of {hf} features")
-            a = np.zeros((2 * k, k * hf), dtype=DT)
-            a_self, a_neigh = as_float64(agg.a_self), as_float64(agg.a_neigh)
-            for head in range(k):
-                a[head, head * hf:(head + 1) * hf] = a_self[head]
-                a[k + head, head * hf:(head + 1) * hf] = a_neigh[head]
-            self.gat_a = ExactLinear(a, None, cfg)
-            self.aggregated_features = k * hf
-            return ["aggregator", "aggregator.W"]
-        if self.kind == "graph_filter":
-            self.taps = agg.taps
-            lin = _linear(agg.lin, "aggregator.lin", (agg.taps + 1) * h)
-            self.gf = ExactLinear(lin.weight, lin.bias, cfg)
-            self.aggregated_features = lin.out_features
-            return ["aggregator", "aggregator.lin"]
+def _read_cnn(net: PolicyNet, arrays: Dict[str, np.ndarray]
+              ) -> Tuple[List[ConvGeometry], List[str], int]:
+    """Fold each checked block into a convolution's arrays; ``(geometry, modules, H)``."""
+    cnn = net.cnn
+    h, w = fov_shape(net.architecture["model"]["observation"]["fov"])
+    convs: List[ConvGeometry] = []
+    used = []
+    blocks = conv_blocks(cnn)
+    for i, block in enumerate(blocks):
+        conv, bn = block.conv, block.bn
+        gamma = as_float64(bn.weight) if bn.weight is not None else np.ones(bn.num_features)
+        beta = as_float64(bn.bias) if bn.bias is not None else np.zeros(bn.num_features)
+        scale = gamma / np.sqrt(as_float64(bn.running_var) + bn.eps)
+        wt = as_float64(conv.weight) * scale[:, None, None, None]
+        b = as_float64(conv.bias) if conv.bias is not None else np.zeros_like(scale)
+        arrays[f"conv{i}.weight"] = wt.transpose(0, 2, 3, 1).reshape(wt.shape[0], -1)
+        arrays[f"conv{i}.bias"] = (b - as_float64(bn.running_mean)) * scale + beta
+        convs.append(ConvGeometry(block.kernel, block.stride, block.padding,
+                                  block.pool_kernel, block.pool_ceil_mode))
+        h, w = block.out_size(h, w)
+        index = int(block.name.rsplit(".", 1)[1])
+        used += [f"cnn.blocks.{index + k}" for k in range(len(CNN_BLOCK))]
+    ch = blocks[-1].conv.out_channels
+    fc = _linear(cnn.fc, "cnn.fc", ch * h * w)
+    fcw = as_float64(fc.weight).reshape(-1, ch, h, w).transpose(0, 2, 3, 1)
+    arrays["fc.weight"] = fcw.reshape(fcw.shape[0], -1)
+    if fc.bias is not None:
+        arrays["fc.bias"] = as_float64(fc.bias)
+    return convs, used + ["cnn.fc"], int(fc.out_features)
+
+
+def _read_aggregator(net: PolicyNet, kind: str, h: int, arrays: Dict[str, np.ndarray]
+                     ) -> Tuple[Dict[str, float], int, List[str]]:
+    """Read the aggregator ``kind`` names: ``(params, output width, modules read)``."""
+    agg = net.aggregator
+    kinds = {"gat": GATLayer, "graph_filter": GraphFilter, "magat": MagatLayer}
+    if kind not in kinds:
+        raise UnsupportedModelError(f"unsupported aggregator kind {kind!r}")
+    _expect(agg, kinds[kind], "aggregator", f"the {kind} aggregator")
+    if kind == "gat":
         k, hf = agg.heads, agg.head_features
-        self.heads, self.head_features = k, hf
-        for name in ("q", "k", "v"):
-            lin = _linear(getattr(agg, name), f"aggregator.{name}", h, False)
-            if lin.out_features != k * hf:
-                raise UnsupportedModelError(f"aggregator.{name}: {lin.out_features} outputs, "
-                                            f"not {k} heads of {hf}")
-            setattr(self, f"m{name}", ExactLinear(lin.weight, None, cfg))
-        self.score_scale = 1.0 / math.sqrt(hf)
-        self.aggregated_features = h + k * hf
-        return ["aggregator", "aggregator.q", "aggregator.k", "aggregator.v"]
-
-    # -- information extraction ------------------------------------------------
-    def embed(self, obs) -> np.ndarray:
-        """CNN features ``[B, H]`` (float64, each exactly a float32) of ``obs [B, 4, h, w]``."""
-        x = as_float64(obs)
-        if x.ndim == 3:
-            x = x[None]
-        n = x.shape[0]
-        if n == 0:
-            return np.zeros((0, self.features), dtype=DT)
-        x = x.transpose(0, 2, 3, 1)  # NHWC
-        for lin, block in self.convs:
-            k, stride, pad = block.kernel, block.stride, block.padding
-            # one grid per sample: its whole input map (every patch of it is exact)
-            parts, q_out = lin.quantize_input(x, (1, 2, 3))
-            t, _, hi, wi, c = parts.shape
-            xp = np.zeros((t * n, hi + 2 * pad, wi + 2 * pad, c), dtype=DT)
-            xp[:, pad:pad + hi, pad:pad + wi] = parts.reshape(t * n, hi, wi, c)
-            hh = (xp.shape[1] - k) // stride + 1
-            ww = (xp.shape[2] - k) // stride + 1
-            s0, s1, s2, s3 = xp.strides
-            patches = np.lib.stride_tricks.as_strided(
-                xp, (t * n, hh, ww, k, k, c), (s0, s1 * stride, s2 * stride, s1, s2, s3),
-                writeable=False)
-            y = lin.product(patches.reshape(t, n, hh, ww, k * k * c), q_out)
-            x = max_pool(np.maximum(y, 0.0), block.pool_kernel, block.pool_ceil_mode)
-        feats = np.maximum(self.fc(x.reshape(n, -1)), 0.0)
-        return round_to_bits(feats, self.feature_bits, -1)
-
-    def _mlp(self, x: np.ndarray) -> np.ndarray:
-        for i, lin in enumerate(self.mlp):
-            x = lin(x)
-            if i < len(self.mlp) - 1:
-                x = np.maximum(x, 0.0)
-        return x
-
-    def skip_logits(self, features) -> np.ndarray:
-        """Logits ``[B, 5]`` of the MLP fed the CNN feature directly (GAT variants)."""
-        if self.kind != "gat":
-            raise ValueError("skipping the aggregation is defined for the gat aggregator only")
-        return self._mlp(as_float64(features))
-
-    # -- information aggregation -----------------------------------------------
-    def aggregate(self, own, neigh, mask, return_attention: bool = False):
-        """GAT or MAGAT output ``[Q, D]`` for ``own [Q, H]``, ``neigh [Q, M, H]``, ``mask [Q, M]``.
-
-        Padded slots (``mask`` false) may hold anything finite; they get weight 0.
-        With ``return_attention`` also ``alpha [Q, K, 1 + M]`` (slot 0 = self).
-        """
-        own, neigh = as_float64(own), as_float64(neigh)
-        q = own.shape[0]
-        neigh = neigh.reshape(q, -1, own.shape[1])
-        x = np.concatenate([own[:, None], neigh], axis=1)
-        full = np.concatenate([np.ones((q, 1), dtype=bool), as_mask(mask).reshape(q, -1)], 1)
-        s = x.shape[1]
-        k, hf = self.heads, self.head_features
-        if self.kind == "gat":
-            h = self.gat_w(x)  # [Q, S, K H']
-            sc = self.gat_a(h)  # [Q, S, 2K]
-            e = sc[:, :1, :k] + sc[:, :, k:]
-            e = np.where(e > 0, e, e * self.slope)
-            alpha = masked_softmax_det(e, full, self.cfg)
-            agg = weighted_sum_det(alpha, h.reshape(q, s, k, hf), full, self.cfg)
-            out = sigmoid_det(agg, self.clamp).reshape(q, -1)
-        elif self.kind == "magat":
-            query = self.mq(own).reshape(q, 1, k, hf)
-            key = self.mk(x).reshape(q, s, k, hf)
-            value = self.mv(x).reshape(q, s, k, hf)
-            e = dot_det(np.broadcast_to(query, (q, s, k, hf)), key, self.cfg) * self.score_scale
-            alpha = masked_softmax_det(e, full, self.cfg)
-            att = np.maximum(weighted_sum_det(alpha, value, full, self.cfg), 0.0)
-            out = np.concatenate([own, att.reshape(q, -1)], axis=-1)
-        else:
-            raise ValueError("aggregate() is for the gat and magat aggregators; the graph "
-                             "filter uses shift() and graph_filter()")
-        if return_attention:
-            return out, alpha.transpose(0, 2, 1)
-        return out
-
-    def shift(self, neigh, mask) -> np.ndarray:
-        """One graph-filter exchange round: the mean of the neighbours' messages, ``[Q, H]``.
-
-        Rounded to ``feature_bits`` significant bits per row (exactly a float32).
-        """
-        mean = masked_mean_det(as_float64(neigh), as_mask(mask), self.cfg)
-        return round_to_bits(mean, self.feature_bits, -1)
-
-    def graph_filter(self, taps: Sequence) -> np.ndarray:
-        """``relu(Linear(x^(0) ++ ... ++ x^(K)))`` of the GNN baseline, ``[Q, F]``."""
-        return np.maximum(self.gf(np.concatenate([as_float64(t) for t in taps], axis=-1)), 0.0)
-
-    # -- action output ---------------------------------------------------------
-    def logits(self, aggregated) -> np.ndarray:
-        """MLP logits ``[Q, 5]`` of aggregated features."""
-        return self._mlp(as_float64(aggregated))
-
-
-def argmax_actions(logits) -> List[int]:
-    """Arg-max per row; the first maximal index on ties (the softmax is monotone)."""
-    logits = np.asarray(logits)
-    if logits.shape[0] == 0:
-        return []
-    return [int(a) for a in np.argmax(logits, axis=-1)]
+        arrays["gat.W"] = as_float64(_linear(agg.W, "aggregator.W", h, False).weight)
+        if agg.W.out_features != k * hf or tuple(agg.a_self.shape) != (k, hf) or \
+                tuple(agg.a_neigh.shape) != (k, hf):
+            raise UnsupportedModelError(f"aggregator: W and the attention vectors do "
+                                        f"not have {k} heads of {hf} features")
+        a = np.zeros((2 * k, k * hf), dtype=DT)
+        a_self, a_neigh = as_float64(agg.a_self), as_float64(agg.a_neigh)
+        for head in range(k):
+            a[head, head * hf:(head + 1) * hf] = a_self[head]
+            a[k + head, head * hf:(head + 1) * hf] = a_neigh[head]
+        arrays["gat.a"] = a
+        params = {"heads": k, "head_features": hf, "slope": float(agg.slope)}
+        return params, k * hf, ["aggregator", "aggregator.W"]
+    if kind == "graph_filter":
+        lin = _linear(agg.lin, "aggregator.lin", (agg.taps + 1) * h)
+        arrays["gf.weight"] = as_float64(lin.weight)
+        if lin.bias is not None:
+            arrays["gf.bias"] = as_float64(lin.bias)
+        return {"taps": int(agg.taps)}, int(lin.out_features), ["aggregator", "aggregator.lin"]
+    k, hf = agg.heads, agg.head_features
+    for name in ("q", "k", "v"):
+        lin = _linear(getattr(agg, name), f"aggregator.{name}", h, False)
+        if lin.out_features != k * hf:
+            raise UnsupportedModelError(f"aggregator.{name}: {lin.out_features} outputs, "
+                                        f"not {k} heads of {hf}")
+        arrays[f"magat.{name}"] = as_float64(lin.weight)
+    return ({"heads": k, "head_features": hf}, h + k * hf,
+            ["aggregator", "aggregator.q", "aggregator.k", "aggregator.v"])

@@ -66,7 +66,7 @@ from .node_runtime import (
 from .params import UnknownParameterError, check_overrides, declare_config
 from .alarms import Alarms
 from .feature_requests import FeatureRequests
-from .process_shared import ProcessShared
+from .process_shared import ProcessShared, footprint
 
 EXPERT = "expert"  # gatgs_ros.policy.switching.EXPERT, without importing torch here
 
@@ -174,6 +174,7 @@ class RobotAgent(FeatureRequests, Node):
         self._timeouts, self._polls = self.shared.timeouts, self.shared.polls
         self.get_logger().info(
             f"agent robot_id={self.robot_id} started (variant {policy.variant.name}, "
+            f"{'torch-free' if policy.net is None else 'torch'} inference, "
             f"goal {goal}, preferences {self.rule.kind} T={self.rule.temperature} "
             f"seed {self.rule.seed} w={self.rule.distance_weight}, "
             f"fleet key {'on' if key is not None else 'off'}, episode "
@@ -230,7 +231,8 @@ class RobotAgent(FeatureRequests, Node):
         self.episode_status = msg
         self._witness(msg.step)
         if msg.state in TERMINAL and self.settings["exit_on_episode_end"]:
-            self.get_logger().info(f"episode over at step {msg.step}: {msg.message}")
+            self.get_logger().info(f"episode over at step {msg.step}: {msg.message} "
+                                   f"(process: {footprint()})")
             self.stop_requested = True
 
     def _bind(self, msg: EpisodeStatus) -> None:

@@ -22,6 +22,7 @@ from .params import UnknownParameterError, check_overrides, declare_config
 
 LIST_TYPES = {"robot_ids": int, "fov": int, "goal": int}
 PRECONNECT = ("all", "visible", "none")  # whose feature clients a robot makes up front
+INFERENCE = ("auto", "torch", "numpy")  # how the policy runs (resolve_model)
 
 
 def read_settings() -> dict:
@@ -73,15 +74,23 @@ def preference_rule(settings: dict) -> PreferenceRule:
 
 
 def resolve_model(settings: dict):
-    """Load the policy the settings name; raise :class:`NodeExit` on a bad model."""
-    model = settings["model"]
-    import torch
+    """Load the policy the settings name: ``(policy, its file or "untrained")``.
 
+    ``inference`` picks how it runs (:data:`INFERENCE`): ``numpy`` loads the
+    checkpoint's torch-free export (``model:=FILE.npz``, or the ``.npz`` beside the
+    ``.pt``, made from its very bytes) and never imports torch; ``torch`` loads the
+    ``.pt``; ``auto`` is ``numpy`` where the export is there.  Both give the same
+    bits.  A bad model is one :class:`NodeExit` line.
+    """
     from gatgs_ros.policy.api import Policy
-    from gatgs_ros.policy.checkpoint import CheckpointError
+    from gatgs_ros.policy.checkpoint import CheckpointError, ModelNotFound, resolve_model_file
+    from gatgs_ros.policy.export import SUFFIX, check_export_of, export_path
     from gatgs_ros.settings import load_variant
 
-    torch.set_num_threads(max(1, int(settings["torch_threads"])))
+    mode, model = settings["inference"], settings["model"]
+    if mode not in INFERENCE:
+        raise NodeExit(EXIT_BAD_INPUT, f"inference must be one of {', '.join(INFERENCE)}, "
+                       f"got {mode!r}")
     overrides = {}
     if settings["fov"]:
         if len(settings["fov"]) != 2:
@@ -92,19 +101,45 @@ def resolve_model(settings: dict):
     except (KeyError, ValueError) as err:
         raise NodeExit(EXIT_BAD_INPUT, f"bad variant/fov: {err.args[0] if err.args else err}")
     if model == "untrained":
+        if mode == "numpy":
+            raise NodeExit(EXIT_BAD_INPUT, "model:=untrained draws torch weights: not with "
+                           "inference:=numpy")
+        _limit_threads(settings, torch=True)
         return Policy.untrained(variant, int(settings["untrained_seed"]),
                                 float(settings["untrained_gain"])), "untrained"
-    from gatgs_ros.policy.checkpoint import ModelNotFound, resolve_model_file
-
     try:
-        model = str(resolve_model_file(variant, model))
+        path = resolve_model_file(variant, model)
     except ModelNotFound as err:
         raise NodeExit(EXIT_BAD_INPUT, f"{err} (model:=untrained runs random weights for a "
                        "smoke test)")
+    export = path if path.suffix == SUFFIX else export_path(path)
+    if mode == "torch" and path.suffix == SUFFIX:
+        raise NodeExit(EXIT_BAD_INPUT, f"inference:=torch loads a .pt checkpoint, not the "
+                       f"export {path}")
     try:
-        return Policy.load(model, variant), model
+        if mode == "numpy" or (mode == "auto" and export.is_file()):
+            if not export.is_file():
+                raise NodeExit(EXIT_BAD_INPUT, f"no torch-free export {export} for "
+                               f"inference:=numpy: run gatgs export {path}")
+            if path != export:
+                check_export_of(export, path)
+            path = export
+        _limit_threads(settings, torch=path.suffix != SUFFIX)
+        return Policy.load(path, variant), str(path)
     except (CheckpointError, ValueError) as err:
-        raise NodeExit(EXIT_BAD_INPUT, f"model {model} does not fit: {err}")
+        raise NodeExit(EXIT_BAD_INPUT, f"model {path} does not fit: {err}")
+
+
+def _limit_threads(settings: dict, torch: bool) -> None:
+    """Give numpy's BLAS (and torch, when it runs the policy) ``math_threads`` threads."""
+    from threadpoolctl import threadpool_limits
+
+    threads = max(1, int(settings["math_threads"]))
+    threadpool_limits(threads, user_api="blas")
+    if torch:
+        import torch as torch_module
+
+        torch_module.set_num_threads(threads)
 
 
 def robot_ids(settings: dict) -> List[int]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import resource
 import time
 from typing import TYPE_CHECKING, Dict, List, Optional
 
@@ -21,6 +22,13 @@ NUDGE_S = 1e-6  # the one-shot timer of ProcessShared.nudge: due at once
 # The longest a think batch waits for the senses of the process's other robots (the
 # same step's senses come as one burst; a lost one must not hold the others up long).
 GATHER_S = 0.005
+
+
+def footprint() -> str:
+    """Return this process's CPU time so far and its peak resident memory, for the log."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return (f"{usage.ru_utime + usage.ru_stime:.2f} s CPU, peak RSS "
+            f"{usage.ru_maxrss / 1024:.0f} MiB")  # Linux: ru_maxrss in KiB
 
 
 class ProcessShared:
@@ -189,6 +197,8 @@ class ProcessShared:
                 break
             await self.owner.poll_wait()
         robots, self._announcing = self._announcing, []
+        robots[0].get_logger().info(f"process of robots {[r.robot_id for r in robots]} "
+                                    f"connected: {footprint()}")
         for robot in robots:
             robot.announce()
 
