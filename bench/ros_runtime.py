@@ -44,8 +44,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from gatgs_ros.config import load_config, load_node_config  # noqa: E402
 from gatgs_ros.core.metrics import percentile  # noqa: E402
 from gatgs_ros.ros.domains import take_free_domain  # noqa: E402
+from gatgs_ros.ros.launcher import FleetLauncher  # noqa: E402
 from gatgs_ros.ros.node_runtime import EXECUTORS  # noqa: E402
-from gatgs_ros.ros.params import ros_args  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 UNTRAINED, SHIPPED = "untrained", "shipped"  # a run's model, besides a checkpoint path
@@ -105,27 +105,18 @@ def _stop(procs) -> None:
             p.wait()
 
 
-def _fleet_on_loopback(n, sim_params, agent_params, per_process, env, cfg, folder: Path):
+def _fleet_on_loopback(n, case, sim_params, agent_params, per_process, env, cfg,
+                       folder: Path):
     """Start grid_sim and the agent processes here; wait for the end."""
-    procs = []
-    try:
-        with open(folder / "grid_sim.log", "w") as log:
-            procs.append(subprocess.Popen([str(BIN / "grid_sim"), *ros_args(sim_params)],
-                                          stdout=log, stderr=subprocess.STDOUT, env=env,
-                                          start_new_session=True))
+    with FleetLauncher(folder, case, sim_params, agent_params, bin_dir=BIN, env=env) as fleet:
+        fleet.start_sim()
         for k in range(0, n, per_process):
-            ids = list(range(k, min(n, k + per_process)))
-            with open(folder / f"agents_{k}.log", "w") as log:
-                procs.append(subprocess.Popen(
-                    [str(BIN / "agent"), *ros_args({**agent_params, "robot_ids": ids})],
-                    stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True))
-        sampler = MemorySampler([p.pid for p in procs], float(cfg["memory_poll_s"]))
+            fleet.start_agents(range(k, min(n, k + per_process)))
+        sampler = MemorySampler(fleet.pids(), float(cfg["memory_poll_s"]))
         sampler.start()
-        code = procs[0].wait()
+        code = fleet.wait_sim()
         sampler.stop()
-    finally:
-        _stop(procs)
-    return code, len(procs), sampler
+        return code, len(fleet.pids()), sampler
 
 
 def _run_pids(folder: Path):
@@ -200,7 +191,7 @@ def ros_episode(preset, seed, case_index, variant, model, per_process, time_limi
                                                          agent_params, per_process, env,
                                                          cfg, folder)
         else:
-            code, processes, sampler = _fleet_on_loopback(n, sim_params, agent_params,
+            code, processes, sampler = _fleet_on_loopback(n, case, sim_params, agent_params,
                                                           per_process, env, cfg, folder)
     wall = time.perf_counter() - began
     result = json.loads(result_file.read_text())

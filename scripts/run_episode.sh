@@ -193,8 +193,9 @@ fi
 if [ -z "$model" ]; then
   shipped=$(python -c '
 import sys
-from gatgs_ros.settings import load_variant, shipped_models_dir
-print(shipped_models_dir() / (load_variant(sys.argv[1]).weights + ".pt"))
+from gatgs_ros.policy.checkpoint import shipped_model_path
+from gatgs_ros.settings import load_variant
+print(shipped_model_path(load_variant(sys.argv[1]).weights))
 ' "$variant" 2>/dev/null) || die "unknown variant $variant"
   if [ -f "$shipped" ]; then
     model=$shipped

@@ -1,25 +1,21 @@
 """Helpers of the ROS runtime tests: cases on disk, a model, and a fleet of processes.
 
 Every process a test starts runs in its own session (process group) and is killed
-in :meth:`Fleet.close`, which the tests call from ``finally``/``with``.  Waits have
+in :meth:`Fleet.close` (:class:`gatgs_ros.ros.launcher.FleetLauncher`'s), which the
+tests call from ``finally``/``with``.  Waits have
 timeouts only as hang guards; nothing asserts on timing.
 """
 
 from __future__ import annotations
 
-import json
 import os
-import re
 import signal
-import subprocess
-import threading
-import time
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List
 
 import numpy as np
 
-from gatgs_ros.ros.params import ros_args
+from gatgs_ros.ros.launcher import FleetLauncher
 
 REPO = Path(__file__).resolve().parent.parent
 VENV = Path(os.environ.get("GATGS_VENV", REPO / ".venv"))
@@ -62,6 +58,20 @@ def model_for_tests(folder: Path, variant: str = "gat_gs") -> Path:
     v = load_variant(variant)
     net = build_net(v.architecture(), seed=1, gain=8.0)
     return save_checkpoint(folder / f"{variant}_test.pt", net, v, {"made_by": "tests"})
+
+
+class Fleet(FleetLauncher):
+    """The launcher with the tests' executables and hang guard (an assertion, not a hang)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, bin_dir=BIN, **kwargs)
+
+    def wait_sim(self, timeout: float = HANG_GUARD_S) -> int:
+        """Wait for grid_sim's exit code; a run past the hang guard fails the test."""
+        try:
+            return super().wait_sim(timeout)
+        except TimeoutError as err:
+            raise AssertionError(str(err)) from None
 
 
 def without_torch(folder: Path) -> Dict[str, str]:
@@ -208,140 +218,3 @@ def kill_leftovers(pids) -> None:
             os.killpg(pid, signal.SIGKILL)
         except (ProcessLookupError, PermissionError):
             pass
-
-
-class Proc:
-    """One started process: its output is collected line by line in a thread."""
-
-    def __init__(self, name: str, argv: Sequence[str], log: Path,
-                 env: Optional[Dict[str, str]] = None):
-        self.name = name
-        self.log = log
-        self.lines: List[str] = []
-        self._cond = threading.Condition()
-        self.popen = subprocess.Popen(
-            [str(a) for a in argv], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True, env=dict(env or os.environ), start_new_session=True)
-        self._thread = threading.Thread(target=self._read, daemon=True)
-        self._thread.start()
-
-    def _read(self):
-        with open(self.log, "w") as out:
-            for line in self.popen.stdout:
-                out.write(line)
-                out.flush()
-                with self._cond:
-                    self.lines.append(line)
-                    self._cond.notify_all()
-        with self._cond:
-            self._cond.notify_all()
-
-    def wait_for(self, pattern: str, timeout: float = HANG_GUARD_S) -> Optional[re.Match]:
-        """Block until an output line matches ``pattern`` (or the process ends)."""
-        regex = re.compile(pattern)
-        end = time.monotonic() + timeout
-        seen = 0
-        with self._cond:
-            while True:
-                for line in self.lines[seen:]:
-                    found = regex.search(line)
-                    if found:
-                        return found
-                seen = len(self.lines)
-                if self.popen.poll() is not None and not self._thread.is_alive():
-                    return None
-                left = end - time.monotonic()
-                if left <= 0:
-                    return None
-                self._cond.wait(min(left, 0.5))
-
-    def output(self) -> str:
-        """Everything printed so far."""
-        with self._cond:
-            return "".join(self.lines)
-
-    def kill(self, sig=signal.SIGKILL) -> None:
-        """Send ``sig`` to the process group."""
-        try:
-            os.killpg(self.popen.pid, sig)
-        except ProcessLookupError:
-            pass
-
-    def stop(self, grace: float = 10.0) -> None:
-        """SIGTERM the group, then SIGKILL what is left; reap."""
-        if self.popen.poll() is None:
-            self.kill(signal.SIGTERM)
-            try:
-                self.popen.wait(grace)
-            except subprocess.TimeoutExpired:
-                pass
-        self.kill(signal.SIGKILL)
-        self.popen.wait()
-        self._thread.join(5)
-
-
-class Fleet:
-    """grid_sim plus agent processes on one case (a context manager that cleans up)."""
-
-    def __init__(self, folder: Path, case_args: Dict[str, object],
-                 sim_params: Dict[str, object] = None, agent_params: Dict[str, object] = None,
-                 agent_env: Optional[Dict[str, str]] = None):
-        self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self.case_args = dict(case_args)
-        self.sim_params = dict(sim_params or {})
-        self.agent_params = dict(agent_params or {})
-        self.agent_env = agent_env
-        self.result_file = self.folder / "result.json"
-        self.sim: Optional[Proc] = None
-        self.agents: Dict[str, Proc] = {}
-
-    def start_sim(self, **extra) -> Proc:
-        """Start grid_sim on the case."""
-        params = {**self.case_args, "result_file": self.result_file, **self.sim_params,
-                  **extra}
-        self.sim = Proc("grid_sim", [BIN / "grid_sim", *ros_args(params)],
-                        self.folder / "grid_sim.log")
-        return self.sim
-
-    def start_agents(self, robot_ids: Sequence[int], tag: str = None, **extra) -> Proc:
-        """Start one agent process hosting ``robot_ids``."""
-        tag = tag or "agents_" + "_".join(str(i) for i in robot_ids)
-        params = {**self.case_args, **self.agent_params, "robot_ids": list(robot_ids),
-                  **extra}
-        proc = Proc(tag, [BIN / "agent", *ros_args(params)], self.folder / f"{tag}.log",
-                    self.agent_env)
-        self.agents[tag] = proc
-        return proc
-
-    def wait_sim(self, timeout: float = HANG_GUARD_S) -> int:
-        """Wait for grid_sim's exit code (hang guard ``timeout``)."""
-        try:
-            return self.sim.popen.wait(timeout)
-        except subprocess.TimeoutExpired:
-            raise AssertionError(f"grid_sim did not finish within {timeout} s:\n"
-                                 + self.sim.output()[-3000:]) from None
-
-    def result(self) -> dict:
-        """Return the result JSON grid_sim wrote."""
-        return json.loads(self.result_file.read_text())
-
-    def logs(self) -> str:
-        """Return the tail of every process's output, for failure messages."""
-        parts = []
-        for proc in [self.sim, *self.agents.values()]:
-            if proc is not None:
-                parts.append(f"--- {proc.name} ---\n{proc.output()[-2000:]}")
-        return "\n".join(parts)
-
-    def close(self) -> None:
-        """Stop every process this fleet started."""
-        for proc in [*self.agents.values(), self.sim]:
-            if proc is not None:
-                proc.stop()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()

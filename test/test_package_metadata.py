@@ -30,9 +30,7 @@ def test_names_and_versions_agree():
 
 
 def test_ament_python_layout():
+    """An ament_python package with its index marker (test_executables checks the install)."""
     xml = ET.parse(REPO / "package.xml").getroot()
     assert xml.find("export/build_type").text == "ament_python"
     assert (REPO / "resource" / "gatgs_ros").is_file()
-    cfg = (REPO / "setup.cfg").read_text()
-    assert "script_dir=$base/lib/gatgs_ros" in cfg
-    assert "install_scripts=$base/lib/gatgs_ros" in cfg

@@ -11,7 +11,7 @@ from gatgs_ros.presets import generate_cases
 from gatgs_ros.core.grid import GridMap
 from gatgs_ros.core.shielding import apply_actions
 from gatgs_ros.policy.api import AgentBrain, Planner, Policy, think_together
-from gatgs_ros.policy.observation import visible_neighbours
+from gatgs_ros.policy.observation import fov_shape, visible_neighbours
 from gatgs_ros.policy.simulator import simulate
 from gatgs_ros.settings import load_variant, sim_settings
 
@@ -163,7 +163,10 @@ def test_warm_up_caches_nothing_and_changes_no_result(variant):
     case = generate_cases("20x20_10", 1, 0)[0]
     warm, fresh = _twin_policies(variant)
     warm.warm_up()
-    assert len(warm._cache) == 0 and warm.cache_hits == warm.cache_misses == 0
+    assert warm.cache_hits == warm.cache_misses == 0
+    # nothing cached: the zero observation of the warm-up is computed afresh
+    warm.embed(np.zeros((1, 4, *fov_shape(warm.variant.fov)), np.uint8))
+    assert (warm.cache_hits, warm.cache_misses) == (0, 1)
     seen = visible_neighbours(list(case.starts), fresh.variant.fov)
     brains = [[AgentBrain(p, case.gmap, g, i) for i, g in enumerate(case.goals)]
               for p in (warm, fresh)]

@@ -53,7 +53,7 @@ from typing import Dict, List, Tuple
 
 from gatgs_ros.cli.main import EXIT_OK, UsageError, finite_float
 from gatgs_ros.config import load_config
-from gatgs_ros.core.arbiter import BASELINE, SHIELDS
+from gatgs_ros.core.arbiter import BASELINE, PIBT, SHIELDS
 from gatgs_ros.core.preferences import PREFERENCE_KINDS
 from gatgs_ros.settings import sim_settings
 
@@ -297,9 +297,9 @@ def run(args) -> int:
     print(f"shield {settings.shield}"
           + (f" ({rule.kind} preferences, temperature {rule.temperature:g}, "
              f"distance weight {rule.distance_weight:g}, swap {'on' if settings.swap else 'off'})"
-             if settings.shield == "pibt" else "")
+             if settings.shield == PIBT else "")
           + (f"; the {BASELINE} baseline always runs under pibt"
-             if BASELINE in variants and settings.shield != "pibt" else ""))
+             if BASELINE in variants and settings.shield != PIBT else ""))
     width = max(12, *(len(v) for v in variants))
     config = load_config("bench")
     confidence = float(config["confidence"])

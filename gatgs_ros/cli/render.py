@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from gatgs_ros.cli.main import EXIT_OK, UsageError
+from gatgs_ros.core.arbiter import SHIELDS
 
 
 def register(subparsers):
@@ -28,7 +29,7 @@ def register(subparsers):
     parser.add_argument("--preset", help="preset the case was drawn from (default: from its name)")
     parser.add_argument("--seed", type=int, help="seed the case was drawn with "
                         "(default: config/bench.yaml's)")
-    parser.add_argument("--shield", choices=["idle", "pibt"], default=None,
+    parser.add_argument("--shield", choices=list(SHIELDS), default=None,
                         help="the episode of --method under this shield (bench rows "
                         "METHOD / METHOD+pibt; eval lines by their shield)")
     parser.add_argument("--no-gif", action="store_true", help="only the PNG")

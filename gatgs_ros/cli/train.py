@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from gatgs_ros.cli.main import EXIT_OK, UsageError, finite_float, output_folder
 from gatgs_ros.config import load_config
+from gatgs_ros.core.arbiter import SHIELDS
 
 
 def register(subparsers):
@@ -59,7 +60,7 @@ def register(subparsers):
     parser.add_argument("--init-from", default=None, metavar="CHECKPOINT",
                         help="start from this checkpoint's weights (same architecture; "
                         "e.g. models/gat_g.pt for gat_gs) instead of a random init")
-    parser.add_argument("--rollout-shield", choices=["idle", "pibt"], default=None,
+    parser.add_argument("--rollout-shield", choices=list(SHIELDS), default=None,
                         help="shield of the online-expert and validation rollouts: idle "
                         "(the paper's, default) or pibt (CS-PIBT)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")

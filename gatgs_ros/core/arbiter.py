@@ -25,9 +25,10 @@ from .pibt import Priorities, pibt_step
 from .preferences import PreferenceRule
 from .shielding import VERTEX_TIES, shield
 
-SHIELDS = ("idle", "pibt")
+IDLE, PIBT = "idle", "pibt"  # the shields
+SHIELDS = (IDLE, PIBT)
 # The method name of the non-learned baseline: PIBT with distance-to-goal preferences.
-BASELINE = "pibt"
+BASELINE = PIBT
 SETTING_KEYS = ("shield", "vertex_tie", "preferences", "temperature", "seed",
                 "distance_weight", "swap")
 
@@ -110,7 +111,7 @@ class Arbiter:
         a robot that sent none: it may only take ``actions[i]``).  The first
         call fixes the PIBT tie-break from the robots' start distances.
         """
-        if self.kind == "idle":
+        if self.kind == IDLE:
             return shield(self.gmap, positions, actions, self.settings.vertex_tie)
         pos = [(int(p[0]), int(p[1])) for p in positions]
         if self.priorities is None:

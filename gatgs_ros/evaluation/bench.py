@@ -41,6 +41,7 @@ from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 from gatgs_ros.config import share_dir
 from gatgs_ros.core import metrics
+from gatgs_ros.core.arbiter import IDLE, PIBT
 from gatgs_ros.core.episode_settings import SimSettings
 from gatgs_ros.presets import CATEGORY_1, CATEGORY_2, GROUPS, PRESETS, generate_cases
 
@@ -194,7 +195,7 @@ class BenchSpec:
     models_dir: Optional[Path] = None
     expert_time_limit_s: Optional[float] = None
     progress: bool = True
-    shields: List[str] = field(default_factory=lambda: ["idle"])
+    shields: List[str] = field(default_factory=lambda: [IDLE])
     horizon: Optional[int] = None
     solve_expert: bool = True
     task_seed: Optional[int] = None
@@ -451,7 +452,7 @@ def _finish(spec, models, expert_id, ran, skipped, wall) -> BenchResult:
     if BASELINE in models:
         paired = paired_flowtime(records, BASELINE,
                                  [m for m, s in models.items()
-                                  if s.shield == "pibt" and s.variant is not None],
+                                  if s.shield == PIBT and s.variant is not None],
                                  spec.presets)
     manifest = _manifest(spec, models, expert_id, experts, ran, wall)
     files = report.write_outputs(spec.out, summaries, excluded, manifest, spec.config, paired)

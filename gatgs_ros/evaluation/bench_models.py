@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, Optional, Sequence, Tuple
 
+from gatgs_ros.core.arbiter import IDLE
 from gatgs_ros.core.episode_settings import SimSettings
 
 from .rows import PIBT_SHIELDS, ROW_SHIELDS, row_name
@@ -36,7 +37,7 @@ class ModelSpec:
     model_id: str
     untrained_seed: Optional[int] = None
     variant: Optional[str] = None
-    shield: str = "idle"
+    shield: str = IDLE
 
 
 def row_settings(sim: SimSettings, shield: str) -> SimSettings:
@@ -54,7 +55,7 @@ def pibt_rule_id(settings) -> str:
 
 def model_specs(methods: Sequence[str], sim: SimSettings, models_dir: Optional[Path] = None,
                 untrained: bool = False, untrained_seed: int = 0,
-                shields: Sequence[str] = ("idle",)) -> Dict[str, ModelSpec]:
+                shields: Sequence[str] = (IDLE,)) -> Dict[str, ModelSpec]:
     """One :class:`ModelSpec` per row (method x shield, plus the baseline under ``pibt``).
 
     :class:`BenchError` names every missing checkpoint, or the first that does

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import List, Mapping, Optional, Sequence, Set, Tuple
 
+from gatgs_ros.core.arbiter import IDLE
 from gatgs_ros.core.cases import Case
 from gatgs_ros.core.grid import Cell, GridMap
 from gatgs_ros.core.metrics import pad_paths
@@ -129,7 +130,7 @@ def load_episode(source, case: Optional[str] = None, method: Optional[str] = Non
     if "preset" in records[0] and "index" in records[0]:
         return _from_bench(source.parent, case, _bench_row(method, shield, bench), bench)
     if shield is not None:
-        records = [r for r in records if r.get("shield", "idle") == shield]
+        records = [r for r in records if r.get("shield", IDLE) == shield]
         if not records:
             raise EpisodeError(f"{source} holds no episode under the {shield} shield")
     return _from_records(source, records, case, method, hints, int(bench["seed"]))

@@ -10,21 +10,21 @@ from __future__ import annotations
 
 from typing import Optional
 
-from gatgs_ros.core.arbiter import BASELINE
+from gatgs_ros.core.arbiter import BASELINE, IDLE, PIBT
 
 ROW_SEP = "+"
 # The shields a row runs under, as overrides of config/sim.yaml's shielding: idle (the
 # paper's), pibt (CS-PIBT with sim.yaml's swap setting) and noswap (CS-PIBT, plain PIBT).
-ROW_SHIELDS = {"idle": {"shield": "idle"}, "pibt": {"shield": "pibt"},
-               "noswap": {"shield": "pibt", "swap": False}}
-PIBT_SHIELDS = tuple(s for s, o in ROW_SHIELDS.items() if o["shield"] == "pibt")
+ROW_SHIELDS = {IDLE: {"shield": IDLE}, PIBT: {"shield": PIBT},
+               "noswap": {"shield": PIBT, "swap": False}}
+PIBT_SHIELDS = tuple(s for s, o in ROW_SHIELDS.items() if o["shield"] == PIBT)
 
 
 def row_name(variant: Optional[str], shield: str) -> str:
     """Return the method name of a row: the variant (idle), ``variant+pibt``, or the baseline."""
     if variant is None:
-        return BASELINE if shield == "pibt" else f"{BASELINE}{ROW_SEP}{shield}"
-    return variant if shield == "idle" else f"{variant}{ROW_SEP}{shield}"
+        return BASELINE if shield == PIBT else f"{BASELINE}{ROW_SEP}{shield}"
+    return variant if shield == IDLE else f"{variant}{ROW_SEP}{shield}"
 
 
 def row_label(method: str, config: dict) -> str:

@@ -54,7 +54,7 @@ import numpy as np
 
 from gatgs_ros.core.astar import DistanceCache, detour_path, path_along_field
 from gatgs_ros.core.grid import STAY, Cell, GridMap
-from gatgs_ros.core.arbiter import Arbiter, ShieldSettings
+from gatgs_ros.core.arbiter import PIBT, Arbiter, ShieldSettings
 from gatgs_ros.core.preferences import (
     PreferenceRule, distance_preferences, logit_preferences, uniforms,
 )
@@ -71,7 +71,7 @@ from .selection import (
     within_range,
 )
 from .switching import EXPERT, FOV_DETOUR, LEARNED, StrategySwitch
-from .variants import VariantConfig
+from .variants import GAT, GRAPH_FILTER, VariantConfig
 
 
 class Policy:
@@ -135,9 +135,9 @@ class Policy:
         fh, fw = fov_shape(self.variant.fov)
         for n in batch_sizes:
             feats = self.engine.embed(np.zeros((n, NUM_CHANNELS, fh, fw), dtype=DT))
-            if self.engine.kind == "gat":
+            if self.engine.kind == GAT:
                 self.engine.skip_logits(feats)
-            if self.engine.kind == "graph_filter":
+            if self.engine.kind == GRAPH_FILTER:
                 self.engine.graph_filter([feats] * (self.variant.rounds + 1))
             else:
                 self.engine.logits(self.engine.aggregate(
@@ -329,7 +329,7 @@ class AgentBrain:
         v = self.variant
         self.candidates, self.requests = [], ()
         shape = (0,) + self.obs.shape
-        relays = v.aggregator == "graph_filter"
+        relays = v.aggregator == GRAPH_FILTER
         if not (self.deciding or relays):
             return np.zeros(shape, dtype=np.uint8)
         if v.selection == "all_fov":
@@ -390,7 +390,7 @@ class AgentBrain:
         if missing:
             raise KeyError(f"agent {self.agent_id}: no message from {missing}")
         self.store_messages(round_, [messages[j] for j in self.requests])
-        if self.variant.aggregator == "graph_filter":
+        if self.variant.aggregator == GRAPH_FILTER:
             _shift([self], round_, self.policy)
 
     def store_messages(self, round_: int, messages: Sequence) -> None:
@@ -517,7 +517,7 @@ def _decide(policy: Policy, brains: Sequence[AgentBrain]) -> List[int]:
     group = [b for b in brains if b.deciding]
     if group:
         engine = policy.engine
-        if policy.variant.aggregator == "graph_filter":
+        if policy.variant.aggregator == GRAPH_FILTER:
             taps = [np.stack([b._taps[k] for b in group])
                     for k in range(policy.variant.rounds + 1)]
             logits = engine.logits(engine.graph_filter(taps))
@@ -590,16 +590,16 @@ class Planner:
         _embed_and_select(self.policy, self.brains)
         for r in range(v.rounds):
             talking = [b for b in self.brains if b.requests or
-                       (v.aggregator == "graph_filter")]
+                       (v.aggregator == GRAPH_FILTER)]
             for b in talking:
                 b.store_messages(r, [self.brains[j].message(r) for j in b.requests])
-            if v.aggregator == "graph_filter" and talking:
+            if v.aggregator == GRAPH_FILTER and talking:
                 _shift(talking, r, self.policy)
         proposed = _decide(self.policy, self.brains)
         self.features = np.stack([b.feature for b in self.brains])
         rule = self.arbiter.settings.rule
         prefs = [b.preferences(self.steps, rule) for b in self.brains] \
-            if self.arbiter.kind == "pibt" else []
+            if self.arbiter.kind == PIBT else []
         actions = self.arbiter.resolve(positions, proposed, prefs or None) if shielding \
             else list(proposed)
         self.steps += 1

@@ -76,6 +76,7 @@ from .exact_engine import ConvGeometry, EngineSpec
 from .exact_math import DT, as_float64
 from .model import CNN, MLP, GATLayer, GraphFilter, MagatLayer, PolicyNet, pool_size
 from .observation import NUM_CHANNELS, fov_shape
+from .variants import GAT, GRAPH_FILTER, MAGAT
 
 
 class UnsupportedModelError(ValueError):
@@ -261,11 +262,11 @@ def _read_aggregator(net: PolicyNet, kind: str, h: int, arrays: Dict[str, np.nda
                      ) -> Tuple[Dict[str, float], int, List[str]]:
     """Read the aggregator ``kind`` names: ``(params, output width, modules read)``."""
     agg = net.aggregator
-    kinds = {"gat": GATLayer, "graph_filter": GraphFilter, "magat": MagatLayer}
+    kinds = {GAT: GATLayer, GRAPH_FILTER: GraphFilter, MAGAT: MagatLayer}
     if kind not in kinds:
         raise UnsupportedModelError(f"unsupported aggregator kind {kind!r}")
     _expect(agg, kinds[kind], "aggregator", f"the {kind} aggregator")
-    if kind == "gat":
+    if kind == GAT:
         k, hf = agg.heads, agg.head_features
         arrays["gat.W"] = as_float64(_linear(agg.W, "aggregator.W", h, False).weight)
         if agg.W.out_features != k * hf or tuple(agg.a_self.shape) != (k, hf) or \
@@ -280,7 +281,7 @@ def _read_aggregator(net: PolicyNet, kind: str, h: int, arrays: Dict[str, np.nda
         arrays["gat.a"] = a
         params = {"heads": k, "head_features": hf, "slope": float(agg.slope)}
         return params, k * hf, ["aggregator", "aggregator.W"]
-    if kind == "graph_filter":
+    if kind == GRAPH_FILTER:
         lin = _linear(agg.lin, "aggregator.lin", (agg.taps + 1) * h)
         arrays["gf.weight"] = as_float64(lin.weight)
         if lin.bias is not None:

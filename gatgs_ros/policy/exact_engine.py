@@ -23,8 +23,7 @@ from .exact_math import (
     DT, ExactLinear, as_float64, as_mask, dot_det, masked_mean_det, masked_softmax_det,
     max_pool, round_to_bits, sigmoid_det, weighted_sum_det,
 )
-
-KINDS = ("gat", "graph_filter", "magat")
+from .variants import AGGREGATORS, GAT, GRAPH_FILTER, MAGAT
 
 
 @dataclass(frozen=True)
@@ -65,7 +64,7 @@ class ExactEngine:
     """The inference side of a policy net: exact, batch-invariant, float64, numpy only."""
 
     def __init__(self, spec: EngineSpec, cfg: Dict):
-        if spec.kind not in KINDS:
+        if spec.kind not in AGGREGATORS:
             raise ValueError(f"unsupported aggregator kind {spec.kind!r}")
         self.spec = spec
         self.cfg = dict(cfg)
@@ -88,13 +87,13 @@ class ExactEngine:
         self.fc = linear("fc")
         self.features = self.fc.out_features
         p = spec.params
-        if self.kind == "gat":
+        if self.kind == GAT:
             self.heads, self.head_features = int(p["heads"]), int(p["head_features"])
             self.slope = float(p["slope"])
             self.gat_w = ExactLinear(arrays["gat.W"], None, cfg)
             self.gat_a = ExactLinear(arrays["gat.a"], None, cfg)
             self.aggregated_features = self.heads * self.head_features
-        elif self.kind == "graph_filter":
+        elif self.kind == GRAPH_FILTER:
             self.taps = int(p["taps"])
             self.gf = linear("gf")
             self.aggregated_features = self.gf.out_features
@@ -152,7 +151,7 @@ class ExactEngine:
 
     def skip_logits(self, features) -> np.ndarray:
         """Logits ``[B, 5]`` of the MLP fed the CNN feature directly (GAT variants)."""
-        if self.kind != "gat":
+        if self.kind != GAT:
             raise ValueError("skipping the aggregation is defined for the gat aggregator only")
         return self._mlp(as_float64(features))
 
@@ -170,7 +169,7 @@ class ExactEngine:
         full = np.concatenate([np.ones((q, 1), dtype=bool), as_mask(mask).reshape(q, -1)], 1)
         s = x.shape[1]
         k, hf = self.heads, self.head_features
-        if self.kind == "gat":
+        if self.kind == GAT:
             h = self.gat_w(x)  # [Q, S, K H']
             sc = self.gat_a(h)  # [Q, S, 2K]
             e = sc[:, :1, :k] + sc[:, :, k:]
@@ -178,7 +177,7 @@ class ExactEngine:
             alpha = masked_softmax_det(e, full, self.cfg)
             agg = weighted_sum_det(alpha, h.reshape(q, s, k, hf), full, self.cfg)
             out = sigmoid_det(agg, self.clamp).reshape(q, -1)
-        elif self.kind == "magat":
+        elif self.kind == MAGAT:
             query = self.mq(own).reshape(q, 1, k, hf)
             key = self.mk(x).reshape(q, s, k, hf)
             value = self.mv(x).reshape(q, s, k, hf)

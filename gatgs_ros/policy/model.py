@@ -47,6 +47,7 @@ from torch.nn.utils.fusion import fuse_conv_bn_weights
 from gatgs_ros.core.grid import NUM_ACTIONS
 
 from .observation import NUM_CHANNELS, fov_shape
+from .variants import GAT, GRAPH_FILTER, MAGAT
 
 
 def pool_size(size: int, kernel: int, ceil_mode: bool) -> int:
@@ -349,13 +350,13 @@ class PolicyNet(nn.Module):
         self.aggregator_kind = architecture["aggregator"]
         self.cnn = CNN(model)
         h = int(model["cnn"]["features"])
-        if self.aggregator_kind == "gat":
+        if self.aggregator_kind == GAT:
             g = model["gat"]
             self.aggregator = GATLayer(h, g["heads"], g["head_features"], g["leaky_relu_slope"])
-        elif self.aggregator_kind == "graph_filter":
+        elif self.aggregator_kind == GRAPH_FILTER:
             g = model["graph_filter"]
             self.aggregator = GraphFilter(h, g["taps"], g["features"])
-        elif self.aggregator_kind == "magat":
+        elif self.aggregator_kind == MAGAT:
             g = model["magat"]
             self.aggregator = MagatLayer(h, g["heads"], g["head_features"])
         else:
@@ -379,7 +380,7 @@ class PolicyNet(nn.Module):
         """Return the logits from CNN features ``[Q, H]`` and neighbour rows (-1 = none)."""
         mask = neighbours >= 0
         idx = neighbours.clamp(min=0)
-        if self.aggregator_kind == "graph_filter":
+        if self.aggregator_kind == GRAPH_FILTER:
             taps = [feats]
             for _ in range(self.aggregator.taps):
                 taps.append(self.aggregator.shift(taps[-1][idx], mask))

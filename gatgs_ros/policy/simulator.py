@@ -33,7 +33,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Dict, List, Optional
 
 from gatgs_ros.core import metrics
-from gatgs_ros.core.arbiter import BASELINE, Arbiter, ShieldSettings
+from gatgs_ros.core.arbiter import BASELINE, IDLE, PIBT, Arbiter, ShieldSettings
 from gatgs_ros.core.episode_settings import SimSettings
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.grid import STAY, Cell
@@ -69,7 +69,7 @@ class EpisodeResult:
     expert_flowtime: Optional[int]
     flowtime_variation: Optional[float]
     wall_time: float
-    shield: str = "idle"
+    shield: str = IDLE
     soc_lower_bound: int = 0
     soc_ratio: Optional[float] = None
     # lifelong episodes only: per robot [row, col, step] of every goal reached, goals
@@ -99,7 +99,7 @@ class BaselinePlanner:
         self.gmap = gmap
         self.goals = [(int(g[0]), int(g[1])) for g in goals]
         self.fields = [distances.field(g) for g in self.goals]
-        settings = replace(settings, shield="pibt")  # PIBT whatever the episode's shield
+        settings = replace(settings, shield=PIBT)  # PIBT whatever the episode's shield
         self.arbiter = Arbiter(settings, gmap, self.goals, distances)
         self.seed = settings.rule.seed
         self.steps = 0
@@ -147,7 +147,7 @@ class _Rollout:
 def _planner(case, policy: Optional[Policy], goals, distances, settings):
     """Return the planner of ``policy`` (``None``: the baseline), its variant and shield."""
     if policy is None:
-        return BaselinePlanner(case.gmap, goals, distances, settings), BASELINE, "pibt"
+        return BaselinePlanner(case.gmap, goals, distances, settings), BASELINE, PIBT
     return (Planner(policy, case.gmap, goals, settings, distances), policy.variant.name,
             settings.shield)
 

@@ -24,7 +24,8 @@ from .observation import fov_shape, half_widths
 from .selection import SELECTIONS
 from .switching import ROUTES
 
-AGGREGATORS = ("gat", "graph_filter", "magat")
+GAT, GRAPH_FILTER, MAGAT = "gat", "graph_filter", "magat"  # the aggregators
+AGGREGATORS = (GAT, GRAPH_FILTER, MAGAT)
 QUADRANT_SOURCES = ("goal_and_path", "goal")
 
 
@@ -53,7 +54,7 @@ class VariantConfig:
     @property
     def rounds(self) -> int:
         """Exchange rounds per step: the taps of the graph filter, else one."""
-        if self.aggregator == "graph_filter":
+        if self.aggregator == GRAPH_FILTER:
             return int(self.model["graph_filter"]["taps"])
         return 1
 
@@ -61,7 +62,7 @@ class VariantConfig:
         """Return what the weights depend on (compared when a checkpoint is loaded)."""
         model = copy.deepcopy(self.model)
         keep = {"observation", "cnn", "mlp",
-                {"gat": "gat", "graph_filter": "graph_filter", "magat": "magat"}[self.aggregator]}
+                self.aggregator}
         return {"aggregator": self.aggregator, "use_path_channel": self.use_path_channel,
                 "model": {k: v for k, v in model.items() if k in keep}}
 
@@ -90,10 +91,10 @@ def _check(cfg: VariantConfig) -> None:
     if len(m["cnn"]["channels"]) != 3:
         raise ValueError("the CNN has three Conv-BN-ReLU-MaxPool modules (section 4.3)")
     h = int(m["cnn"]["features"])
-    if cfg.aggregator == "gat" and int(m["gat"]["heads"]) * int(m["gat"]["head_features"]) != h:
+    if cfg.aggregator == GAT and int(m["gat"]["heads"]) * int(m["gat"]["head_features"]) != h:
         raise ValueError(f"variant {cfg.name}: gat.heads * gat.head_features must equal "
                          f"cnn.features ({h}) so that skipping the aggregation is defined")
-    if cfg.selection == "quadrant_counterfactual" and cfg.aggregator != "gat":
+    if cfg.selection == "quadrant_counterfactual" and cfg.aggregator != GAT:
         raise ValueError(f"variant {cfg.name}: counterfactual selection needs the gat "
                          "aggregator (the MLP must accept the CNN feature directly)")
     if cfg.selection == "comm_range":

@@ -55,6 +55,8 @@ from rclpy.task import Future
 from gatgs_ros.config import load_node_config
 from gatgs_ros.core.grid import STAY
 from gatgs_ros.core.preferences import PreferenceRule
+from gatgs_ros.policy.switching import EXPERT
+from gatgs_ros.policy.variants import GRAPH_FILTER
 
 from . import protocol
 from .agent_settings import (
@@ -68,7 +70,6 @@ from .alarms import Alarms
 from .feature_requests import FeatureRequests
 from .process_shared import ProcessShared, footprint
 
-EXPERT = "expert"  # gatgs_ros.policy.switching.EXPERT, without importing torch here
 
 TERMINAL = protocol.TERMINAL_STATES
 # Rejections logged in full per reason, then every LOG_EVERY-th; maps kept by digest;
@@ -368,7 +369,7 @@ class RobotAgent(FeatureRequests, Node):
         self._offer((step, 0), brain.feature_array)
         width = len(self._values[(step, 0)])
         # The GNN baseline relays: every agent takes part in every round.
-        relays = brain.variant.aggregator == "graph_filter"
+        relays = brain.variant.aggregator == GRAPH_FILTER
         received, sent, failed, timed_out = [], 0, 0, 0
         for round_ in range(brain.rounds):
             replies = {}

@@ -12,6 +12,8 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.task import Future
 
+from gatgs_ros.policy.variants import GRAPH_FILTER
+
 from . import protocol
 from .alarms import Alarms
 
@@ -162,7 +164,7 @@ class ProcessShared:
                 brains, positions, seen = zip(*items)
                 requests = think_together(brains, positions, seen)
                 alone = [k for k, b in enumerate(brains) if not requests[k]
-                         and b.rounds == 1 and b.variant.aggregator != "graph_filter"]
+                         and b.rounds == 1 and b.variant.aggregator != GRAPH_FILTER]
                 actions = {} if not alone else \
                     dict(zip(alone, decide_together([brains[k] for k in alone])))
                 results = [(r, actions.get(k)) for k, r in enumerate(requests)]

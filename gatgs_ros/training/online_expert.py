@@ -25,6 +25,7 @@ from typing import Any, Dict, List, Optional, Sequence
 import numpy as np
 
 from gatgs_ros.core import metrics
+from gatgs_ros.core.arbiter import IDLE
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.cases import Case
 from gatgs_ros.core.ecbs import SearchLimits, solve_ecbs
@@ -119,7 +120,7 @@ def run_check(policy: Policy, cases: Sequence[ExpertCase], cfg: Dict[str, Any],
     from tqdm import tqdm  # noqa: PLC0415
 
     report = Report()
-    settings = sim.with_shielding({"shield": cfg.get("shield", "idle")})
+    settings = sim.with_shielding({"shield": cfg.get("shield", IDLE)})
     limits = sim.expert.within(float(cfg["expert_time_limit_s"]))
     distances = distances if distances is not None else {}
     for ec in tqdm(cases, desc="online expert", unit="case", disable=not progress,
@@ -150,7 +151,7 @@ def run_check(policy: Policy, cases: Sequence[ExpertCase], cfg: Dict[str, Any],
 
 def validate(policy: Policy, cases: Sequence[ExpertCase], sim: SimSettings,
              distances: Optional[Dict[int, DistanceCache]] = None,
-             progress: bool = False, shield: str = "idle") -> Dict[str, Any]:
+             progress: bool = False, shield: str = IDLE) -> Dict[str, Any]:
     """Success rate and mean ``f_v`` (over successes) of ``policy`` on ``cases``.
 
     The episodes run with ``sim`` under ``shield``.

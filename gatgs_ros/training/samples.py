@@ -32,7 +32,7 @@ from gatgs_ros.core.grid import GridMap
 from gatgs_ros.policy.api import AgentBrain, Policy
 from gatgs_ros.policy.observation import ObstacleWindows, build_observations, visible_neighbours
 from gatgs_ros.policy.selection import asked
-from gatgs_ros.policy.variants import VariantConfig
+from gatgs_ros.policy.variants import GRAPH_FILTER, VariantConfig
 from gatgs_ros.settings import load_variant
 
 from . import symmetry
@@ -357,7 +357,7 @@ def _padded(sets: List[List[tuple]], m: int) -> np.ndarray:
 
 def _hops(net) -> int:
     """How many exchange rounds an agent's logits depend on (GNN: its taps)."""
-    return int(net.aggregator.taps) if net.aggregator_kind == "graph_filter" else 1
+    return int(net.aggregator.taps) if net.aggregator_kind == GRAPH_FILTER else 1
 
 
 def needed_rows(decide: torch.Tensor, neighbours: torch.Tensor, hops: int) -> torch.Tensor:

@@ -38,6 +38,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from gatgs_ros.core.arbiter import IDLE
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.episode_settings import SimSettings
 from gatgs_ros.policy.api import Policy
@@ -45,6 +46,7 @@ from gatgs_ros.policy.checkpoint import (
     CheckpointError, file_sha256, load_checkpoint, save_checkpoint,
 )
 from gatgs_ros.policy.model import build_net
+from gatgs_ros.policy.variants import GAT
 from gatgs_ros.settings import load_variant
 
 from . import dataset as ds
@@ -224,7 +226,7 @@ def _identity_config(cfg: Dict[str, Any]) -> Dict[str, Any]:
            if k not in ("epochs", "threads", "workers", "device", "time_budget_min",
                         "progress", "init_from")}
     for section in ("online_expert", "validation"):
-        if isinstance(out.get(section), dict) and out[section].get("shield") == "idle":
+        if isinstance(out.get(section), dict) and out[section].get("shield") == IDLE:
             out[section] = {k: v for k, v in out[section].items() if k != "shield"}
     return out
 
@@ -325,7 +327,7 @@ def _checked_config(variant: str, cfg: Dict[str, Any]) -> Dict[str, Any]:
                                 f"got {cfg[key]!r}")
     v = load_variant(variant)
     for key in ("skip_loss_weight", "selection_loss_weight"):
-        if float(cfg[key]) and v.aggregator != "gat":
+        if float(cfg[key]) and v.aggregator != GAT:
             raise TrainingError(f"{key} needs a GAT variant (the MLP of {variant} "
                                 "does not take the CNN feature alone)")
     if not 0.0 < float(cfg["selection_positive_share"]) < 1.0:
@@ -555,7 +557,7 @@ def _check_and_validate(net, data: TrainingData, variant: str, cfg: Dict[str, An
     metrics = validate(_inference_policy(net, val_variant),
                        validation_cases(data.val_cases, int(vcfg["cases"]), pick),
                        sim, data.distances, progress,
-                       vcfg.get("shield", "idle"))
+                       vcfg.get("shield", IDLE))
     metrics["epoch"] = epoch
     return report, metrics
 

@@ -1,0 +1,198 @@
+"""Start a fleet from Python: grid_sim and agent processes, their logs, the result, cleanup.
+
+The one launcher of the project's Python callers (the test suite, the runtime
+benchmark): each process runs in its own session, its output goes line by line
+to a log file and to memory (:meth:`Proc.wait_for` waits for a line), and
+:meth:`FleetLauncher.close` (also on leaving a ``with`` block) stops every
+process it started: SIGTERM, then SIGKILL to the group.  ``scripts/run_episode.sh``
+is the shell's equivalent, with network namespaces and domain locks.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence
+
+from .params import ros_args
+
+PACKAGE = "gatgs_ros"
+
+
+def executables_dir() -> Path:
+    """Return ``<prefix>/lib/gatgs_ros``, where ``ros2 run`` finds the nodes.
+
+    The first prefix of this Python (a venv made the ROS prefix) and of
+    ``AMENT_PREFIX_PATH`` that has them.
+    """
+    prefixes = [sys.prefix, *filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(":"))]
+    for prefix in prefixes:
+        folder = Path(prefix) / "lib" / PACKAGE
+        if (folder / "agent").is_file():
+            return folder
+    raise FileNotFoundError(f"no {PACKAGE} executables under {', '.join(prefixes)}: "
+                            "install the package (tools/bootstrap.sh)")
+
+
+class Proc:
+    """One started process: its output is collected line by line in a thread."""
+
+    def __init__(self, name: str, argv: Sequence[str], log: Path,
+                 env: Optional[Dict[str, str]] = None):
+        self.name = name
+        self.log = log
+        self.lines: List[str] = []
+        self._cond = threading.Condition()
+        self.popen = subprocess.Popen(
+            [str(a) for a in argv], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True, env=dict(env or os.environ), start_new_session=True)
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self):
+        with open(self.log, "w") as out:
+            for line in self.popen.stdout:
+                out.write(line)
+                out.flush()
+                with self._cond:
+                    self.lines.append(line)
+                    self._cond.notify_all()
+        with self._cond:
+            self._cond.notify_all()
+
+    def wait_for(self, pattern: str, timeout: float = 240.0) -> Optional[re.Match]:
+        """Block until an output line matches ``pattern`` (or the process ends)."""
+        regex = re.compile(pattern)
+        end = time.monotonic() + timeout
+        seen = 0
+        with self._cond:
+            while True:
+                for line in self.lines[seen:]:
+                    found = regex.search(line)
+                    if found:
+                        return found
+                seen = len(self.lines)
+                if self.popen.poll() is not None and not self._thread.is_alive():
+                    return None
+                left = end - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cond.wait(min(left, 0.5))
+
+    def output(self) -> str:
+        """Everything printed so far."""
+        with self._cond:
+            return "".join(self.lines)
+
+    def kill(self, sig=signal.SIGKILL) -> None:
+        """Send ``sig`` to the process group."""
+        try:
+            os.killpg(self.popen.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def stop(self, grace: float = 10.0) -> None:
+        """SIGTERM the group, then SIGKILL what is left; reap."""
+        if self.popen.poll() is None:
+            self.kill(signal.SIGTERM)
+            try:
+                self.popen.wait(grace)
+            except subprocess.TimeoutExpired:
+                pass
+        self.kill(signal.SIGKILL)
+        self.popen.wait()
+        self._thread.join(5)
+
+
+class FleetLauncher:
+    """grid_sim plus agent processes on one case (a context manager that cleans up).
+
+    ``sim_params`` and ``agent_params`` are the nodes' parameters (the case's are
+    given to both); ``env`` is every process's environment (default: this
+    process's), ``agent_env`` the agents' if they need another; ``bin_dir`` holds
+    the ``grid_sim`` and ``agent`` executables (default: :func:`executables_dir`).
+    """
+
+    def __init__(self, folder: Path, case_args: Dict[str, object],
+                 sim_params: Dict[str, object] = None, agent_params: Dict[str, object] = None,
+                 agent_env: Optional[Dict[str, str]] = None, bin_dir: Optional[Path] = None,
+                 env: Optional[Dict[str, str]] = None):
+        self.bin_dir = Path(bin_dir) if bin_dir is not None else executables_dir()
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.case_args = dict(case_args)
+        self.sim_params = dict(sim_params or {})
+        self.agent_params = dict(agent_params or {})
+        self.env = env
+        self.agent_env = agent_env if agent_env is not None else env
+        self.result_file = self.folder / "result.json"
+        self.sim: Optional[Proc] = None
+        self.agents: Dict[str, Proc] = {}
+
+    def start_sim(self, **extra) -> Proc:
+        """Start grid_sim on the case."""
+        params = {**self.case_args, "result_file": self.result_file, **self.sim_params,
+                  **extra}
+        self.sim = Proc("grid_sim", [self.bin_dir / "grid_sim", *ros_args(params)],
+                        self.folder / "grid_sim.log", self.env)
+        return self.sim
+
+    def start_agents(self, robot_ids: Sequence[int], tag: str = None, **extra) -> Proc:
+        """Start one agent process hosting ``robot_ids``."""
+        tag = tag or "agents_" + "_".join(str(i) for i in robot_ids)
+        params = {**self.case_args, **self.agent_params, "robot_ids": list(robot_ids),
+                  **extra}
+        proc = Proc(tag, [self.bin_dir / "agent", *ros_args(params)], self.folder / f"{tag}.log",
+                    self.agent_env)
+        self.agents[tag] = proc
+        return proc
+
+    def wait_sim(self, timeout: Optional[float] = None) -> int:
+        """Wait for grid_sim's exit code (``timeout``: a hang guard, ``TimeoutError``)."""
+        try:
+            return self.sim.popen.wait(timeout)
+        except subprocess.TimeoutExpired:
+            raise TimeoutError(f"grid_sim did not finish within {timeout} s:\n"
+                               + self.sim.output()[-3000:]) from None
+
+    def result(self) -> dict:
+        """Return the result JSON grid_sim wrote."""
+        return json.loads(self.result_file.read_text())
+
+    def logs(self) -> str:
+        """Return the tail of every process's output, for failure messages."""
+        parts = []
+        for proc in [self.sim, *self.agents.values()]:
+            if proc is not None:
+                parts.append(f"--- {proc.name} ---\n{proc.output()[-2000:]}")
+        return "\n".join(parts)
+
+    def run(self, robots: int, per_process: int, timeout: Optional[float] = None) -> int:
+        """Start grid_sim and ``robots`` agents, ``per_process`` a process; return its exit."""
+        self.start_sim()
+        for k in range(0, robots, per_process):
+            self.start_agents(range(k, min(robots, k + per_process)))
+        return self.wait_sim(timeout)
+
+    def pids(self) -> List[int]:
+        """Return the pids of every process started (each leads its own process group)."""
+        return [p.popen.pid for p in [self.sim, *self.agents.values()] if p is not None]
+
+    def close(self) -> None:
+        """Stop every process this fleet started."""
+        for proc in [*self.agents.values(), self.sim]:
+            if proc is not None:
+                proc.stop()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
