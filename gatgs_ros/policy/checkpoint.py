@@ -106,6 +106,27 @@ def architecture_diff(a, b, prefix="") -> str:
     return "" if a == b else prefix.rstrip(".")
 
 
+def check_header(path, data, fmt: str, version: int, what: str,
+                 variant: Union[str, VariantConfig, None]) -> None:
+    """Raise :class:`CheckpointError` unless ``data`` is a ``fmt`` header this code reads.
+
+    Its ``format`` must be ``fmt``, its ``version`` at most ``version``, and with
+    ``variant`` its ``architecture`` that variant's.  ``what`` names the file kind.
+    """
+    if not isinstance(data, dict) or data.get("format") != fmt:
+        raise CheckpointError(f"{path} is not a gatgs_ros policy {what}")
+    if int(data.get("version", 0)) > version:
+        raise CheckpointError(f"{path} has {what} version {data.get('version')}; this "
+                              f"gatgs_ros reads up to {version}")
+    if variant is not None:
+        v = load_variant(variant) if isinstance(variant, str) else variant
+        arch, want = data["architecture"], v.architecture()
+        if arch != want:
+            raise CheckpointError(
+                f"{path} (trained as {data.get('variant')}) does not fit variant {v.name}: "
+                f"'{architecture_diff(arch, want)}' differs")
+
+
 def load_checkpoint(path, variant: Union[str, VariantConfig, None] = None
                     ) -> Tuple[Any, Dict[str, Any]]:
     """Read a checkpoint; returns ``(net in eval mode, the whole checkpoint dict)``.
@@ -124,20 +145,8 @@ def load_checkpoint(path, variant: Union[str, VariantConfig, None] = None
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # noqa: BLE001 - any unreadable file is "corrupt"
         raise CheckpointError(f"cannot read checkpoint {path}: {err}") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a gatgs_ros policy checkpoint")
-    if int(data.get("version", 0)) > VERSION:
-        raise CheckpointError(f"{path} has checkpoint version {data.get('version')}; this "
-                              f"gatgs_ros reads up to {VERSION}")
-    arch = data["architecture"]
-    if variant is not None:
-        v = load_variant(variant) if isinstance(variant, str) else variant
-        want = v.architecture()
-        if arch != want:
-            raise CheckpointError(
-                f"{path} (trained as {data.get('variant')}) does not fit variant {v.name}: "
-                f"'{architecture_diff(arch, want)}' differs")
-    net = PolicyNet(arch)
+    check_header(path, data, FORMAT, VERSION, "checkpoint", variant)
+    net = PolicyNet(data["architecture"])
     try:
         net.load_state_dict(data["state_dict"])
     except (RuntimeError, KeyError) as err:

@@ -25,9 +25,7 @@ from typing import Any, Dict, Tuple, Union
 
 import numpy as np
 
-from gatgs_ros.settings import load_variant
-
-from .checkpoint import CheckpointError, architecture_diff, file_sha256
+from .checkpoint import CheckpointError, check_header, file_sha256
 from .exact_engine import ConvGeometry, EngineSpec
 from .variants import VariantConfig
 
@@ -83,17 +81,7 @@ def load_export(path, variant: Union[str, VariantConfig, None] = None
         raise
     except Exception as err:  # noqa: BLE001 - any unreadable file is "corrupt"
         raise CheckpointError(f"cannot read export {path}: {err}") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a gatgs_ros policy export")
-    if int(meta.get("version", 0)) > VERSION:
-        raise CheckpointError(f"{path} has export version {meta.get('version')}; this "
-                              f"gatgs_ros reads up to {VERSION}")
-    if variant is not None:
-        v = load_variant(variant) if isinstance(variant, str) else variant
-        if meta["architecture"] != v.architecture():
-            raise CheckpointError(
-                f"{path} (exported from {meta['variant']}) does not fit variant {v.name}: "
-                f"'{architecture_diff(meta['architecture'], v.architecture())}' differs")
+    check_header(path, meta, FORMAT, VERSION, "export", variant)
     spec = EngineSpec(meta["kind"], [ConvGeometry(**c) for c in meta["convs"]], arrays,
                       dict(meta["params"]))
     return spec, meta
