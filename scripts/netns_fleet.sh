@@ -17,7 +17,10 @@
 #                        listing every host: unicast only, for networks that drop
 #                        multicast (Wi-Fi, VPNs, clouds).
 # Fast DDS is held to UDPv4 (FASTDDS_BUILTIN_TRANSPORTS): its shared-memory transport
-# would otherwise carry the traffic between the namespaces past the network.
+# would otherwise carry the traffic between the namespaces past the network.  Unless
+# FASTRTPS_DEFAULT_PROFILES_FILE names another, config/fastdds.xml is its profile: a
+# reliable writer announces its samples every 50 ms instead of every 3 s, so a lost
+# one is sent again within a step (docs/multihost.md).
 # --cut H:S:T takes host H's link down (on the switch side) once grid_sim has logged
 # step S, for T seconds, then brings it back; repeatable.  The cuts are logged in
 # DIR/cuts.log and printed.  --loss P drops P per cent (an integer 0..100) of the UDP
@@ -29,7 +32,7 @@
 # namespaces are deleted.
 set -uo pipefail
 
-usage() { sed -n '2,29p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+usage() { sed -n '2,32p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 die() { echo "netns_fleet.sh: $*" >&2; exit 2; }
 
 here=$(cd "$(dirname "$0")" && pwd)
@@ -123,6 +126,7 @@ lossy=""
 echo "netns_fleet.sh: $hosts hosts ${peers[*]} on a bridge in $sw, discovery $discovery$lossy" >&2
 
 export FASTDDS_BUILTIN_TRANSPORTS=UDPv4
+export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$here/../config/fastdds.xml}
 if [ "$discovery" = multicast ]; then
   export ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET
   unset ROS_STATIC_PEERS

@@ -1,0 +1,193 @@
+"""Robots on a lossy network: success, f_v and communication of GAT-GS against GAT-G.
+
+Each episode runs through ``scripts/netns_fleet.sh``: grid_sim and the robots on
+``--hosts`` network-namespace hosts over UDP, ``--loss`` per cent of every host's
+datagrams dropped in both directions (nftables inside the namespaces only; root).
+The case is ``--preset`` case ``i`` of ``--seed``; the methods run the shipped
+models under CS-PIBT (config/sim.yaml's shield).  Per (loss, method) cell: the
+success rate with its Wilson interval, mean ``f_v`` over the successes with a
+t interval, makespan, feature requests sent / failed / timed out, robots lost at
+some step, steps per second and the datagrams dropped.  One JSON line per episode
+goes to ``OUT/lossy.jsonl`` as soon as it ends; a rerun skips the episodes there
+(resumable).  The Markdown table goes to stdout and ``OUT/lossy.md``, the figure to
+``OUT/lossy.png``.
+
+    sudo python bench/lossy.py --out docs/results/lossy --cases 10
+    sudo python bench/lossy.py --out runs/lossy --loss 0 20 --methods gat_gs --cases 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from gatgs_ros.evaluation.aggregation import wilson_interval  # noqa: E402
+from gatgs_ros.evaluation.paired import mean_interval  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+SCRIPT = REPO / "scripts" / "netns_fleet.sh"
+CONFIDENCE = 0.95
+DROPPED = re.compile(r"dropped_(?:in|out)=(\d+)")
+
+
+def episode(args, loss: int, method: str, index: int) -> dict:
+    """Run one episode over the hosts; return its JSON line."""
+    with tempfile.TemporaryDirectory(prefix="gatgs_lossy_") as run_dir:
+        cmd = ["bash", str(SCRIPT), "--hosts", str(args.hosts), "--loss", str(loss),
+               "--run-dir", run_dir, "--preset", args.preset, "--seed", str(args.seed),
+               "--case-index", str(index), "--variant", method,
+               "--per-process", str(args.per_process), "--timeout", str(args.timeout),
+               "--json"]
+        began = time.perf_counter()
+        done = subprocess.run(cmd, capture_output=True, text=True)
+        wall = time.perf_counter() - began
+        loss_log = Path(run_dir) / "loss.log"
+        dropped = sum(map(int, DROPPED.findall(loss_log.read_text()))) \
+            if loss_log.is_file() else 0
+    line = {"loss": loss, "method": method, "preset": args.preset, "seed": args.seed,
+            "index": index, "code": done.returncode, "wall_s": round(wall, 2),
+            "dropped": dropped}
+    try:
+        result = json.loads(done.stdout)
+    except json.JSONDecodeError:
+        line["error"] = (done.stderr.strip().splitlines() or ["no result"])[-1]
+        return line
+    line.update(success=result["success"], steps=result["steps"],
+                makespan=result["makespan"], flowtime=result["flowtime"],
+                flowtime_variation=result["flowtime_variation"],
+                comm_frequency=result["comm_frequency"], requests=result["requests"],
+                lost_robots=len(result["lost_robots"]),
+                steps_per_s=result["wall"]["steps_per_s"],
+                connect_s=result["wall"]["connect_s"], trajectories=result["trajectories"])
+    return line
+
+
+def summarize(lines, loss: int, method: str) -> dict:
+    """Aggregate one (loss, method) cell."""
+    mine = [x for x in lines if x["loss"] == loss and x["method"] == method]
+    ran = [x for x in mine if "success" in x]
+    wins = [x for x in ran if x["success"]]
+    low, high = wilson_interval(len(wins), len(mine), CONFIDENCE)
+    fvs = [x["flowtime_variation"] for x in wins if x["flowtime_variation"] is not None]
+    fv, fv_low, fv_high = mean_interval(fvs, CONFIDENCE) if fvs else (None, None, None)
+
+    def total(key):
+        return sum(x["requests"][key] for x in ran)
+
+    rates = [x["steps_per_s"] for x in ran if x["steps_per_s"]]
+    return {"loss": loss, "method": method, "episodes": len(mine),
+            "no_result": len(mine) - len(ran), "success": len(wins) / max(1, len(mine)),
+            "success_low": low, "success_high": high, "fv": fv, "fv_low": fv_low,
+            "fv_high": fv_high,
+            "makespan": sum(x["makespan"] for x in wins) / max(1, len(wins)),
+            "requests_sent": total("sent"), "requests_failed": total("failed"),
+            "requests_timed_out": total("timed_out"),
+            "lost_robots": sum(x["lost_robots"] for x in ran),
+            "steps_per_s": sorted(rates)[len(rates) // 2] if rates else None,
+            "dropped": sum(x["dropped"] for x in mine)}
+
+
+def _fmt(value, digits=3):
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def table(rows) -> str:
+    """Return the Markdown table of the cells."""
+    out = ["| loss % | method | episodes | success [95% CI] | f_v [95% CI] | makespan "
+           "| requests sent / failed / timed out | robots lost | steps/s (median) "
+           "| datagrams dropped |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(
+            f"| {r['loss']} | {r['method']} | {r['episodes']} | {r['success']:.2f} "
+            f"[{r['success_low']:.2f}, {r['success_high']:.2f}] | {_fmt(r['fv'])} "
+            f"[{_fmt(r['fv_low'])}, {_fmt(r['fv_high'])}] | {r['makespan']:.1f} "
+            f"| {r['requests_sent']} / {r['requests_failed']} / {r['requests_timed_out']} "
+            f"| {r['lost_robots']} | {_fmt(r['steps_per_s'], 1)} | {r['dropped']} |")
+    return "\n".join(out)
+
+
+def figure(rows, path: Path) -> None:
+    """Success and f_v against loss, one line per method."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    for method in dict.fromkeys(r["method"] for r in rows):
+        mine = [r for r in rows if r["method"] == method]
+        x = [r["loss"] for r in mine]
+        axes[0].errorbar(x, [r["success"] for r in mine],
+                         yerr=[[r["success"] - r["success_low"] for r in mine],
+                               [r["success_high"] - r["success"] for r in mine]],
+                         marker="o", capsize=3, label=method)
+        fv = [(r["loss"], r["fv"]) for r in mine if r["fv"] is not None]
+        if fv:
+            axes[1].plot(*zip(*fv), marker="o", label=method)
+    axes[0].set(xlabel="datagrams dropped per host (%)", ylabel="success rate", ylim=(0, 1.05))
+    axes[1].set(xlabel="datagrams dropped per host (%)", ylabel="mean f_v (successes)")
+    for ax in axes:
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    """Run (or resume) the cells, then write the table and the figure."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", required=True, help="results folder (reused to resume)")
+    ap.add_argument("--loss", nargs="+", type=int, default=[0, 10, 20, 30])
+    ap.add_argument("--methods", nargs="+", default=["gat_gs", "gat_g"])
+    ap.add_argument("--preset", default="20x20_10")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--cases", type=int, default=10)
+    ap.add_argument("--hosts", type=int, default=3)
+    ap.add_argument("--per-process", type=int, default=5)
+    ap.add_argument("--timeout", type=int, default=900, help="seconds an episode may take")
+    args = ap.parse_args(argv)
+    if os.geteuid() != 0:
+        print("lossy.py: error: needs root (network namespaces)", file=sys.stderr)
+        return 2
+    if args.cases <= 0 or any(not 0 <= p <= 100 for p in args.loss):
+        print("lossy.py: error: --cases must be positive, --loss 0..100", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    store = out / "lossy.jsonl"
+    lines = [json.loads(x) for x in store.read_text().splitlines()] if store.is_file() else []
+    done = {(x["loss"], x["method"], x["preset"], x["seed"], x["index"]) for x in lines}
+    with store.open("a") as fh:
+        for loss in args.loss:
+            for method in args.methods:
+                for index in range(args.cases):
+                    if (loss, method, args.preset, args.seed, index) in done:
+                        continue
+                    line = episode(args, loss, method, index)
+                    fh.write(json.dumps(line, separators=(",", ":")) + "\n")
+                    fh.flush()
+                    lines.append(line)
+                    print(f"loss {loss}% {method} case {index}: "
+                          f"{'success' if line.get('success') else line.get('error', 'failed')}"
+                          f" in {line['wall_s']} s", file=sys.stderr, flush=True)
+    rows = [summarize(lines, loss, method) for loss in args.loss for method in args.methods]
+    text = (f"bench/lossy.py, {time.strftime('%Y-%m-%d')}, {args.hosts} hosts, "
+            f"{args.preset} seed {args.seed}, {args.cases} cases a cell, shipped models\n\n"
+            + table(rows) + "\n")
+    (out / "lossy.md").write_text(text)
+    figure(rows, out / "lossy.png")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
