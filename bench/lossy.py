@@ -72,8 +72,14 @@ def episode(args, loss: int, method: str, index: int) -> dict:
 
 
 def summarize(lines, loss: int, method: str) -> dict:
-    """Aggregate one (loss, method) cell."""
+    """Aggregate one (loss, method) cell.
+
+    ``same_paths`` counts the episodes whose trajectories are those of the same
+    case and method at 0% loss.
+    """
     mine = [x for x in lines if x["loss"] == loss and x["method"] == method]
+    clean = {x["index"]: x.get("trajectories") for x in lines
+             if x["loss"] == 0 and x["method"] == method}
     ran = [x for x in mine if "success" in x]
     wins = [x for x in ran if x["success"]]
     low, high = wilson_interval(len(wins), len(mine), CONFIDENCE)
@@ -93,7 +99,9 @@ def summarize(lines, loss: int, method: str) -> dict:
             "requests_timed_out": total("timed_out"),
             "lost_robots": sum(x["lost_robots"] for x in ran),
             "steps_per_s": sorted(rates)[len(rates) // 2] if rates else None,
-            "dropped": sum(x["dropped"] for x in mine)}
+            "dropped": sum(x["dropped"] for x in mine),
+            "same_paths": sum(1 for x in ran if clean.get(x["index"]) is not None
+                              and x["trajectories"] == clean[x["index"]])}
 
 
 def _fmt(value, digits=3):
@@ -104,14 +112,16 @@ def table(rows) -> str:
     """Return the Markdown table of the cells."""
     out = ["| loss % | method | episodes | success [95% CI] | f_v [95% CI] | makespan "
            "| requests sent / failed / timed out | robots lost | steps/s (median) "
-           "| datagrams dropped |", "|---|---|---|---|---|---|---|---|---|---|"]
+           "| datagrams dropped | paths as at 0% |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(
             f"| {r['loss']} | {r['method']} | {r['episodes']} | {r['success']:.2f} "
             f"[{r['success_low']:.2f}, {r['success_high']:.2f}] | {_fmt(r['fv'])} "
             f"[{_fmt(r['fv_low'])}, {_fmt(r['fv_high'])}] | {r['makespan']:.1f} "
             f"| {r['requests_sent']} / {r['requests_failed']} / {r['requests_timed_out']} "
-            f"| {r['lost_robots']} | {_fmt(r['steps_per_s'], 1)} | {r['dropped']} |")
+            f"| {r['lost_robots']} | {_fmt(r['steps_per_s'], 1)} | {r['dropped']} "
+            f"| {r['same_paths']} of {r['episodes']} |")
     return "\n".join(out)
 
 
@@ -122,7 +132,7 @@ def figure(rows, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.5))
     for method in dict.fromkeys(r["method"] for r in rows):
         mine = [r for r in rows if r["method"] == method]
         x = [r["loss"] for r in mine]
@@ -133,8 +143,12 @@ def figure(rows, path: Path) -> None:
         fv = [(r["loss"], r["fv"]) for r in mine if r["fv"] is not None]
         if fv:
             axes[1].plot(*zip(*fv), marker="o", label=method)
+        rate = [(r["loss"], r["steps_per_s"]) for r in mine if r["steps_per_s"]]
+        if rate:
+            axes[2].semilogy(*zip(*rate), marker="o", label=method)
     axes[0].set(xlabel="datagrams dropped per host (%)", ylabel="success rate", ylim=(0, 1.05))
     axes[1].set(xlabel="datagrams dropped per host (%)", ylabel="mean f_v (successes)")
+    axes[2].set(xlabel="datagrams dropped per host (%)", ylabel="steps per second (median)")
     for ax in axes:
         ax.legend()
     fig.tight_layout()

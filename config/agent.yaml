@@ -31,12 +31,13 @@
 
     # How the policy's logits become the full action order sent with each action (what
     # grid_sim's pibt shield uses): sorted | sampled, the softmax temperature (> 0), the
-    # seed of the draws and the weight of the goal-distance prior (>= 0).
-    # "" / 0 / -1 / -1 = config/sim.yaml's shielding section.
-    preferences: ""
-    temperature: 0.0
-    preference_seed: -1
-    distance_weight: -1.0
+    # seed of the draws and the weight of the goal-distance prior (>= 0).  The defaults
+    # are config/sim.yaml's shielding section (the in-process simulator's; a test keeps
+    # them equal).
+    preferences: sampled
+    temperature: 1.0
+    preference_seed: 0
+    distance_weight: 5.0
 
     # The robot's task.  goal: [row, col] (single robot only); [] = read this robot's
     # goal from the case (map + scen files, or preset + seed + case_index), as a robot

@@ -42,9 +42,10 @@
     # exit 0, the result written), or time_limit steps when > 0.
     serve: false
     # The shield that makes the robots' moves safe: idle (the paper's: unsafe moves
-    # stay) or pibt (CS-PIBT over the robots' preference orders); "" = config/sim.yaml's
-    # shielding.shield.  vertex_tie comes from config/sim.yaml.
-    shield: ""
+    # stay) or pibt (CS-PIBT over the robots' preference orders).  The default is
+    # config/sim.yaml's shielding.shield (a test keeps them equal), as are vertex_tie
+    # and swap.
+    shield: pibt
 
     # Wall-clock seconds to wait for a step's actions; a robot that misses it stays
     # that step, is logged, and is not waited for again until it speaks.

@@ -41,15 +41,14 @@ def expert_settings(overrides: Optional[dict] = None) -> ExpertSettings:
     return ExpertSettings(ecbs=_limits(doc["ecbs"], doc["ecbs"]["w"]), cbs=_limits(doc["cbs"]))
 
 
-def sim_settings(overrides: Optional[dict] = None,
-                 expert: Optional[ExpertSettings] = None) -> SimSettings:
+def sim_settings(overrides: Optional[dict] = None) -> SimSettings:
     """Return ``config/sim.yaml`` (with ``overrides`` in its layout), typed.
 
     The expert solve of an episode uses ``expert_time_limit_s`` when it is set,
     else ``config/expert.yaml``'s ECBS budget.
     """
     doc = load_config("sim", overrides)
-    ecbs = (expert or expert_settings()).ecbs
+    ecbs = expert_settings().ecbs
     return SimSettings(
         shielding=ShieldSettings.from_config(doc["shielding"]),
         time_limit=TimeLimitRule(float(doc["time_limit_factor"]), float(doc["fallback_factor"])),

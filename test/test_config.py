@@ -152,3 +152,13 @@ def test_a_changed_file_is_read_again(tmp_path, monkeypatch):
     assert load_config("expert")["ecbs"]["w"] == 1.5
     _config_copy(tmp_path, monkeypatch, "expert", lambda d: d["ecbs"].update(w=1.25))
     assert load_config("expert")["ecbs"]["w"] == 1.25
+
+
+def test_the_nodes_defaults_are_the_simulators():
+    """grid_sim's shield and the agents' preference rule default to config/sim.yaml's."""
+    sim = load_config("sim")["shielding"]
+    agent, grid_sim = load_node_config("agent"), load_node_config("grid_sim")
+    assert grid_sim["shield"] == sim["shield"]
+    assert [agent[k] for k in ("preferences", "temperature", "preference_seed",
+                               "distance_weight")] == \
+        [sim[k] for k in ("preferences", "temperature", "seed", "distance_weight")]

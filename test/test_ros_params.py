@@ -107,7 +107,7 @@ def test_grid_sim_takes_the_installed_params_file(tmp_path):
     assert result["time_limit"] == 5 and result["time_limit_source"] == "given"
     defaults = load_node_config("grid_sim")
     assert result["shield"]["shield"] == load_config("sim")["shielding"]["shield"]
-    assert defaults["shield"] == "", "the default shield is config/sim.yaml's"
+    assert defaults["shield"] == load_config("sim")["shielding"]["shield"]
 
 
 @pytest.mark.timeout(120)

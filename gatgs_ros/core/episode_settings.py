@@ -29,8 +29,8 @@ class SimSettings:
     shielding: ShieldSettings
     time_limit: TimeLimitRule
     expert: SearchLimits
-    validate: bool = True
-    torch_threads: int = 1
+    validate: bool
+    torch_threads: int
 
     def with_shielding(self, overrides: Optional[Mapping]) -> "SimSettings":
         """Return these settings with the non-``None`` shielding ``overrides`` (checked)."""

@@ -13,7 +13,6 @@ from rclpy.node import Node
 
 from gatgs_ros.config import load_node_config
 from gatgs_ros.core.preferences import PreferenceRule
-from gatgs_ros.settings import sim_settings
 
 from . import protocol
 from .case_source import CaseInputError, describe, goal_of, load_case
@@ -54,21 +53,13 @@ def read_settings() -> dict:
 
 
 def preference_rule(settings: dict) -> PreferenceRule:
-    """Return the rule turning logits into orders: sim.yaml's, with this node's overrides.
+    """Return the rule turning logits into orders (``preferences``, ``temperature``, ...).
 
-    ``preferences: ""``, ``temperature: 0``, ``preference_seed: -1`` and
-    ``distance_weight: -1`` keep ``config/sim.yaml``'s value; a bad value raises
-    :class:`NodeExit`.
+    A bad value is one :class:`NodeExit` line.
     """
-    overrides = {"preferences": settings["preferences"] or None,
-                 "temperature": settings["temperature"] if settings["temperature"] != 0
-                 else None,
-                 "seed": settings["preference_seed"] if settings["preference_seed"] != -1
-                 else None,
-                 "distance_weight": settings["distance_weight"]
-                 if settings["distance_weight"] != -1 else None}
     try:
-        return sim_settings().with_shielding(overrides).shielding.rule
+        return PreferenceRule(settings["preferences"], settings["temperature"],
+                              settings["preference_seed"], settings["distance_weight"])
     except ValueError as err:
         raise NodeExit(EXIT_BAD_INPUT, f"bad preference rule: {err}")
 

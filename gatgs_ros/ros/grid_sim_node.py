@@ -162,7 +162,7 @@ class GridSimNode(DomainWatch, Node):
         """Load the case, the sensor and the shield; raise :class:`NodeExit` on bad ones."""
         cfg = self.cfg
         try:
-            self.sim = sim_settings().with_shielding({"shield": cfg["shield"] or None})
+            self.sim = sim_settings().with_shielding({"shield": cfg["shield"]})
             self.shielding = self.sim.shielding
         except ValueError as err:
             raise NodeExit(EXIT_BAD_INPUT, f"bad shield: {err}")

@@ -39,7 +39,8 @@ def episode_result(node, success: bool, message: str, startup_missing) -> dict:
         "case_digest": node.case_digest, "fleet_key": node.key is not None,
         "map_size": [node.case.gmap.height, node.case.gmap.width],
         "num_agents": book.num_robots, "success": success, "message": message,
-        "shield": node.shielding.as_dict(),
+        # grid_sim's own settings; the preference rule is each agent's (in its log)
+        "shield": {k: node.shielding.as_dict()[k] for k in ("shield", "vertex_tie", "swap")},
         "steps": book.step, "time_limit": book.time_limit,
         "time_limit_source": node.limit_source,
         "expert_makespan": None if expert is None else expert.makespan,
