@@ -72,6 +72,11 @@ def load_variant(name: str, overrides: Optional[Dict[str, Any]] = None):
     return variant_from_config(load_config("policy", overrides or {}), name)
 
 
+def as_variant(variant):
+    """Return ``variant`` as a :class:`VariantConfig` (a name through :func:`load_variant`)."""
+    return load_variant(variant) if isinstance(variant, str) else variant
+
+
 def shipped_models_dir() -> Path:
     """Return the shipped checkpoints' folder (``models/`` of the source or share folder)."""
     return share_dir() / load_config("policy")["eval"]["models_dir"]
@@ -95,6 +100,6 @@ def train_config(preset: str = "default", overrides: Optional[Dict[str, Any]] = 
     return load_preset("training", "train", preset, overrides)
 
 
-__all__ = ["ExpertSettings", "SearchLimits", "SimSettings", "TimeLimitRule", "dataset_config",
-           "expert_settings", "load_variant", "shipped_models_dir",
+__all__ = ["ExpertSettings", "SearchLimits", "SimSettings", "TimeLimitRule", "as_variant",
+           "dataset_config", "expert_settings", "load_variant", "shipped_models_dir",
            "sim_settings", "train_config", "variant_names"]

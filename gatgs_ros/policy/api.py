@@ -58,7 +58,7 @@ from gatgs_ros.core.arbiter import PIBT, Arbiter, ShieldSettings
 from gatgs_ros.core.preferences import (
     PreferenceRule, distance_preferences, logit_preferences, uniforms,
 )
-from gatgs_ros.settings import load_variant
+from gatgs_ros.settings import as_variant
 
 from .exact_engine import ExactEngine, argmax_actions
 from .exact_math import DT, as_float64
@@ -77,22 +77,20 @@ from .variants import GAT, GRAPH_FILTER, VariantConfig
 class Policy:
     """A trained (or untrained) net bound to one variant, ready for inference.
 
-    ``net`` is the torch :class:`~gatgs_ros.policy.model.PolicyNet` (training and
-    the tools keep it), or ``None`` with ``engine`` given: a policy run without
-    torch from a checkpoint's export (:meth:`load` of an ``.npz``).
+    ``net`` is the torch :class:`~gatgs_ros.policy.model.PolicyNet`, or ``None`` for
+    a policy run without torch on its ``engine`` (:meth:`load` of an export).
     """
 
     def __init__(self, net, variant: Union[str, VariantConfig],
                  engine: Optional[ExactEngine] = None):
-        self.variant = load_variant(variant) if isinstance(variant, str) else variant
+        self.variant = as_variant(variant)
         if net is not None and net.architecture != self.variant.architecture():
             raise ValueError(f"the net's architecture does not match variant "
                              f"{self.variant.name!r}")
         if net is None and engine is None:
             raise ValueError("a policy needs a net or an engine")
         self.net = None if net is None else net.eval()
-        self.engine = engine if engine is not None else \
-            ExactEngine.from_net(self.net, self.variant.exact)
+        self.engine = engine or ExactEngine.from_net(self.net, self.variant.exact)
         self.cache_size = int(self.variant.inference.get("embedding_cache", 0))
         self._cache: Dict[bytes, np.ndarray] = {}
         self.cache_hits = self.cache_misses = 0
@@ -103,22 +101,20 @@ class Policy:
         """Random but reproducible weights, for smoke tests and benchmarks (see ``build_net``)."""
         from .model import build_net  # noqa: PLC0415 (imports torch)
 
-        v = load_variant(variant) if isinstance(variant, str) else variant
+        v = as_variant(variant)
         return cls(build_net(v.architecture(), seed, gain), v)
 
     @classmethod
     def load(cls, path, variant: Union[str, VariantConfig, None] = None) -> "Policy":
-        """Load a checkpoint; ``variant`` defaults to the one it was trained as.
+        """Load a checkpoint (a ``.npz`` export: without torch, the same bits).
 
-        A ``.npz`` file is a checkpoint's export (:mod:`gatgs_ros.policy.export`):
-        it loads without torch and decides the same bits.
+        ``variant`` defaults to the one it was trained as.
         """
         if str(path).endswith(".npz"):
             from .export import load_export  # noqa: PLC0415 (avoid an import cycle)
 
             spec, meta = load_export(path, variant)
-            v = variant if variant is not None else meta["variant"]
-            v = load_variant(v) if isinstance(v, str) else v
+            v = as_variant(meta["variant"] if variant is None else variant)
             return cls(None, v, ExactEngine(spec, v.exact))
         from .checkpoint import load_checkpoint  # noqa: PLC0415 (avoid an import cycle)
 
@@ -188,7 +184,7 @@ class Policy:
     def aggregate_logits_batch(self, own_features: Sequence,
                                neighbour_features: Sequence[Sequence]) -> np.ndarray:
         """Return the action logits ``[Q, 5]`` behind :meth:`aggregate_and_decide_batch`."""
-        own = np.stack([_as_feature(f) for f in own_features])
+        own = np.stack([as_float64(f) for f in own_features])
         neigh = _stack_neighbours(neighbour_features, own.shape[1])
         mask = np.zeros(neigh.shape[:2], dtype=bool)
         for q, r in enumerate(neighbour_features):
@@ -202,13 +198,8 @@ def _stack_neighbours(rows: Sequence[Sequence], width: int) -> np.ndarray:
     out = np.zeros((len(rows), m, width), dtype=DT)
     for q, r in enumerate(rows):
         for k, f in enumerate(r):
-            out[q, k] = _as_feature(f)
+            out[q, k] = as_float64(f)
     return out
-
-
-def _as_feature(x) -> np.ndarray:
-    """Return a received feature (numpy or torch, float32 or float64) as float64 (exact)."""
-    return as_float64(x)
 
 
 class AgentBrain:
@@ -402,7 +393,7 @@ class AgentBrain:
         if len(messages) != len(self.requests):
             raise ValueError(f"agent {self.agent_id}: {len(messages)} messages for "
                              f"{len(self.requests)} requests")
-        self._received[round_] = [_as_feature(m) for m in messages]
+        self._received[round_] = [as_float64(m) for m in messages]
 
     def received(self, round_: int) -> List[np.ndarray]:
         """Return the messages of round ``round_`` in ``requests`` order (none yet: empty)."""

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, Dict, Optional, Tuple, Union
 
 from gatgs_ros.config import thaw
-from gatgs_ros.settings import load_variant, shipped_models_dir
+from gatgs_ros.settings import as_variant, shipped_models_dir
 
 from .variants import VariantConfig
 
@@ -67,7 +67,7 @@ def resolve_model_file(variant: Union[str, VariantConfig], given=None) -> Path:
     raises :class:`ModelNotFound` (``model file not found: PATH (variant V)``);
     callers add how their users pick another model.
     """
-    v = load_variant(variant) if isinstance(variant, str) else variant
+    v = as_variant(variant)
     path = Path(given) if given not in (None, "") else shipped_model_path(v.weights)
     if path.is_dir():
         path = shipped_model_path(v.weights, path)
@@ -81,7 +81,7 @@ def save_checkpoint(path, net, variant: Union[str, VariantConfig],
     """Write ``net`` (trained as ``variant``) to ``path``; returns the path."""
     import torch  # noqa: PLC0415 (this module is imported by torch-free agents too)
 
-    v = load_variant(variant) if isinstance(variant, str) else variant
+    v = as_variant(variant)
     if net.architecture != v.architecture():
         raise CheckpointError(f"the net does not have variant {v.name!r}'s architecture")
     path = Path(path)
@@ -119,7 +119,7 @@ def check_header(path, data, fmt: str, version: int, what: str,
         raise CheckpointError(f"{path} has {what} version {data.get('version')}; this "
                               f"gatgs_ros reads up to {version}")
     if variant is not None:
-        v = load_variant(variant) if isinstance(variant, str) else variant
+        v = as_variant(variant)
         arch, want = data["architecture"], v.architecture()
         if arch != want:
             raise CheckpointError(
