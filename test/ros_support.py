@@ -155,6 +155,7 @@ def divergence(result, paths) -> str:
 def assert_same_as_in_process(result, expected, code):
     """Assert a grid_sim result equals the in-process episode, with clean counts."""
     assert result["shield"]["shield"] == expected.shield
+    assert result["starts"] == [list(p[0]) for p in expected.paths]  # the case, as data
     assert same_paths(result["trajectories"]) == same_paths(expected.paths), \
         divergence(result, expected.paths)
     assert result["transfers_per_agent"] == transfers_per_agent(expected)

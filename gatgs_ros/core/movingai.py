@@ -98,9 +98,14 @@ def read_map(path) -> GridMap:
     return GridMap(grid, name=Path(path).stem)
 
 
+def map_rows(gmap: GridMap) -> List[str]:
+    """Return the map as text rows, ``@`` blocked and ``.`` free (the ``.map`` body)."""
+    return ["".join(BLOCKED_CHAR if v else FREE_CHAR for v in row) for row in gmap.grid]
+
+
 def write_map(gmap: GridMap, path) -> None:
     """Write ``gmap`` as a MovingAI ``.map`` file (``.`` free, ``@`` blocked)."""
-    rows = ["".join(BLOCKED_CHAR if v else FREE_CHAR for v in row) for row in gmap.grid]
+    rows = map_rows(gmap)
     text = ["type octile", f"height {gmap.height}", f"width {gmap.width}", "map", *rows]
     Path(path).write_text("\n".join(text) + "\n")
 

@@ -10,18 +10,17 @@ from __future__ import annotations
 
 import hashlib
 import time
-from typing import List, Optional, Tuple
+from typing import Optional, Tuple
 
 from gatgs_ros.core import metrics
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.cases import Case
 from gatgs_ros.core.ecbs import SearchLimits, solve_ecbs
 from gatgs_ros.core.grid import GridMap
+from gatgs_ros.core.movingai import BLOCKED_CHAR, map_rows
 from gatgs_ros.core.reference import NOT_RUN, lower_bound
 
 from .store import encode_paths
-
-BLOCKED_CHAR, FREE_CHAR = "@", "."
 
 
 def fingerprint(case: Case) -> str:
@@ -29,11 +28,6 @@ def fingerprint(case: Case) -> str:
     shape, grid, starts, goals = case.key()
     digest = hashlib.sha256(repr((shape, starts, goals)).encode() + grid)
     return digest.hexdigest()[:16]
-
-
-def map_rows(gmap: GridMap) -> List[str]:
-    """Return the map as text rows, ``@`` blocked and ``.`` free (MovingAI's characters)."""
-    return ["".join(BLOCKED_CHAR if v else FREE_CHAR for v in row) for row in gmap.grid]
 
 
 def case_from_record(record: dict) -> Case:

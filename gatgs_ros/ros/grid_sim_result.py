@@ -10,6 +10,7 @@ import statistics
 from gatgs_msgs.msg import RobotAction
 
 from gatgs_ros.core import metrics
+from gatgs_ros.core.movingai import map_rows
 
 
 def episode_result(node, success: bool, message: str, startup_missing) -> dict:
@@ -38,6 +39,9 @@ def episode_result(node, success: bool, message: str, startup_missing) -> dict:
         "case": node.case_name, "episode_id": node.episode_id,
         "case_digest": node.case_digest, "fleet_key": node.key is not None,
         "map_size": [node.case.gmap.height, node.case.gmap.width],
+        # the case itself, so a result is rendered or replayed from its own data
+        "map": map_rows(node.case.gmap), "starts": [list(c) for c in node.case.starts],
+        "goals": [list(c) for c in node.case.goals],
         "num_agents": book.num_robots, "success": success, "message": message,
         # grid_sim's own settings; the preference rule is each agent's (in its log)
         "shield": {k: node.shielding.as_dict()[k] for k in ("shield", "vertex_tie", "swap")},
