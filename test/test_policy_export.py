@@ -12,7 +12,7 @@ from gatgs_ros.cli.main import main
 from gatgs_ros.core.cases import random_case, random_map
 from gatgs_ros.policy.api import Policy
 from gatgs_ros.policy.checkpoint import CheckpointError, file_sha256
-from gatgs_ros.policy.export import check_export_of, export_checkpoint, load_export
+from gatgs_ros.policy.export import export_checkpoint, load_export
 from gatgs_ros.policy.simulator import simulate
 from gatgs_ros.settings import sim_settings
 
@@ -54,7 +54,7 @@ def test_the_shipped_exports_are_of_the_shipped_checkpoints():
     exports = sorted((REPO / "models").glob("*.npz"))
     assert REPO / "models" / "gat_gs.npz" in exports
     for export in exports:
-        check_export_of(export, export.with_suffix(".pt"))
+        load_export(export, source=export.with_suffix(".pt"))
 
 
 def test_a_torch_free_process_decides_the_same_without_torch(tmp_path):
@@ -91,7 +91,7 @@ def test_bad_or_stale_exports_are_one_clear_error(tmp_path):
     other = model_for_tests(tmp_path / "other", "gat_gs")
     other.write_bytes(other.read_bytes() + b"\0")  # other bytes than the export's source
     with pytest.raises(CheckpointError, match="exported from another"):
-        check_export_of(export, other)
+        load_export(export, source=other)
     np.savez(tmp_path / "foreign.npz", x=np.zeros(3))
     with pytest.raises(CheckpointError, match="not a gatgs_ros policy export"):
         load_export(tmp_path / "foreign.npz")

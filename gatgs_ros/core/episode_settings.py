@@ -3,7 +3,7 @@
 Read once from ``config/sim.yaml`` and ``config/expert.yaml`` where a program
 starts (:func:`gatgs_ros.settings.sim_settings`) and passed down to the
 simulator, ``grid_sim``, evaluation and training, which never read YAML
-themselves; a result records the settings it actually ran with.
+themselves.
 """
 
 from __future__ import annotations

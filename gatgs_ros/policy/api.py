@@ -105,15 +105,17 @@ class Policy:
         return cls(build_net(v.architecture(), seed, gain), v)
 
     @classmethod
-    def load(cls, path, variant: Union[str, VariantConfig, None] = None) -> "Policy":
+    def load(cls, path, variant: Union[str, VariantConfig, None] = None,
+             source=None) -> "Policy":
         """Load a checkpoint (a ``.npz`` export: without torch, the same bits).
 
-        ``variant`` defaults to the one it was trained as.
+        ``variant`` defaults to the one it was trained as; ``source``: the ``.pt``
+        an export must have been made from (:func:`~.export.load_export`).
         """
         if str(path).endswith(".npz"):
             from .export import load_export  # noqa: PLC0415 (avoid an import cycle)
 
-            spec, meta = load_export(path, variant)
+            spec, meta = load_export(path, variant, source)
             v = as_variant(meta["variant"] if variant is None else variant)
             return cls(None, v, ExactEngine(spec, v.exact))
         from .checkpoint import load_checkpoint  # noqa: PLC0415 (avoid an import cycle)

@@ -61,12 +61,13 @@ def export_checkpoint(checkpoint, out=None) -> Path:
     return out
 
 
-def load_export(path, variant: Union[str, VariantConfig, None] = None
+def load_export(path, variant: Union[str, VariantConfig, None] = None, source=None
                 ) -> Tuple[EngineSpec, Dict[str, Any]]:
     """Read an export; returns ``(EngineSpec, meta)``.
 
-    With ``variant`` the stored architecture must be that variant's; a missing,
-    corrupt or foreign file is one :class:`CheckpointError`.
+    With ``variant`` the stored architecture must be that variant's; with
+    ``source`` (a ``.pt``) the export must have been made from its very bytes.  A
+    missing, corrupt, foreign or stale file is one :class:`CheckpointError`.
     """
     path = Path(path)
     if not path.is_file():
@@ -82,14 +83,9 @@ def load_export(path, variant: Union[str, VariantConfig, None] = None
     except Exception as err:  # noqa: BLE001 - any unreadable file is "corrupt"
         raise CheckpointError(f"cannot read export {path}: {err}") from None
     check_header(path, meta, FORMAT, VERSION, "export", variant)
+    if source is not None and meta["source_sha256"] != file_sha256(source):
+        raise CheckpointError(f"{path} was exported from another {meta['source']} than "
+                              f"{source}: run gatgs export {source}")
     spec = EngineSpec(meta["kind"], [ConvGeometry(**c) for c in meta["convs"]], arrays,
                       dict(meta["params"]))
     return spec, meta
-
-
-def check_export_of(export, checkpoint) -> None:
-    """Raise :class:`CheckpointError` unless ``export`` was made from ``checkpoint``'s bytes."""
-    _, meta = load_export(export)
-    if meta["source_sha256"] != file_sha256(checkpoint):
-        raise CheckpointError(f"{export} was exported from another {meta['source']} than "
-                              f"{checkpoint}: run gatgs export {checkpoint}")

@@ -75,7 +75,7 @@ def resolve_model(settings: dict):
     """
     from gatgs_ros.policy.api import Policy
     from gatgs_ros.policy.checkpoint import CheckpointError, ModelNotFound, resolve_model_file
-    from gatgs_ros.policy.export import SUFFIX, check_export_of, export_path
+    from gatgs_ros.policy.export import SUFFIX, export_path
     from gatgs_ros.settings import load_variant
 
     mode, model = settings["inference"], settings["model"]
@@ -107,16 +107,15 @@ def resolve_model(settings: dict):
     if mode == "torch" and path.suffix == SUFFIX:
         raise NodeExit(EXIT_BAD_INPUT, f"inference:=torch loads a .pt checkpoint, not the "
                        f"export {path}")
+    source = None  # the .pt an export beside it must have been made from
+    if mode == "numpy" or (mode == "auto" and export.is_file()):
+        if not export.is_file():
+            raise NodeExit(EXIT_BAD_INPUT, f"no torch-free export {export} for "
+                           f"inference:=numpy: run gatgs export {path}")
+        source, path = (path if path != export else None), export
     try:
-        if mode == "numpy" or (mode == "auto" and export.is_file()):
-            if not export.is_file():
-                raise NodeExit(EXIT_BAD_INPUT, f"no torch-free export {export} for "
-                               f"inference:=numpy: run gatgs export {path}")
-            if path != export:
-                check_export_of(export, path)
-            path = export
         _limit_threads(settings, torch=path.suffix != SUFFIX)
-        return Policy.load(path, variant), str(path)
+        return Policy.load(path, variant, source), str(path)
     except (CheckpointError, ValueError) as err:
         raise NodeExit(EXIT_BAD_INPUT, f"model {path} does not fit: {err}")
 
