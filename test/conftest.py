@@ -8,6 +8,13 @@ Each test process (each pytest-xdist worker too) takes a free domain id with
 parallel worker nor an episode a user starts meanwhile lands on it.  A
 ``ROS_DOMAIN_ID`` of the shell is not used: the tests must never talk to a real
 fleet.
+
+Fast DDS is held to UDPv4 on loopback (``FASTDDS_BUILTIN_TRANSPORTS``): the suite
+SIGKILLs and SIGSTOPs robots on purpose, and a participant of the shared-memory
+transport that exits uncontrolled can leave ``/dev/shm`` in a state where the
+next process hangs creating its participant (eProsima/Fast-DDS#1144, #2051); a
+robot started by a later test then never connects.  The data the nodes exchange
+is the same on either transport; the multi-host tests run on UDP anyway.
 """
 
 import os
@@ -25,6 +32,7 @@ _DOMAIN, _DOMAIN_LOCK = take_free_domain()  # held for the process's life
 os.environ["ROS_DOMAIN_ID"] = str(_DOMAIN)
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+os.environ["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
 if str(VENV) not in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
     os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(
         p for p in (str(VENV), os.environ.get("AMENT_PREFIX_PATH")) if p)

@@ -123,7 +123,11 @@ def test_counterfactual_rows_blank_exactly_the_candidate_they_name(data_dir, tog
 
 
 def test_selection_targets_are_the_actions_without_each_candidate(data_dir):
-    """A candidate matters where the net's own forward pass without it picks another action."""
+    """A candidate matters where the net's aggregation without it picks another action.
+
+    The reference drops one candidate at a time from the whole batch's graph (the
+    CNN features do not depend on the graph, so they are computed once).
+    """
     data = TrainingData(data_dir, "gat_gs")
     net = build_net(data.variant.architecture(), 3, gain=8.0).eval()
     batch = make_batch(data.samples, np.arange(len(data.samples)), net, select=False,
@@ -136,7 +140,8 @@ def test_selection_targets_are_the_actions_without_each_candidate(data_dir):
         for i, slot in zip(batch.cf_owner.tolist(), batch.cf_slot.tolist()):
             neigh = batch.neighbours.clone()
             neigh[i, slot] = -1
-            want.append(bool(net(batch.obs, neigh)[i].argmax() != logits[i].argmax()))
+            want.append(bool(net.aggregate_logits(feats, neigh)[i].argmax()
+                             != logits[i].argmax()))
     assert got == want and any(want) and not all(want)
 
 

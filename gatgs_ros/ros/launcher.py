@@ -171,7 +171,9 @@ class FleetLauncher:
         parts = []
         for proc in [self.sim, *self.agents.values()]:
             if proc is not None:
-                parts.append(f"--- {proc.name} ---\n{proc.output()[-2000:]}")
+                code = proc.popen.poll()
+                state = "running" if code is None else f"exited {code}"
+                parts.append(f"--- {proc.name} ({state}) ---\n{proc.output()[-2000:]}")
         return "\n".join(parts)
 
     def run(self, robots: int, per_process: int, timeout: Optional[float] = None) -> int:
