@@ -67,7 +67,7 @@ def episode(args, loss: int, method: str, index: int) -> dict:
                 comm_frequency=result["comm_frequency"], requests=result["requests"],
                 lost_robots=len(result["lost_robots"]),
                 steps_per_s=result["wall"]["steps_per_s"],
-                connect_s=result["wall"]["connect_s"], trajectories=result["trajectories"])
+                connect_s=result["wall"]["connect_s"], trajectories=result["paths"])
     return line
 
 

@@ -465,7 +465,7 @@ def main(argv=None) -> int:
                     ros = ros_episode(preset, args.seed, args.case_index, args.variant,
                                       model, int(k), limit, cfg, Path(tmp), args.hosts,
                                       args.executor)
-            same = [[tuple(c) for c in p] for p in ros["result"]["trajectories"]] == \
+            same = [[tuple(c) for c in p] for p in ros["result"]["paths"]] == \
                 [[tuple(c) for c in p] for p in local["paths"]]
             row = {"preset": preset, "model": label, "hosts": args.hosts,
                    "per_process": int(k),

@@ -344,8 +344,8 @@ elif r.get("lifelong"):
 else:
     outcome = "SUCCESS" if r["success"] else "FAILED"
 print(f"{r['case']}: {outcome} ({r['message']}),"
-      f" shield {r['shield']['shield']}")
-print(f"  robots {r['num_agents']}, steps {r['steps']} of {r['time_limit']}"
+      f" shield {r['shield']}")
+print(f"  robots {len(r['paths'])}, steps {r['steps']} of {r['time_limit']}"
       f" ({r['time_limit_source']}), makespan {r['makespan']}, flowtime {r['flowtime']}"
       f" (expert {r['expert_flowtime']}), flowtime variation {r['flowtime_variation']}")
 if r.get("serve"):

@@ -15,6 +15,7 @@ from typing import Dict, List
 
 import numpy as np
 
+from gatgs_ros.core.episode_result import EpisodeResult
 from gatgs_ros.ros.launcher import FleetLauncher
 
 REPO = Path(__file__).resolve().parent.parent
@@ -134,7 +135,7 @@ def divergence(result, paths) -> str:
     the result's fields that tell a slow or disturbed run (its end, misses, lost
     robots, failed requests, rejections, startup and step times).
     """
-    got = same_paths(result["trajectories"])
+    got = same_paths(result["paths"])
     want = same_paths(paths)
     steps = max(len(p) for p in got + want) if got + want else 0
 
@@ -154,25 +155,20 @@ def divergence(result, paths) -> str:
 
 def assert_same_as_in_process(result, expected, code):
     """Assert a grid_sim result equals the in-process episode, with clean counts."""
-    assert result["shield"]["shield"] == expected.shield
-    assert result["starts"] == [list(p[0]) for p in expected.paths]  # the case, as data
-    assert same_paths(result["trajectories"]) == same_paths(expected.paths), \
-        divergence(result, expected.paths)
+    got = EpisodeResult.from_dict(result)  # the one result type both runtimes write
+    assert got.paths == expected.paths, divergence(result, expected.paths)
+    shared = ("case_data", "shield", "success", "message", "steps", "time_limit",
+              "makespan", "flowtime", "comm_frequency", "transfers_per_agent",
+              "reached", "throughput", "final_goals")
+    assert {k: _field(got, k) for k in shared} == {k: _field(expected, k) for k in shared}
     assert result["transfers_per_agent"] == transfers_per_agent(expected)
-    assert result["comm_frequency"] == expected.comm_frequency
     assert result["expert_steps_per_agent"] == expert_steps(expected)
     assert result["expert_guided_steps"] == [
         [t for t, step in enumerate(expected.modes) if step[i] == "expert"]
         for i in range(len(expected.paths))]
-    assert result["success"] == expected.success
     lifelong = expected.reached is not None  # runs its horizon: exit 0 either way
     assert code == (0 if expected.success or lifelong else 1)
     assert result["lifelong"] == lifelong
-    if lifelong:
-        assert result["reached"] == expected.reached
-        assert result["throughput"] == expected.throughput
-        assert (result["makespan"], result["flowtime"]) == (expected.makespan,
-                                                            expected.flowtime)
     # A request may be sent again while a new peer is being discovered: sent >= transfers.
     assert result["requests"]["sent"] >= expected.comm_frequency
     assert result["requests"]["failed"] == result["requests"]["timed_out"] == 0
@@ -184,6 +180,12 @@ def assert_same_as_in_process(result, expected, code):
     assert kinds["feature_reply"] == expected.comm_frequency
     assert kinds["sense"] == kinds["action"] == len(expected.paths) * (result["steps"] + 1)
     assert not result["lost_robots"] and sum(result["rejected"]["by_reason"].values()) == 0
+
+
+def _field(result: EpisodeResult, name: str):
+    if name == "case_data":  # the case as data (its name is the runtime's own label)
+        return result.map, result.starts, result.goals
+    return getattr(result, name)
 
 
 def pids_of_run(run_dir: Path) -> List[int]:

@@ -131,7 +131,7 @@ def test_three_hosts_equal_one_host_and_in_process(case, workdir, tmp_path):
     expected = in_process(case, model, "gat_gs", TIME_LIMIT)
     assert_same_as_in_process(multi, expected, code)
     assert_same_as_in_process(single, expected, single_code)
-    assert same_paths(multi["trajectories"]) == same_paths(single["trajectories"])
+    assert same_paths(multi["paths"]) == same_paths(single["paths"])
     for key in ("transfers_per_agent", "comm_frequency", "expert_steps_per_agent"):
         assert multi[key] == single[key]
     assert expected.comm_frequency > 0

@@ -455,8 +455,8 @@ def test_an_intruder_without_the_fleet_key_changes_nothing(small, model, tmp_pat
         intruder.close()
     _assert_no_process_left(pids)
     try:
-        assert result["fleet_key"] and result["shield"]["shield"] == expected.shield
-        assert same_paths(result["trajectories"]) == same_paths(expected.paths)
+        assert result["fleet_key"] and result["shield"] == expected.shield
+        assert same_paths(result["paths"]) == same_paths(expected.paths)
         assert result["transfers_per_agent"] == transfers_per_agent(expected)
         assert result["success"] == expected.success
         assert code == (0 if expected.success else 1)
@@ -542,7 +542,7 @@ def test_two_episodes_on_one_domain_never_mix(model, tmp_path):
         result = json.loads((runs[name] / "result.json").read_text())
         results[name] = result
         expected = in_process(cases[index], model, "gat_gs", TIME_LIMIT)
-        assert same_paths(result["trajectories"]) == same_paths(expected.paths), name
+        assert same_paths(result["paths"]) == same_paths(expected.paths), name
         assert result["transfers_per_agent"] == transfers_per_agent(expected), name
         assert codes[name] == (0 if expected.success else 1)
         assert result["cross_check"]["consistent"] and not result["lost_robots"]

@@ -79,6 +79,6 @@ def test_goals_sent_over_the_action_are_reached_refused_and_cancelled(serving):
     assert result["serve"] and result["exit_code"] == 0
     nav = result["navigate"]
     assert nav["reached"] == 2 and nav["refused"] == 3 and nav["cancelled"] == 1
-    end = result["trajectories"][1][-1]
+    end = result["paths"][1][-1]
     assert tuple(end) == (0, 1)  # robot 1 stays at its reached goal
     assert sum(result["rejected"]["by_reason"].values()) == 0

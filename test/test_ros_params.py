@@ -106,7 +106,7 @@ def test_grid_sim_takes_the_installed_params_file(tmp_path):
     assert result["steps"] == 0 and "never connected" in result["message"]
     assert result["time_limit"] == 5 and result["time_limit_source"] == "given"
     defaults = load_node_config("grid_sim")
-    assert result["shield"]["shield"] == load_config("sim")["shielding"]["shield"]
+    assert result["shield"] == load_config("sim")["shielding"]["shield"]
     assert defaults["shield"] == load_config("sim")["shielding"]["shield"]
 
 
@@ -122,7 +122,7 @@ def test_grid_sim_takes_a_users_params_file(tmp_path):
                                   "--params-file", mine])
     assert code == 1, out
     result = json.loads(out_file.read_text())
-    assert result["time_limit"] == 3 and result["shield"]["shield"] == "idle"
+    assert result["time_limit"] == 3 and result["shield"] == "idle"
     assert result["startup_missing"] == list(range(10))
 
 

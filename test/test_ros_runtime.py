@@ -109,7 +109,7 @@ def test_ros_run_equals_in_process_where_pibt_swaps(model, tmp_path):
                                      case.num_agents, "gat_gs", model,
                                      sim={"shield": "pibt", "time_limit": limit})
     try:
-        assert result["shield"]["swap"] is True
+        assert result["shield_settings"]["swap"] is True
         assert_same_as_in_process(result, expected, code)
     except AssertionError:
         print(fleet.logs())
@@ -160,7 +160,7 @@ def test_idle_shield_equals_in_process(variant, contrast, cases, model, tmp_path
     code, result, fleet = _run_fleet(tmp_path, case_args, case.num_agents, variant, model,
                                      sim={"shield": "idle", "time_limit": limit})
     try:
-        assert result["shield"]["shield"] == "idle"
+        assert result["shield"] == "idle"
         assert_same_as_in_process(result, expected, code)
     except AssertionError:
         print(fleet.logs())
@@ -261,7 +261,7 @@ def test_run_episode_script_cleans_up_on_interrupt(cases, model, tmp_path):
 
 def _viewed_while_dead(result, robot, first, until, fov=(7, 7)):
     """Whether another robot had ``robot`` in its FOV while it was dead."""
-    paths = result["trajectories"]
+    paths = result["paths"]
     for t in range(first, min(until, len(paths[robot]) - 1)):
         r0, c0 = paths[robot][t]
         for i, path in enumerate(paths):
@@ -303,7 +303,7 @@ def test_killed_agent_does_not_stall_and_a_restart_rejoins(cases, model, tmp_pat
     dead_from = record["first_missed_step"]
     assert dead_from == int(missed.group(1)) >= 3
     assert record["rejoined"][0]["step"] == rejoin_step and not record["lost_at_end"]
-    path = result["trajectories"][victim]
+    path = result["paths"][victim]
     assert all(c == path[dead_from] for c in path[dead_from:rejoin_step + 1]), \
         "a dead robot must stay where it died"
     assert result["steps"] > rejoin_step + 4, "the episode went on after the rejoin"

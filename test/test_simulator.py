@@ -3,9 +3,11 @@
 import json
 
 import numpy as np
+import pytest
 import torch
 
 from gatgs_ros.core.cases import Case
+from gatgs_ros.core.episode_result import EpisodeResult
 from gatgs_ros.presets import generate_cases
 from gatgs_ros.core.grid import GridMap
 from gatgs_ros.core.validate import first_violation
@@ -71,7 +73,7 @@ def test_episode_is_valid_and_deterministic():
     first = simulate(case, policy, time_limit=60, settings=_sim("idle"))
     again = simulate(case, Policy.untrained("gat_gs", seed=3, gain=8.0), time_limit=60,
                      settings=_sim("idle"))
-    a, b = first.to_dict(requests=True), again.to_dict(requests=True)
+    a, b = first.to_dict(asked=True), again.to_dict(asked=True)
     a.pop("wall_time"), b.pop("wall_time")
     assert a == b
     assert first_violation(case.gmap, first.paths, case.starts) is None
@@ -85,14 +87,14 @@ def test_episode_is_valid_and_deterministic():
     assert modes == first.modes and transfers == first.transfers
     assert first.comm_frequency == sum(map(sum, transfers)) > 0
     line = json.loads(first.to_json())
-    assert line["variant"] == "gat_gs" and "requests" not in line
+    assert line["variant"] == "gat_gs" and "asked" not in line
 
 
 def test_gnn_counts_one_transfer_per_round():
     """Check the GNN's transfers are taps x |neighbours| per agent and step."""
     case = generate_cases("20x20_10", 1, 1)[0]
     res = simulate(case, Policy.untrained("gnn", seed=0), time_limit=20, settings=SIM)
-    for step_t, step_r in zip(res.transfers, res.requests):
+    for step_t, step_r in zip(res.transfers, res.asked):
         assert step_t == [3 * len(r) for r in step_r]
     assert res.comm_frequency > 0
 
@@ -132,3 +134,24 @@ def test_expert_path_following_can_solve():
     v = load_variant("gat_gs", {"switching": {"delta": 0, "eta": 100}})
     res = simulate(case, Policy.untrained(v, seed=0), time_limit=40, settings=SIM)
     assert res.success and res.makespan == 13
+
+
+def test_a_result_carries_its_case_and_reads_back_as_it_was():
+    """Check the JSON holds the case as data and ``from_json`` gives the same result."""
+    case = generate_cases("20x20_10", 1, 2)[0]
+    res = simulate(case, Policy.untrained("gat_gs", seed=1, gain=8.0), time_limit=15,
+                   settings=_sim("pibt"))
+    line = json.loads(res.to_json())
+    assert [[int(ch == "@") for ch in row] for row in line["map"]] == \
+        [[int(v) for v in row] for row in case.gmap.grid]
+    assert line["starts"] == [list(c) for c in case.starts]
+    assert line["goals"] == [list(c) for c in case.goals]
+    assert line["transfers_per_agent"] == [sum(step[i] for step in res.transfers)
+                                           for i in range(case.num_agents)]
+    assert EpisodeResult.from_json(res.to_json(asked=True)) == res
+    books = dict(line, requests={"sent": 3}, lost_robots=[])  # a runtime's extra keys
+    back = EpisodeResult.from_dict(books)
+    assert back.runtime == {"requests": {"sent": 3}, "lost_robots": []}
+    assert back.to_dict() == books
+    with pytest.raises(ValueError, match="not an episode result: no paths"):
+        EpisodeResult.from_dict({k: v for k, v in line.items() if k != "paths"})

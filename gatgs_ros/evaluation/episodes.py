@@ -6,17 +6,16 @@ Accepted inputs:
   trajectory from ``episodes.jsonl`` (or the expert's paths from
   ``experts.jsonl``), the map, starts and goals from ``experts.jsonl``;
   ``--case`` is a case name (``20x20_10_0003``) or index, ``--method`` a method;
-* ``gatgs eval --out`` JSON lines and the in-process
-  :class:`~gatgs_ros.policy.simulator.EpisodeResult` JSON (``to_json``): paths
-  as ``[row, col]``, ``modes[t][i]``; these carry no map, so the case comes
-  from ``map``/``goals`` keys if present, else ``--map``/``--scen``, a
-  ``gatgs cases`` folder (``--cases-dir``), or the preset and index in the case
-  name (``<preset>_<index>``) with ``--seed``;
-* a ``grid_sim`` result JSON (``result_file``): ``trajectories`` as
-  ``[row, col]``; its ``case`` is the node's description of the case source
-  (``preset P seed S case I`` or ``MAP + SCEN (N agents)``), from which the case
-  is rebuilt; ``expert_guided_steps[i]`` lists the steps robot ``i`` decided
-  in expert mode.
+* an :class:`~gatgs_ros.core.episode_result.EpisodeResult` JSON, the in-process
+  simulator's (``to_json``, ``gatgs eval --out`` lines) or grid_sim's
+  (``result_file``): ``paths`` as ``[row, col]``, the case from its ``map``,
+  ``starts`` and ``goals``, expert-guided moves from ``modes[t][i]`` or
+  ``expert_guided_steps[i]``.  Files written before results carried the case
+  (and grid_sim's older ``trajectories``) still load: the case then comes from
+  ``--map``/``--scen``, a ``gatgs cases`` folder (``--cases-dir``), the preset
+  and index in the case name (``<preset>_<index>``) with ``--seed``, or
+  grid_sim's description of its case source (``preset P seed S case I``,
+  ``MAP + SCEN (N agents)``).
 
 Modes: the move of agent ``i`` from ``t`` to ``t + 1`` is expert-guided when
 its mode at step ``t`` is ``"expert"``.

@@ -17,7 +17,8 @@ from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.episode_settings import SimSettings
 from gatgs_ros.core.reference import ExpertReference, expert_reference, no_expert
 from gatgs_ros.policy.api import Policy
-from gatgs_ros.policy.simulator import EpisodeResult, simulate, simulate_lifelong
+from gatgs_ros.core.episode_result import EpisodeResult
+from gatgs_ros.policy.simulator import simulate, simulate_lifelong
 
 
 @dataclass(frozen=True)

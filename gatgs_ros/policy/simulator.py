@@ -27,16 +27,17 @@ the rollout only, not the expert solve that sets the limit.
 
 from __future__ import annotations
 
-import json
 import time
-from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Dict, List, Optional
+from dataclasses import replace
+from typing import List, Optional
 
 from gatgs_ros.core import metrics
-from gatgs_ros.core.arbiter import BASELINE, IDLE, PIBT, Arbiter, ShieldSettings
+from gatgs_ros.core.arbiter import BASELINE, PIBT, Arbiter, ShieldSettings
+from gatgs_ros.core.episode_result import EpisodeResult
 from gatgs_ros.core.episode_settings import SimSettings
 from gatgs_ros.core.astar import DistanceCache
-from gatgs_ros.core.grid import STAY, Cell
+from gatgs_ros.core.grid import STAY
+from gatgs_ros.core.movingai import map_rows
 from gatgs_ros.core.preferences import distance_preferences, uniforms
 from gatgs_ros.core.reference import (
     ExpertReference, episode_time_limit, expert_reference, lower_bound)
@@ -47,49 +48,6 @@ from gatgs_ros.core.validate import validate_paths
 from .api import Planner, Policy, StepResult
 
 BASELINE_MODE = "rule"  # the mode the baseline's robots report
-
-
-@dataclass
-class EpisodeResult:
-    """One episode: outcome, trajectories, modes and communication."""
-
-    case: str
-    variant: str
-    success: bool
-    paths: List[List[Cell]]
-    modes: List[List[str]]
-    transfers: List[List[int]]
-    comm_frequency: int
-    makespan: int
-    flowtime: int
-    steps: int
-    time_limit: int
-    time_limit_source: str
-    expert_makespan: Optional[int]
-    expert_flowtime: Optional[int]
-    flowtime_variation: Optional[float]
-    wall_time: float
-    shield: str = IDLE
-    soc_lower_bound: int = 0
-    soc_ratio: Optional[float] = None
-    # lifelong episodes only: per robot [row, col, step] of every goal reached, goals
-    # reached per step, and each robot's goal at the end (reached if it has no next)
-    reached: Optional[List[List[List[int]]]] = None
-    throughput: Optional[float] = None
-    final_goals: Optional[List[List[int]]] = None
-    requests: List[List[List[int]]] = field(default_factory=list, repr=False)
-
-    def to_dict(self, requests: bool = False) -> Dict[str, Any]:
-        """JSON-able dict; cells as ``[row, col]`` (``requests`` only if asked: it is large)."""
-        out = asdict(self)
-        out["paths"] = [[list(c) for c in p] for p in self.paths]
-        if not requests:
-            out.pop("requests")
-        return out
-
-    def to_json(self, requests: bool = False) -> str:
-        """One JSON line."""
-        return json.dumps(self.to_dict(requests), separators=(",", ":"))
 
 
 class BaselinePlanner:
@@ -122,7 +80,7 @@ class BaselinePlanner:
 
 
 class _Rollout:
-    """The records of one episode as it runs: paths, modes, transfers, requests."""
+    """The records of one episode as it runs: paths, modes, transfers, whom each asked."""
 
     def __init__(self, planner, starts):
         self.planner = planner
@@ -130,8 +88,19 @@ class _Rollout:
         self.paths = [[p] for p in self.positions]
         self.modes: List[List[str]] = []
         self.transfers: List[List[int]] = []
-        self.requests: List[List[List[int]]] = []
+        self.asked: List[List[List[int]]] = []
         self.steps = 0
+
+    def result(self, case, variant: str, shield: str, wall: float, **outcome) -> EpisodeResult:
+        """The episode's result: the case as data, the records, and ``outcome``."""
+        return EpisodeResult(
+            case=case.name, variant=variant, shield=shield, paths=self.paths,
+            modes=self.modes, transfers=self.transfers, asked=self.asked,
+            comm_frequency=int(sum(sum(t) for t in self.transfers)),
+            transfers_per_agent=[int(sum(col)) for col in zip(*self.transfers)]
+            if self.transfers else [0] * len(self.paths),
+            steps=self.steps, wall_time=wall, map=map_rows(case.gmap),
+            starts=[p[0] for p in self.paths], **outcome)
 
     def step(self) -> None:
         step = self.planner.step(self.positions)
@@ -140,7 +109,7 @@ class _Rollout:
             path.append(cell)
         self.modes.append(step.modes)
         self.transfers.append(step.transfers)
-        self.requests.append([list(r) for r in step.requests])
+        self.asked.append([list(r) for r in step.requests])
         self.steps += 1
 
 
@@ -187,17 +156,15 @@ def simulate(case, policy: Optional[Policy], time_limit: Optional[int] = None,
     if ok and expert is not None and expert.flowtime is not None:
         fv = metrics.flowtime_variation(flow, expert.flowtime)
     bound = lower_bound(case, distances)
-    return EpisodeResult(
-        case=case.name, variant=variant, success=ok, paths=paths,
-        modes=run.modes, transfers=run.transfers,
-        comm_frequency=int(sum(sum(t) for t in run.transfers)),
-        makespan=metrics.makespan(paths, goals), flowtime=flow, steps=run.steps,
+    return run.result(
+        case, variant, shield_name, wall, goals=goals, success=ok,
+        message="every robot at its goal" if ok else f"time limit {time_limit} reached",
+        makespan=metrics.makespan(paths, goals), flowtime=flow,
         time_limit=int(time_limit), time_limit_source=source,
         expert_makespan=None if expert is None else expert.makespan,
         expert_flowtime=None if expert is None else expert.flowtime,
-        flowtime_variation=fv, wall_time=wall, shield=shield_name,
-        soc_lower_bound=bound, soc_ratio=metrics.cost_ratio(flow, bound) if ok else None,
-        requests=run.requests)
+        flowtime_variation=fv, soc_lower_bound=bound,
+        soc_ratio=metrics.cost_ratio(flow, bound) if ok else None)
 
 
 def simulate_lifelong(case, policy: Optional[Policy], tasks, horizon: int,
@@ -235,12 +202,10 @@ def simulate_lifelong(case, policy: Optional[Policy], tasks, horizon: int,
     if settings.validate:
         validate_paths(case.gmap, run.paths, case.starts)
     makespan, flowtime = tracker.costs()
-    return EpisodeResult(
-        case=case.name, variant=variant, success=tracker.finished, paths=run.paths,
-        modes=run.modes, transfers=run.transfers,
-        comm_frequency=int(sum(sum(t) for t in run.transfers)),
-        makespan=makespan, flowtime=flowtime, steps=run.steps,
-        time_limit=int(horizon), time_limit_source="given",
-        expert_makespan=None, expert_flowtime=None, flowtime_variation=None,
-        wall_time=wall, shield=shield_name, requests=run.requests,
-        **tracker.summary(horizon))
+    reached = sum(len(r) for r in tracker.reached)
+    return run.result(
+        case, variant, shield_name, wall, goals=list(case.goals), success=tracker.finished,
+        message=f"horizon {horizon} reached: {reached} goals, {reached / horizon:.3f} a step",
+        makespan=makespan, flowtime=flowtime,
+        time_limit=int(horizon), time_limit_source="given", expert_makespan=None,
+        expert_flowtime=None, flowtime_variation=None, **tracker.summary(horizon))

@@ -35,7 +35,6 @@ A signal before step 0 is a clean stop (0).
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import threading
@@ -553,18 +552,18 @@ class GridSimNode(DomainWatch, Node):
         if path:
             try:
                 Path(path).parent.mkdir(parents=True, exist_ok=True)
-                Path(path).write_text(json.dumps(self.result, indent=1) + "\n")
+                Path(path).write_text(self.result.to_json(indent=1) + "\n")
             except OSError as err:
                 self.get_logger().error(f"cannot write the result file {path}: "
                                         f"{err.strerror or err}")
                 path = ""
-        r = self.result
+        r, books = self.result, self.result.runtime
         self.get_logger().info(
-            f"episode {'SUCCESS' if r['success'] else 'FAILED'} ({message}): "
-            f"{r['steps']} steps, makespan {r['makespan']}, flowtime {r['flowtime']}, "
-            f"comm {r['comm_frequency']}, rejected {sum(r['rejected']['by_reason'].values())}, "
-            f"lost {[x['robot'] for x in r['lost_robots']]}, "
-            f"{r['wall']['steps_per_s'] or 0:.1f} steps/s"
+            f"episode {'SUCCESS' if r.success else 'FAILED'} ({message}): "
+            f"{r.steps} steps, makespan {r.makespan}, flowtime {r.flowtime}, "
+            f"comm {r.comm_frequency}, rejected {sum(books['rejected']['by_reason'].values())}, "
+            f"lost {[x['robot'] for x in books['lost_robots']]}, "
+            f"{books['wall']['steps_per_s'] or 0:.1f} steps/s"
             + (f"; result in {path}" if path else ""))
         if not publish:
             return
