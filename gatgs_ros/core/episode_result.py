@@ -74,7 +74,7 @@ class EpisodeResult:
         return out
 
     def to_json(self, asked: bool = False, indent: Optional[int] = None) -> str:
-        """The result as JSON (one line unless ``indent``)."""
+        """Return the result as JSON (one line unless ``indent``)."""
         separators = (",", ":") if indent is None else None
         return json.dumps(self.to_dict(asked), indent=indent, separators=separators)
 

@@ -92,7 +92,7 @@ class _Rollout:
         self.steps = 0
 
     def result(self, case, variant: str, shield: str, wall: float, **outcome) -> EpisodeResult:
-        """The episode's result: the case as data, the records, and ``outcome``."""
+        """Return the episode's result: the case as data, the records, and ``outcome``."""
         return EpisodeResult(
             case=case.name, variant=variant, shield=shield, paths=self.paths,
             modes=self.modes, transfers=self.transfers, asked=self.asked,
