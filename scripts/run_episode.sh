@@ -160,6 +160,8 @@ if [ -z "${ROS_DOMAIN_ID:-}" ]; then
   done
   [ -n "${ROS_DOMAIN_ID:-}" ] || die "no free ROS domain id in 1..100 (locks in $lock_dir)"
 fi
+# Quoted where it is passed ('...': a YAML string), or an id of decimal digits only
+# (one run in about 2,000) would reach the nodes as an integer and be refused.
 episode_id=$(od -An -N8 -tx1 /dev/urandom | tr -d ' \n')
 
 # The case, in the parameter names both nodes share.
@@ -212,7 +214,7 @@ mkdir -p "$run_dir" 2>/dev/null || die "cannot create the run folder $run_dir"
 result=${result:-$run_dir/result.json}
 rm -f "$result"
 
-sim_params=("${case_args[@]}" -p "result_file:=$result" -p "episode_id:=$episode_id")
+sim_params=("${case_args[@]}" -p "episode_id:='$episode_id'")
 [ -n "$deadline" ] && sim_params+=(-p "step_deadline_s:=$deadline")
 [ -n "$time_limit" ] && sim_params+=(-p "time_limit:=$time_limit")
 [ -n "$step_period" ] && sim_params+=(-p "step_period_s:=$step_period")
@@ -222,7 +224,7 @@ sim_params=("${case_args[@]}" -p "result_file:=$result" -p "episode_id:=$episode
 [ -n "$tasks" ] && sim_params+=(-p "tasks_file:=$tasks")
 [ -n "$task_seed" ] && sim_params+=(-p "task_seed:=$task_seed")
 agent_params=("${case_args[@]}" -p "variant:=$variant" -p "model:=$model"
-              -p "episode_id:=$episode_id")
+              -p "episode_id:='$episode_id'")
 if [ -n "$fleet_key" ]; then
   sim_params+=(-p "fleet_key_file:=$fleet_key")
   agent_params+=(-p "fleet_key_file:=$fleet_key")
@@ -231,146 +233,23 @@ fi
 [ -n "$temperature" ] && agent_params+=(-p "temperature:=$temperature")
 [ -n "$distance_weight" ] && agent_params+=(-p "distance_weight:=$distance_weight")
 
-# The agent namespaces ("" = this one) and a command prefix per namespace.
+# The namespaces must exist (and this needs root) before anything starts.
 IFS=, read -r -a hosts <<< "$agent_netns"
-[ ${#hosts[@]} -gt 0 ] || hosts=("")
 for ns in "$sim_netns" "${hosts[@]}"; do
   [ -z "$ns" ] || ip netns exec "$ns" true 2>/dev/null \
     || die "cannot enter network namespace $ns (it must exist, and this needs root)"
 done
-in_ns() { if [ -n "$1" ]; then echo ip netns exec "$1"; fi; }
-
-set -m  # every background job in its own process group, so cleanup reaches all
-sim_pid="" spawn_pids=()
-group_runs() {  # true while a process of group $1 runs (an unreaped zombie does not)
-  local pid state
-  for pid in $(pgrep -g "$1" 2>/dev/null); do
-    state=$(awk '/^State:/ { print $2; exit }' "/proc/$pid/status" 2>/dev/null)
-    [ -z "$state" ] || [ "$state" = Z ] || return 0
-  done
-  return 1
-}
-cleanup() {
-  local pgid
-  # The exit trap: everything worth saying is said.  Silence the rest, bash's own
-  # "wait_for: No record of process" included (a child reaped while this runs).
-  exec 2>/dev/null
-  trap - EXIT INT TERM
-  for pgid in "${spawn_pids[@]}" $sim_pid; do kill -TERM -- "-$pgid"; done
-  for pgid in "${spawn_pids[@]}" $sim_pid; do
-    for _ in $(seq 50); do group_runs "$pgid" || break; sleep 0.1; done
-    kill -KILL -- "-$pgid"
-  done
-  wait
-}
-trap cleanup EXIT
-if [ "$serve" -eq 1 ]; then  # Ctrl-C ends serving: grid_sim writes its result, summary below
-  trap 'echo "run_episode.sh: stopping the fleet" >&2; kill -TERM -- "-$sim_pid" 2>/dev/null' INT
-else
-  trap 'echo "run_episode.sh: interrupted" >&2; exit 130' INT
-fi
-trap 'exit 143' TERM
 
 echo "run_episode.sh: $n robots, variant $variant, model $model," \
      "shield ${shield:-of config/sim.yaml}, ROS_DOMAIN_ID=$ROS_DOMAIN_ID," \
      "episode $episode_id, fleet key ${fleet_key:-none}, logs in $run_dir" >&2
-# shellcheck disable=SC2046  # in_ns prints a word list on purpose
-$(in_ns "$sim_netns") grid_sim --ros-args "${sim_params[@]}" "${sim_args[@]}" \
-  > "$run_dir/grid_sim.log" 2>&1 &
-sim_pid=$!
-k=${#hosts[@]}
-for ((h = 0; h < k; h++)); do
-  lo=$(( h * n / k )) hi=$(( (h + 1) * n / k ))
-  [ "$hi" -gt "$lo" ] || continue
-  dir=$run_dir${hosts[h]:+/${hosts[h]}}
-  mkdir -p "$dir"
-  [ -z "${hosts[h]}" ] || echo "run_episode.sh: robots $lo-$((hi - 1)) in ${hosts[h]}" >&2
-  # shellcheck disable=SC2046
-  $(in_ns "${hosts[h]}") bash "$here/spawn_agents.sh" "$((hi - lo))" \
-    --ids "$(seq -s, "$lo" "$((hi - 1))")" --per-process "$per_process" --run-dir "$dir" \
-    -- "${agent_params[@]}" "${agent_args[@]}" > "$dir/spawn.log" 2>&1 &
-  spawn_pids+=($!)
-done
-echo "$sim_pid" > "$run_dir/grid_sim.pid"
-
-# The first [FATAL] line of the given logs, without the logger's prefix ("" if none).
-first_fatal() {
-  grep -h -m1 "FATAL" "$@" 2>/dev/null | head -n1 \
-    | sed -E 's/^\[FATAL\] (\[[0-9.]+\] \[[^]]*\]: )?//'
-}
-
-began=$SECONDS
-code="" why=""
-running=("${spawn_pids[@]}")
-while [ -z "$code" ] && kill -0 "$sim_pid" 2>/dev/null; do
-  still=()
-  for pid in "${running[@]}"; do
-    if kill -0 "$pid" 2>/dev/null; then still+=("$pid"); continue; fi
-    wait "$pid"; agents_code=$?
-    if [ "$agents_code" -eq 2 ] && [ -z "$code" ]; then
-      logs=("$run_dir"/agents_*.log "$run_dir"/*/agents_*.log)
-      fatal=$(first_fatal "${logs[@]}")
-      why="an agent refused its parameters: ${fatal:-exit code 2, no [FATAL] line (see $run_dir)}"
-      code=2
-    fi
-  done
-  running=("${still[@]}")
-  if [ -z "$code" ] && [ "$timeout" -gt 0 ] && [ $((SECONDS - began)) -ge "$timeout" ]; then
-    why="no result after $timeout s: giving up"
-    code=1
-  fi
-  [ -n "$code" ] || sleep 0.2
-done
-if [ -z "$code" ]; then
-  wait "$sim_pid"; code=$?
-  if [ "$code" -eq 2 ]; then
-    fatal=$(first_fatal "$run_dir/grid_sim.log")
-    why="grid_sim stopped: ${fatal:-exit code 2, no [FATAL] line (see $run_dir/grid_sim.log)}"
-  fi
-fi
-
-if [ -f "$result" ]; then
-  if [ "$json" -eq 1 ]; then
-    cat "$result"
-  else
-    python - "$result" <<'EOF'
-import json, sys
-r = json.load(open(sys.argv[1]))
-w = r["wall"]
-if r.get("serve"):
-    outcome = "SERVED"
-elif r.get("lifelong"):
-    outcome = "ALL TASKS DONE" if r["success"] else "HORIZON RUN"
-else:
-    outcome = "SUCCESS" if r["success"] else "FAILED"
-print(f"{r['case']}: {outcome} ({r['message']}),"
-      f" shield {r['shield']}")
-print(f"  robots {len(r['paths'])}, steps {r['steps']} of {r['time_limit']}"
-      f" ({r['time_limit_source']}), makespan {r['makespan']}, flowtime {r['flowtime']}"
-      f" (expert {r['expert_flowtime']}), flowtime variation {r['flowtime_variation']}")
-if r.get("serve"):
-    n = r["navigate"]
-    print(f"  served: {n['accepted']} goals accepted, {n['reached']} reached,"
-          f" {n['refused']} refused, {n['cancelled']} cancelled, {n['replaced']} replaced")
-if r.get("lifelong"):
-    print(f"  lifelong: {sum(len(g) for g in r['reached'])} goals reached,"
-          f" throughput {r['throughput']:.3f} goals a step")
-print(f"  communication frequency {r['comm_frequency']} feature transfers;"
-      f" requests sent {r['requests']['sent']}, failed {r['requests']['failed']}"
-      f" (timed out {r['requests']['timed_out']});"
-      f" cross-check {'consistent' if r['cross_check']['consistent'] else 'MISMATCH'}")
-print(f"  messages {r['messages_by_kind']}")
-rej = {k: v for k, v in r['rejected']['by_reason'].items() if v}
-print(f"  rejected {rej or 'none'}; lost robots {[x['robot'] for x in r['lost_robots']] or 'none'}")
-if w["steps_per_s"]:
-    print(f"  {w['steps_per_s']:.1f} steps/s, step median {1e3 * w['step_median_s']:.1f} ms,"
-          f" p95 {1e3 * w['step_p95_s']:.1f} ms;"
-          f" grid_sim setup {w['init_s']:.1f} s, robots connected {w['connect_s']:.1f} s later")
-print(f"  result: {sys.argv[1]}")
-EOF
-  fi
-elif [ -z "$why" ]; then
-  why="no result (grid_sim exit $code); see $run_dir/grid_sim.log"
-fi
-[ -z "$why" ] || echo "run_episode.sh: $why" >&2
-exit "$code"
+# The fleet itself: started, awaited, summarised and stopped by the project's launcher
+# (gatgs_ros/ros/episode_runner.py); exec hands it the domain lock's descriptor.
+run=(python -m gatgs_ros.ros.episode_runner --robots "$n" --per-process "$per_process"
+     --run-dir "$run_dir" --result "$result" --timeout "$timeout"
+     --sim-netns "$sim_netns" --agent-netns "$agent_netns")
+[ "$json" -eq 1 ] && run+=(--json)
+[ "$serve" -eq 1 ] && run+=(--serve)
+for word in "${sim_params[@]}" "${sim_args[@]}"; do run+=("--sim-arg=$word"); done
+for word in "${agent_params[@]}" "${agent_args[@]}"; do run+=("--agent-arg=$word"); done
+exec "${run[@]}"
