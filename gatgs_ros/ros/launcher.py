@@ -1,11 +1,12 @@
 """Start a fleet from Python: grid_sim and agent processes, their logs, the result, cleanup.
 
-The one launcher of the project's Python callers (the test suite, the runtime
-benchmark): each process runs in its own session, its output goes line by line
-to a log file and to memory (:meth:`Proc.wait_for` waits for a line), and
-:meth:`FleetLauncher.close` (also on leaving a ``with`` block) stops every
-process it started: SIGTERM, then SIGKILL to the group.  ``scripts/run_episode.sh``
-is the shell's equivalent, with network namespaces and domain locks.
+The one fleet launcher: the test suite, the runtime benchmark and
+``scripts/run_episode.sh`` (through :mod:`gatgs_ros.ros.episode_runner`) all
+start fleets with it.  Each process runs in its own session (inside a network
+namespace when given a ``prefix`` such as ``ip netns exec NS``), its output goes
+line by line to a log file and to memory (:meth:`Proc.wait_for` waits for a
+line), and :meth:`FleetLauncher.close` (also on leaving a ``with`` block) stops
+every process it started: SIGTERM to every group, then SIGKILL to what is left.
 """
 
 from __future__ import annotations
@@ -45,9 +46,10 @@ class Proc:
     """One started process: its output is collected line by line in a thread."""
 
     def __init__(self, name: str, argv: Sequence[str], log: Path,
-                 env: Optional[Dict[str, str]] = None):
+                 env: Optional[Dict[str, str]] = None, remember: bool = True):
         self.name = name
         self.log = log
+        self.remember = remember  # keep the output in memory (False: in the log only)
         self.lines: List[str] = []
         self._cond = threading.Condition()
         self.popen = subprocess.Popen(
@@ -61,9 +63,10 @@ class Proc:
             for line in self.popen.stdout:
                 out.write(line)
                 out.flush()
-                with self._cond:
-                    self.lines.append(line)
-                    self._cond.notify_all()
+                if self.remember:
+                    with self._cond:
+                        self.lines.append(line)
+                        self._cond.notify_all()
         with self._cond:
             self._cond.notify_all()
 
@@ -100,30 +103,44 @@ class Proc:
 
     def stop(self, grace: float = 10.0) -> None:
         """SIGTERM the group, then SIGKILL what is left; reap."""
-        if self.popen.poll() is None:
-            self.kill(signal.SIGTERM)
-            try:
-                self.popen.wait(grace)
-            except subprocess.TimeoutExpired:
-                pass
-        self.kill(signal.SIGKILL)
-        self.popen.wait()
+        stop_all([self], grace)
         self._thread.join(5)
+
+
+def stop_all(procs: Sequence[Proc], grace: float = 10.0) -> None:
+    """SIGTERM every group, wait up to ``grace`` s for them all, SIGKILL what is left."""
+    for proc in procs:
+        if proc.popen.poll() is None:
+            proc.kill(signal.SIGTERM)
+    end = time.monotonic() + grace
+    for proc in procs:
+        try:
+            proc.popen.wait(max(0.0, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+    for proc in procs:
+        proc.kill(signal.SIGKILL)  # the group: a child the node left behind too
+        proc.popen.wait()
 
 
 class FleetLauncher:
     """grid_sim plus agent processes on one case (a context manager that cleans up).
 
     ``sim_params`` and ``agent_params`` are the nodes' parameters (the case's are
-    given to both); ``env`` is every process's environment (default: this
-    process's), ``agent_env`` the agents' if they need another; ``bin_dir`` holds
-    the ``grid_sim`` and ``agent`` executables (default: :func:`executables_dir`).
+    given to both); ``sim_args``/``agent_args`` more ``--ros-args`` words as a user
+    typed them (after the parameters: they win); ``env`` is every process's
+    environment (default: this process's), ``agent_env`` the agents' if they need
+    another; ``bin_dir`` holds the ``grid_sim`` and ``agent`` executables (default:
+    :func:`executables_dir`); ``result_file`` is grid_sim's (default
+    ``FOLDER/result.json``); ``remember=False`` keeps output in the logs only.
     """
 
     def __init__(self, folder: Path, case_args: Dict[str, object],
                  sim_params: Dict[str, object] = None, agent_params: Dict[str, object] = None,
                  agent_env: Optional[Dict[str, str]] = None, bin_dir: Optional[Path] = None,
-                 env: Optional[Dict[str, str]] = None):
+                 env: Optional[Dict[str, str]] = None, sim_args: Sequence[str] = (),
+                 agent_args: Sequence[str] = (), result_file: Optional[Path] = None,
+                 remember: bool = True):
         self.bin_dir = Path(bin_dir) if bin_dir is not None else executables_dir()
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -132,25 +149,31 @@ class FleetLauncher:
         self.agent_params = dict(agent_params or {})
         self.env = env
         self.agent_env = agent_env if agent_env is not None else env
-        self.result_file = self.folder / "result.json"
+        self.sim_args, self.agent_args = list(sim_args), list(agent_args)
+        self.result_file = Path(result_file) if result_file else self.folder / "result.json"
+        self.remember = remember
         self.sim: Optional[Proc] = None
         self.agents: Dict[str, Proc] = {}
 
-    def start_sim(self, **extra) -> Proc:
-        """Start grid_sim on the case."""
+    def start_sim(self, prefix: Sequence[str] = (), **extra) -> Proc:
+        """Start grid_sim on the case (``prefix``: a command it runs under)."""
         params = {**self.case_args, "result_file": self.result_file, **self.sim_params,
                   **extra}
-        self.sim = Proc("grid_sim", [self.bin_dir / "grid_sim", *ros_args(params)],
-                        self.folder / "grid_sim.log", self.env)
+        self.sim = Proc("grid_sim", [*prefix, self.bin_dir / "grid_sim", *ros_args(params),
+                                     *self.sim_args],
+                        self.folder / "grid_sim.log", self.env, self.remember)
         return self.sim
 
-    def start_agents(self, robot_ids: Sequence[int], tag: str = None, **extra) -> Proc:
-        """Start one agent process hosting ``robot_ids``."""
+    def start_agents(self, robot_ids: Sequence[int], tag: str = None,
+                     prefix: Sequence[str] = (), log_dir: Optional[Path] = None,
+                     **extra) -> Proc:
+        """Start one agent process hosting ``robot_ids`` (its log in ``log_dir``)."""
         tag = tag or "agents_" + "_".join(str(i) for i in robot_ids)
         params = {**self.case_args, **self.agent_params, "robot_ids": list(robot_ids),
                   **extra}
-        proc = Proc(tag, [self.bin_dir / "agent", *ros_args(params)], self.folder / f"{tag}.log",
-                    self.agent_env)
+        proc = Proc(tag, [*prefix, self.bin_dir / "agent", *ros_args(params),
+                          *self.agent_args],
+                    Path(log_dir or self.folder) / f"{tag}.log", self.agent_env, self.remember)
         self.agents[tag] = proc
         return proc
 
@@ -189,9 +212,7 @@ class FleetLauncher:
 
     def close(self) -> None:
         """Stop every process this fleet started."""
-        for proc in [*self.agents.values(), self.sim]:
-            if proc is not None:
-                proc.stop()
+        stop_all([p for p in [*self.agents.values(), self.sim] if p is not None])
 
     def __enter__(self):
         return self
