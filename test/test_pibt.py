@@ -196,11 +196,9 @@ def test_priorities_grow_away_from_goal_and_reset():
     p = Priorities([3, 5, 5])
     p.update([False, False, False])
     assert p.order() == [1, 2, 0]
-    p.update([False, True, False])
-    assert p.order() == [0, 2, 1] or p.order() == [2, 0, 1]
-    assert p.order()[-1] == 1
+    p.update([False, True, False])  # robot 1 reached its goal: back to 0
     assert p.waiting == [2, 0, 2]
-    assert p.order() == [2, 0, 1]  # equal waits: the farther start first
+    assert p.order() == [2, 0, 1]  # equal waits: the farther start (5 > 3) first
 
 
 def test_distance_preferences_prefer_the_goal_and_stay_there():
