@@ -72,6 +72,12 @@
     # the FOV, after the step's action (fewer clients on fleets of many one-robot
     # processes); none = only when a request needs one.
     preconnect: all
+    # How an asked-for embedding reaches its asker: service = inside the feature
+    # service's reply (to the asker alone); topic = the reply only says yes, and the
+    # robot publishes the value once per step and round on its own topic
+    # /robot_<id>/embedding (gatgs_msgs/msg/Embedding), which the askers subscribe to.
+    # Who asks whom, the trajectories and the counts are the same either way.
+    embedding_transport: service
 
     # The episode to bind to ("" = the first running episode whose case digest is
     # this robot's case's, or the first running one for a robot given only a goal).

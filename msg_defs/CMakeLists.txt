@@ -8,6 +8,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RobotSense.msg"
   "msg/RobotAction.msg"
   "msg/EpisodeStatus.msg"
+  "msg/Embedding.msg"
   "srv/GetFeatures.srv"
   "action/Navigate.action"
 )

@@ -16,7 +16,7 @@ from gatgs_ros.ros.protocol import FleetKey, FleetKeyError, StepGate
 MSG_DEFS = Path(__file__).resolve().parent.parent / "msg_defs"
 KINDS = {"sense": ("msg/RobotSense.msg", 0), "action": ("msg/RobotAction.msg", 0),
          "status": ("msg/EpisodeStatus.msg", 0), "request": ("srv/GetFeatures.srv", 0),
-         "reply": ("srv/GetFeatures.srv", 1)}
+         "reply": ("srv/GetFeatures.srv", 1), "embedding": ("msg/Embedding.msg", 0)}
 
 
 def _fields_of(path: str, part: int):
@@ -109,6 +109,21 @@ def test_a_reply_must_answer_the_request(fields, reason):
 
 @pytest.mark.parametrize("fields, reason", [
     ({}, None),
+    ({"robot_id": 4}, "bad_embedding"),         # another robot's value on this topic
+    ({"step": 2}, "bad_embedding"),             # a past step's
+    ({"exchange_round": 1}, "bad_embedding"),   # another round's
+    ({"features": [0.5]}, "bad_embedding"),     # not the embedding's width
+    ({"features": [0.5, float("nan")]}, "bad_embedding"),
+])
+def test_an_embedding_is_taken_only_as_the_value_asked_for(fields, reason):
+    """Check a topic sample is used only if it is robot 2's value of step 3, round 0."""
+    msg = SimpleNamespace(**{"episode_id": "ep", "step": 3, "robot_id": 2,
+                             "exchange_round": 0, "features": [0.5, -1.0], **fields})
+    assert protocol.check_embedding(msg, 2, 3, 0, 2) == reason
+
+
+@pytest.mark.parametrize("fields, reason", [
+    ({}, None),
     ({"requester_id": 1}, "bad_request"),     # the server itself
     ({"requester_id": 9}, "bad_request"),     # no robot of the case
     ({"exchange_round": 3}, "bad_request"),   # a round the variant does not have
@@ -139,7 +154,10 @@ def test_a_signature_covers_every_field_and_the_episode():
     samples = {"sense": _sense(), "action": _action(), "status": _status(),
                "reply": _reply(),
                "request": SimpleNamespace(episode_id="ep", step=3, requester_id=0,
-                                          exchange_round=0, signature=b"")}
+                                          exchange_round=0, signature=b""),
+               "embedding": SimpleNamespace(episode_id="ep", step=3, robot_id=2,
+                                            exchange_round=0, features=[0.5, -1.0],
+                                            signature=b"")}
     changed = {"str": "other", "int": 77, "f64": 2.5, "f32": 0.25, "ints": [1, 2, 3],
                "f32s": [9.0]}
     for kind, msg in samples.items():

@@ -62,25 +62,39 @@ def _run_fleet(folder, case_args, n, variant, model, per_process=None, sim=None,
 
 
 @pytest.mark.timeout(400)
-@pytest.mark.parametrize("variant", ["gat_gs", "gat_g"])
-def test_ros_run_equals_in_process(variant, cases, model, tmp_path):
+@pytest.mark.parametrize("variant, transport", [("gat_gs", "service"), ("gat_g", "service"),
+                                                ("gat_gs", "topic")])
+def test_ros_run_equals_in_process(variant, transport, cases, model, tmp_path):
     """Check trajectories and per-agent transfers equal the in-process simulator's.
 
     Under CS-PIBT with sampled preferences, named on both sides: each robot draws
-    its own order from (seed, robot id, step), grid_sim runs PIBT over them.
+    its own order from (seed, robot id, step), grid_sim runs PIBT over them.  With
+    ``embedding_transport:=topic`` the embeddings travel on the robots' topics
+    instead of in the replies: the robots run three to a process (values cross
+    processes on the topics) and sign everything with a fleet key, so a sample is
+    only used if its signature holds.
     """
+    agent, sim, per_process = {"preferences": "sampled"}, {"shield": "pibt"}, None
+    if transport == "topic":
+        key = tmp_path / "fleet.key"
+        key.write_text("k" * 32)
+        agent.update(embedding_transport="topic", fleet_key_file=key)
+        sim["fleet_key_file"] = key
+        per_process = 3
     total_comm = 0
     for name, (case_args, case) in cases.items():
         expected = in_process(case, model, variant, TIME_LIMIT, shield="pibt",
                               preferences="sampled")
         code, result, fleet = _run_fleet(tmp_path / name, case_args, case.num_agents,
-                                         variant, model, sim={"shield": "pibt"},
-                                         agent={"preferences": "sampled"})
+                                         variant, model, per_process, sim=sim, agent=agent)
         try:
             assert_same_as_in_process(result, expected, code)
         except AssertionError:
             print(fleet.logs())
             raise
+        if transport == "topic":
+            assert result["fleet_key"]
+            assert "embeddings by topic" in fleet.agents["agents_0_1_2"].output()
         total_comm += expected.comm_frequency
     assert total_comm > 0, "the cases must exercise the feature exchange"
 

@@ -46,7 +46,7 @@ from collections import Counter
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
-from gatgs_msgs.msg import EpisodeStatus, RobotAction, RobotSense
+from gatgs_msgs.msg import Embedding, EpisodeStatus, RobotAction, RobotSense
 from gatgs_msgs.srv import GetFeatures
 from nav_msgs.msg import OccupancyGrid
 from rclpy.node import Node
@@ -60,7 +60,7 @@ from gatgs_ros.policy.variants import GRAPH_FILTER
 
 from . import protocol
 from .agent_settings import (
-    LIST_TYPES, preference_rule, read_settings, resolve_model, robot_goals, robot_ids,
+    LIST_TYPES, TOPIC, preference_rule, read_settings, resolve_model, robot_goals, robot_ids,
 )
 from .node_runtime import (
     EXIT_BAD_INPUT, EXIT_OK, NodeExit, as_task, create_deferred_service, run_nodes,
@@ -171,6 +171,15 @@ class RobotAgent(FeatureRequests, Node):
                                  event_callbacks=protocol.lean_sub())
         create_deferred_service(self, GetFeatures, "get_features", self._serve,
                                 callback_group=self.group)
+        # embedding_transport:=topic: asked-for values go out on /robot_<id>/embedding
+        self.transport = str(settings["embedding_transport"])
+        self.embedding_depth = int(settings["qos_depth"])
+        self.embedding_pub = None
+        self._published = set()                              # (step, round) sent
+        if self.transport == TOPIC:
+            self.embedding_pub = self.create_publisher(
+                Embedding, "embedding", protocol.latched_qos(self.embedding_depth),
+                event_callbacks=protocol.lean_pub())
         self.shared.adopt(self, self.timeout_s, self.first_retry_s, self.poll_s)
         self._timeouts, self._polls = self.shared.timeouts, self.shared.polls
         self.get_logger().info(
@@ -178,7 +187,8 @@ class RobotAgent(FeatureRequests, Node):
             f"{'torch-free' if policy.net is None else 'torch'} inference, "
             f"goal {goal}, preferences {self.rule.kind} T={self.rule.temperature} "
             f"seed {self.rule.seed} w={self.rule.distance_weight}, "
-            f"fleet key {'on' if key is not None else 'off'}, episode "
+            f"embeddings by {self.transport}, fleet key {'on' if key is not None else 'off'}, "
+            f"episode "
             f"{self.wanted_episode or 'the first of its case'}, instance {self.instance_id})")
 
     # -- lifecycle -----------------------------------------------------------
@@ -412,6 +422,7 @@ class RobotAgent(FeatureRequests, Node):
         for old in [s for s in self._served if s < step - 1]:
             del self._served[old]
         self._served_keys = {k for k in self._served_keys if k[0] >= step - 1}
+        self._published = {k for k in self._published if k[0] >= step - 1}
 
     async def _publish(self, step, action, preferences, mode, received, sent, failed,
                        timed_out, began, deadline_s: float) -> None:
@@ -515,7 +526,14 @@ class RobotAgent(FeatureRequests, Node):
                          f"step {step} round {round_}")
             return self._refuse(response, f"refused: {problem}")
         response.ok = True
-        response.features = value
+        if self.embedding_pub is None:
+            response.features = value
+        elif key not in self._published:  # once per step and round, whoever asks
+            self._published.add(key)
+            embedding = Embedding(episode_id=self.episode, step=step, robot_id=self.robot_id,
+                                  exchange_round=round_, features=value)
+            protocol.sign_message(embedding, "embedding", self.key)
+            self.embedding_pub.publish(embedding)
         protocol.sign_message(response, "reply", self.key)
         requester = int(request.requester_id)
         if (step, round_, requester) not in self._served_keys:  # a retry counts once

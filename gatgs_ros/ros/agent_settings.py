@@ -22,13 +22,15 @@ from .params import UnknownParameterError, check_overrides, declare_config
 LIST_TYPES = {"robot_ids": int, "fov": int, "goal": int}
 PRECONNECT = ("all", "visible", "none")  # whose feature clients a robot makes up front
 INFERENCE = ("auto", "torch", "numpy")  # how the policy runs (resolve_model)
+SERVICE, TOPIC = "service", "topic"
+TRANSPORTS = (SERVICE, TOPIC)  # how an asked-for embedding travels to its asker
 
 
 def read_settings() -> dict:
     """Return the process's parameters: ``config/agent.yaml`` with the ``--ros-args`` overrides.
 
-    An unknown parameter, a value of the wrong type, a bad ``preconnect`` or
-    ``episode_id`` is one :class:`NodeExit` line.
+    An unknown parameter, a value of the wrong type, a bad ``preconnect``,
+    ``embedding_transport`` or ``episode_id`` is one :class:`NodeExit` line.
     """
     probe = Node(f"agent_launcher_{os.getpid()}", start_parameter_services=False,
                  enable_rosout=False)
@@ -45,6 +47,9 @@ def read_settings() -> dict:
     if settings["preconnect"] not in PRECONNECT:
         raise NodeExit(EXIT_BAD_INPUT, f"preconnect must be one of {', '.join(PRECONNECT)}, "
                        f"got {settings['preconnect']!r}")
+    if settings["embedding_transport"] not in TRANSPORTS:
+        raise NodeExit(EXIT_BAD_INPUT, "embedding_transport must be one of "
+                       f"{', '.join(TRANSPORTS)}, got {settings['embedding_transport']!r}")
     if settings["episode_id"]:
         bad = protocol.check_token(settings["episode_id"], "episode_id")
         if bad is not None:

@@ -71,10 +71,13 @@ class FeatureRequests:
         request = GetFeatures.Request(episode_id=self.episode, step=step,
                                       requester_id=self.robot_id, exchange_round=round_)
         protocol.sign_message(request, "request", self.key)
-        accept = {j: self._reply_acceptor(j, step, round_, width) for j in clients}
+        inbox = self.shared.inbox  # topic transport: a yes comes back, the value on a topic
+        accept = {j: self._reply_acceptor(j, step, round_, width if inbox is None else 0)
+                  for j in clients}
         pending = {j: [] for j, seen in ready.items() if seen}
         unsent = len(peers) - len(pending)
         replies, failed, timed_out, sent = {}, unsent, unsent, 0
+        acked = []
         resend_at = {j: 0.0 for j in pending}
         while pending:
             now = time.monotonic()
@@ -108,7 +111,48 @@ class FeatureRequests:
                     continue
                 self.shared.answered.add(j)
                 if reply.ok and reply.step == step:
-                    replies[j] = list(reply.features)
+                    if inbox is None:
+                        replies[j] = list(reply.features)
+                    else:
+                        acked.append(j)
                 else:
                     failed += 1
+        if acked:
+            replies.update(await self._take_embeddings(acked, step, round_, width, deadline))
+            missed = len(acked) - sum(1 for j in acked if j in replies)
+            failed, timed_out = failed + missed, timed_out + missed
         return replies, sent, failed, timed_out
+
+    async def _take_embeddings(self, peers, step: int, round_: int, width: int,
+                               deadline: float) -> dict:
+        """Take each peer's value of this step and round from its topic, until ``deadline``.
+
+        A sample that fails the checks (signature, episode, not this value) is
+        rejected once and the robot waits on for a good one; a peer whose value
+        has not come by the deadline is left out (counted failed and timed out).
+        """
+        inbox, got, judged = self.shared.inbox, {}, set()
+        while True:
+            for j in peers:
+                if j in got:
+                    continue
+                for msg in inbox.samples(j, step, round_):
+                    if id(msg) in judged:
+                        continue
+                    judged.add(id(msg))
+                    problem = self._signature_problem("embedding", msg)
+                    if problem is None and msg.episode_id != self.episode:
+                        problem = "other_episode"
+                    if problem is None:
+                        problem = protocol.check_embedding(msg, j, step, round_, width)
+                    if problem is None:
+                        got[j] = list(msg.features)
+                        break
+                    self._reject(problem, f"embedding from robot {j}'s topic for step "
+                                 f"{step} round {round_}")
+            if len(got) == len(peers) or time.monotonic() >= deadline:
+                return got
+            wake = inbox.next_arrival()
+            alarm = self._timeouts.at(deadline, lambda: self._resolve(wake, None))
+            await wake
+            Alarms.drop(alarm)

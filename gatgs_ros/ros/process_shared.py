@@ -16,6 +16,7 @@ from gatgs_ros.policy.variants import GRAPH_FILTER
 
 from . import protocol
 from .alarms import Alarms
+from .embedding_inbox import EmbeddingInbox
 
 if TYPE_CHECKING:  # pragma: no cover
     from .agent_node import RobotAgent
@@ -59,6 +60,7 @@ class ProcessShared:
         self._queued = {"think": [], "decide": []}  # (item, future) of the next batches
         self._scheduled = {"think": False, "decide": False}  # its batch task is made
         self.robots: List["RobotAgent"] = []
+        self.inbox: Optional[EmbeddingInbox] = None  # embedding_transport:=topic only
 
     def adopt(self, node: "RobotAgent", timeout_s: float, retry_s: float,
               poll_s: float) -> None:
@@ -81,6 +83,8 @@ class ProcessShared:
                                                   callback_group=self.group, autostart=False)
             self._gather_timer = node.create_timer(GATHER_S, self._gathered,
                                                    callback_group=self.group, autostart=False)
+            if node.embedding_pub is not None:
+                self.inbox = EmbeddingInbox(node, self.group, node.embedding_depth, self.nudge)
 
     def nudge(self) -> None:
         """Get the tasks that await a future just resolved going again.
@@ -205,10 +209,15 @@ class ProcessShared:
             robot.announce()
 
     def client(self, peer: int):
-        """Return the process's client of robot ``peer``'s feature service."""
+        """Return the process's client of robot ``peer``'s feature service.
+
+        Under the topic transport the process follows ``peer``'s embedding topic too.
+        """
         found = self.peers.get(peer)
         if found is None:
             found = self.owner.create_client(GetFeatures, protocol.features_service(peer),
                                              callback_group=self.group)
             self.peers[peer] = found
+            if self.inbox is not None:
+                self.inbox.follow(peer)
         return found

@@ -87,6 +87,11 @@ def features_service(robot_id: int) -> str:
     return f"{robot_namespace(robot_id)}/get_features"
 
 
+def embedding_topic(robot_id: int) -> str:
+    """Return the topic the robot publishes its asked-for embeddings on (topic transport)."""
+    return f"{robot_namespace(robot_id)}/embedding"
+
+
 # -- QoS and lean entities (rclpy imported on use) -------------------------------
 
 
@@ -219,6 +224,8 @@ WIRE_FIELDS: Dict[str, Tuple[Tuple[str, str], ...]] = {
     "reply": (("episode_id", "str"), ("ok", "int"), ("step", "int"), ("robot_id", "int"),
               ("requester_id", "int"), ("exchange_round", "int"), ("features", "f32s"),
               ("message", "str")),
+    "embedding": (("episode_id", "str"), ("step", "int"), ("robot_id", "int"),
+                  ("exchange_round", "int"), ("features", "f32s")),
     "status": (("episode_id", "str"), ("case_digest", "str"), ("map_digest", "str"),
                ("started_s", "f64"), ("fov_height", "int"), ("fov_width", "int"),
                ("state", "int"), ("step", "int"),
@@ -410,6 +417,19 @@ def check_reply(reply, peer: int, requester: int, step: int, round_: int,
     if reply.ok and (len(reply.features) != width
                      or not np.isfinite(np.asarray(reply.features, dtype=np.float64)).all()):
         return "bad_reply"
+    return None
+
+
+def check_embedding(msg, peer: int, step: int, round_: int, width: int) -> Optional[str]:
+    """Return why an ``Embedding`` is not ``peer``'s value of this step and round, or ``None``.
+
+    A robot publishes one per step and round asked of it; the asker takes the one
+    its request named (reason ``bad_embedding`` otherwise).
+    """
+    if (int(msg.robot_id), int(msg.step), int(msg.exchange_round)) != (peer, step, round_) \
+            or len(msg.features) != width \
+            or not np.isfinite(np.asarray(msg.features, dtype=np.float64)).all():
+        return "bad_embedding"
     return None
 
 

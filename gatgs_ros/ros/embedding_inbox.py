@@ -1,0 +1,73 @@
+"""The embeddings a process's robots asked for, as they come in on the peers' topics.
+
+Under ``embedding_transport:=topic`` a robot still asks over the feature service
+(who asks whom is the paper's request-reply selection), but the answer only says
+yes: the value itself is published once per step and round on the server's
+``/robot_<j>/embedding`` topic.  One :class:`EmbeddingInbox` per agent process
+holds a subscription per peer (made with the peer's feature client, so
+``preconnect`` covers both) and the samples that arrived, until a robot takes the
+one its request named.  The topic is transient-local: a sample published before
+a new subscription matched still reaches it.  Samples are kept raw; the robot
+that takes one checks it (signature, episode, sender, step, width) and counts
+what it rejects, as it does with replies.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Dict, List, Tuple
+
+from gatgs_msgs.msg import Embedding
+from rclpy.task import Future
+
+from . import protocol
+
+KEEP_PER_KEY = 4  # samples kept per (peer, step, round): a forged one cannot crowd out
+KEEP_STEPS = 2  # steps kept behind the newest sample's
+
+
+class EmbeddingInbox:
+    """Subscriptions to the peers' embedding topics and the samples they brought."""
+
+    def __init__(self, node, group, depth: int, wake: Callable[[], None]):
+        self._node = node
+        self._group = group
+        self._qos = protocol.latched_qos(depth)
+        self._wake = wake
+        self._subs: Dict[int, object] = {}
+        self._samples: Dict[Tuple[int, int, int], List[Embedding]] = {}
+        self._waiting: List[Future] = []
+        self._newest = -1
+
+    def follow(self, peer: int) -> None:
+        """Subscribe to ``peer``'s embedding topic (once per process)."""
+        if peer not in self._subs:
+            self._subs[peer] = self._node.create_subscription(
+                Embedding, protocol.embedding_topic(peer),
+                lambda msg, j=peer: self._arrived(j, msg), self._qos,
+                callback_group=self._group, event_callbacks=protocol.lean_sub())
+
+    def _arrived(self, peer: int, msg: Embedding) -> None:
+        key = (peer, int(msg.step), int(msg.exchange_round))
+        kept = self._samples.setdefault(key, [])
+        if len(kept) < KEEP_PER_KEY:
+            kept.append(msg)
+        if key[1] > self._newest:
+            self._newest = key[1]
+            for old in [k for k in self._samples if k[1] < self._newest - KEEP_STEPS]:
+                del self._samples[old]
+        waiting, self._waiting = self._waiting, []
+        for fut in waiting:
+            if not fut.done():
+                fut.set_result(None)
+        if waiting:
+            self._wake()
+
+    def samples(self, peer: int, step: int, round_: int) -> List[Embedding]:
+        """Return what came from ``peer``'s topic for ``step`` and ``round_`` so far."""
+        return list(self._samples.get((peer, step, round_), ()))
+
+    def next_arrival(self) -> Future:
+        """Return a future resolved when the next sample arrives."""
+        fut = Future()
+        self._waiting.append(fut)
+        return fut
