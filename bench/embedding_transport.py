@@ -4,12 +4,14 @@ The agents' ``embedding_transport`` decides how an asked-for embedding reaches i
 asker: inside the feature service's reply (``service``), or published once per
 step on the server's ``/robot_<j>/embedding`` topic, the reply only saying yes
 (``topic``).  Who asks whom is the same, and so are the trajectories.  This runs
-the same cases both ways through the ROS nodes, one robot per process (as on real
-robots), Fast DDS held to UDPv4 on loopback so that every byte the fleet sends is
-counted on ``lo`` (nothing else may use loopback meanwhile): the datagrams and
-bytes from step 1 to the end (discovery done) and for the whole run, per step,
-with the feature requests and transfers grid_sim counts, the steps per second, and
-whether both transports gave the same paths.
+the same cases both ways through the ROS nodes as lifelong episodes of
+``--horizon`` steps (task seed 0: the robots keep moving and asking, so the
+traffic per step is the steady state's, not a start-up's), one robot per process
+(as on real robots), Fast DDS held to UDPv4 on loopback so that every byte the
+fleet sends is counted on ``lo`` (nothing else may use loopback meanwhile): the
+datagrams and bytes from step 1 to the end (discovery done) and for the whole run,
+per step, with the feature requests and transfers grid_sim counts, the steps per
+second, and whether both transports gave the same paths.
 
     python bench/embedding_transport.py --preset 20x20_10 --cases 3
     python bench/embedding_transport.py --preset 28x28_20 --cases 2 --variant gat_g
@@ -53,8 +55,10 @@ def episode(args, transport: str, index: int, folder: Path) -> dict:
     agent = {"variant": args.variant, "model": args.model, "inference": "numpy",
              "embedding_transport": transport}
     robots = get_preset(args.preset).num_agents
+    params = {"log_progress_every": 1, "lifelong": True, "time_limit": args.horizon,
+              "task_seed": 0}
     began = loopback()
-    with FleetLauncher(folder, case, {"log_progress_every": 1}, agent, env=env) as fleet:
+    with FleetLauncher(folder, case, params, agent, env=env) as fleet:
         sim = fleet.start_sim()
         for k in range(0, robots, args.per_process):
             fleet.start_agents(range(k, min(robots, k + args.per_process)))
@@ -88,9 +92,11 @@ def main(argv=None) -> int:
     ap.add_argument("--variant", default="gat_gs")
     ap.add_argument("--model", default=None, help="checkpoint (default: the shipped one)")
     ap.add_argument("--per-process", type=int, default=1, help="robots per agent process")
+    ap.add_argument("--horizon", type=int, default=200, help="steps of each episode")
     args = ap.parse_args(argv)
-    if args.cases <= 0 or args.per_process <= 0:
-        print("embedding_transport.py: error: --cases and --per-process must be positive",
+    if min(args.cases, args.per_process, args.horizon) <= 0:
+        print("embedding_transport.py: error: --cases, --per-process and --horizon must be "
+              "positive",
               file=sys.stderr)
         return 2
     args.model = args.model or str(shipped_model_path(load_variant(args.variant).weights))
@@ -107,9 +113,10 @@ def main(argv=None) -> int:
     same = sum(1 for i in range(args.cases)
                if rows[2 * i]["paths"] == rows[2 * i + 1]["paths"])
     print(f"bench/embedding_transport.py, {time.strftime('%Y-%m-%d')}, {args.preset} seed "
-          f"{args.seed}, {args.cases} cases, {args.variant} ({Path(args.model).name}, numpy "
-          f"inference), {args.per_process} robot(s) a process, UDPv4 on loopback; same paths "
-          f"both ways in {same} of {args.cases} cases\n")
+          f"{args.seed}, {args.cases} cases of {args.horizon} lifelong steps, {args.variant} "
+          f"({Path(args.model).name}, numpy inference), {args.per_process} robot(s) a "
+          f"process, UDPv4 on loopback; same paths both ways in {same} of {args.cases} "
+          "cases\n")
     print("| transport | steps/s (median) | feature requests / step | transfers / step "
           "| datagrams / step | kB / step (steps) | kB / step (whole run) | failed |")
     print("|---|---|---|---|---|---|---|---|")

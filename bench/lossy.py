@@ -4,7 +4,9 @@ Each episode runs through ``scripts/netns_fleet.sh``: grid_sim and the robots on
 ``--hosts`` network-namespace hosts over UDP, ``--loss`` per cent of every host's
 datagrams dropped in both directions (nftables inside the namespaces only; root).
 The case is ``--preset`` case ``i`` of ``--seed``; the methods run the shipped
-models under CS-PIBT (config/sim.yaml's shield).  Per (loss, method) cell: the
+models under CS-PIBT (config/sim.yaml's shield); a method ``VARIANT/topic`` runs
+the agents with ``embedding_transport:=topic`` (the embeddings on the robots'
+topics instead of in the service replies).  Per (loss, method) cell: the
 success rate with its Wilson interval, mean ``f_v`` over the successes with a
 t interval, makespan, feature requests sent / failed / timed out, robots lost at
 some step, steps per second and the datagrams dropped.  One JSON line per episode
@@ -14,6 +16,7 @@ goes to ``OUT/lossy.jsonl`` as soon as it ends; a rerun skips the episodes there
 
     sudo python bench/lossy.py --out docs/results/lossy --cases 10
     sudo python bench/lossy.py --out runs/lossy --loss 0 20 --methods gat_gs --cases 3
+    sudo python bench/lossy.py --out runs/lossy --methods gat_gs gat_gs/topic --cases 10
 """
 
 from __future__ import annotations
@@ -41,12 +44,15 @@ DROPPED = re.compile(r"dropped_(?:in|out)=(\d+)")
 
 def episode(args, loss: int, method: str, index: int) -> dict:
     """Run one episode over the hosts; return its JSON line."""
+    variant, _, transport = method.partition("/")
     with tempfile.TemporaryDirectory(prefix="gatgs_lossy_") as run_dir:
         cmd = ["bash", str(SCRIPT), "--hosts", str(args.hosts), "--loss", str(loss),
                "--run-dir", run_dir, "--preset", args.preset, "--seed", str(args.seed),
-               "--case-index", str(index), "--variant", method,
+               "--case-index", str(index), "--variant", variant,
                "--per-process", str(args.per_process), "--timeout", str(args.timeout),
                "--json"]
+        if transport:
+            cmd += ["--agent-param", f"embedding_transport:={transport}"]
         began = time.perf_counter()
         done = subprocess.run(cmd, capture_output=True, text=True)
         wall = time.perf_counter() - began
