@@ -98,6 +98,16 @@ class EpisodeResult:
         return cls.from_dict(json.loads(text))
 
 
+def end_message(success: bool, time_limit: int) -> str:
+    """Return how a one-shot episode ended, in the words both runtimes record."""
+    return "every robot at its goal" if success else f"time limit {time_limit} reached"
+
+
+def horizon_message(goals: int, horizon: int) -> str:
+    """Return how a lifelong episode ended: its horizon and the goals reached."""
+    return f"horizon {horizon} reached: {goals} goals, {goals / horizon:.3f} a step"
+
+
 _REQUIRED = [f.name for f in fields(EpisodeResult)
              if f.default is MISSING and f.default_factory is MISSING]
 

@@ -33,7 +33,7 @@ from typing import List, Optional
 
 from gatgs_ros.core import metrics
 from gatgs_ros.core.arbiter import BASELINE, PIBT, Arbiter, ShieldSettings
-from gatgs_ros.core.episode_result import EpisodeResult
+from gatgs_ros.core.episode_result import EpisodeResult, end_message, horizon_message
 from gatgs_ros.core.episode_settings import SimSettings
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.grid import STAY
@@ -158,7 +158,7 @@ def simulate(case, policy: Optional[Policy], time_limit: Optional[int] = None,
     bound = lower_bound(case, distances)
     return run.result(
         case, variant, shield_name, wall, goals=goals, success=ok,
-        message="every robot at its goal" if ok else f"time limit {time_limit} reached",
+        message=end_message(ok, time_limit),
         makespan=metrics.makespan(paths, goals), flowtime=flow,
         time_limit=int(time_limit), time_limit_source=source,
         expert_makespan=None if expert is None else expert.makespan,
@@ -205,7 +205,7 @@ def simulate_lifelong(case, policy: Optional[Policy], tasks, horizon: int,
     reached = sum(len(r) for r in tracker.reached)
     return run.result(
         case, variant, shield_name, wall, goals=list(case.goals), success=tracker.finished,
-        message=f"horizon {horizon} reached: {reached} goals, {reached / horizon:.3f} a step",
+        message=horizon_message(reached, horizon),
         makespan=makespan, flowtime=flowtime,
         time_limit=int(horizon), time_limit_source="given", expert_makespan=None,
         expert_flowtime=None, flowtime_variation=None, **tracker.summary(horizon))

@@ -52,6 +52,7 @@ from visualization_msgs.msg import MarkerArray
 from gatgs_ros.config import load_config, load_node_config
 from gatgs_ros.core.arbiter import Arbiter
 from gatgs_ros.core.astar import DistanceCache
+from gatgs_ros.core.episode_result import end_message, horizon_message
 from gatgs_ros.core.reference import episode_time_limit, expert_reference
 from gatgs_ros.core.shielding import apply_actions
 from gatgs_ros.core.tasks import GoalTracker, TaskError, read_task_file, task_stream
@@ -515,15 +516,11 @@ class GridSimNode(DomainWatch, Node):
             return
         if self.tracker is not None:  # a lifelong episode ends well at its horizon
             goals = sum(len(r) for r in self.tracker.reached)
-            self._finish(EpisodeStatus.STATE_SUCCESS,
-                         f"horizon {self.book.time_limit} reached: {goals} goals, "
-                         f"{goals / self.book.time_limit:.3f} a step")
+            self._finish(EpisodeStatus.STATE_SUCCESS, horizon_message(goals, self.book.time_limit))
             return
         success = self.book.success()
         state = EpisodeStatus.STATE_SUCCESS if success else EpisodeStatus.STATE_FAILED
-        why = "every robot at its goal" if success else \
-            f"time limit {self.book.time_limit} reached"
-        self._finish(state, why)
+        self._finish(state, end_message(success, self.book.time_limit))
 
     def on_interrupt(self) -> None:
         """Save what the episode got to when a signal stops it mid-way (exit code 1).
