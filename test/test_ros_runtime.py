@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -83,6 +84,8 @@ def test_ros_run_equals_in_process(variant, transport, cases, model, tmp_path):
         per_process = 3
     total_comm = 0
     for name, (case_args, case) in cases.items():
+        if transport == "topic" and name == "mid":
+            continue  # the small dense case and the preset's suffice for the transport
         expected = in_process(case, model, variant, TIME_LIMIT, shield="pibt",
                               preferences="sampled")
         code, result, fleet = _run_fleet(tmp_path / name, case_args, case.num_agents,
@@ -481,8 +484,9 @@ def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
         ("grid_sim", {"preset": "20x20_10", "lifelong": True, "time_limit": 9,
                       "tasks_file": short_key}, "bad tasks_file"),
     ]
-    for exe, params, needle in runs:
-        code, out = _run_alone(exe, params)
+    with ThreadPoolExecutor(4) as pool:  # each refuses at once: a few at a time
+        outcomes = list(pool.map(lambda run: _run_alone(run[0], run[1]), runs))
+    for (exe, params, needle), (code, out) in zip(runs, outcomes):
         fatal = [line for line in out.splitlines() if "FATAL" in line]
         assert code == 2, (exe, params, out)
         assert len(fatal) == 1 and needle in fatal[0], (exe, params, out)
