@@ -373,7 +373,8 @@ def test_a_spoofed_future_sense_does_not_make_a_robot_skip_a_step(small, model, 
 
 
 @pytest.mark.timeout(300)
-def test_an_intruder_without_the_fleet_key_changes_nothing(small, model, tmp_path,
+@pytest.mark.parametrize("transport", ["service", "topic"])
+def test_an_intruder_without_the_fleet_key_changes_nothing(transport, small, model, tmp_path,
                                                            key_file, rclpy_context):
     """Check well-formed but unsigned actions, replies, senses and statuses are rejected.
 
@@ -381,15 +382,22 @@ def test_an_intruder_without_the_fleet_key_changes_nothing(small, model, tmp_pat
     robot's action with another action (unsigned, or with the real signature that
     no longer fits), serves every robot's feature service with made-up features
     (an impostor server beside the real one), forges a sense after every real one
-    and announces the episode's end.  The result equals the in-process run and
-    every forgery is counted.
+    and announces the episode's end; with the embeddings on topics it also
+    publishes a made-up embedding of each robot's step on its topic.  The result
+    equals the in-process run and every forgery is counted.
     """
+    from gatgs_msgs.msg import Embedding
+
     from gatgs_ros.ros import protocol
 
     case_args, case = small
     expected = in_process(case, model, "gat_gs", TIME_LIMIT)
     intruder = Intruder(rclpy_context, case.num_agents)
-    forged = {"action": 0, "sense": 0, "reply": 0, "status": 0}
+    forged = {"action": 0, "sense": 0, "reply": 0, "status": 0, "embedding": 0}
+    embedding_pubs = {} if transport == "service" else {
+        k: intruder.node.create_publisher(Embedding, protocol.embedding_topic(k),
+                                          protocol.latched_qos(10))
+        for k in range(case.num_agents)}
 
     def tamper_action(robot, msg):
         if msg.instance_id.startswith("intruder"):  # its own copies come back
@@ -404,6 +412,11 @@ def test_an_intruder_without_the_fleet_key_changes_nothing(small, model, tmp_pat
     def forge_sense(robot, msg):
         if not len(msg.signature):
             return  # its own forgery
+        if robot in embedding_pubs:
+            embedding_pubs[robot].publish(Embedding(
+                episode_id=msg.episode_id, step=msg.step, robot_id=robot, exchange_round=0,
+                features=[0.5] * 64))
+            forged["embedding"] += 1
         msg.row = max(0, msg.row - 1)
         msg.signature = b""
         intruder.sense_pubs[robot].publish(msg)
@@ -437,13 +450,14 @@ def test_an_intruder_without_the_fleet_key_changes_nothing(small, model, tmp_pat
         forged["status"] += 1
 
     keyed = {"fleet_key_file": key_file}
+    agent = {"variant": "gat_gs", "model": model, **CALM_AGENT, **keyed,
+             "embedding_transport": transport}
     # Paced, so the intruder has discovered every robot's action topic well before the
     # short episode ends (a fast one could finish before the intruder hears anything).
     paced = {"step_period_s": 0.3}
     pids = []
     try:
-        with Fleet(tmp_path, case_args, {**CALM_SIM, **keyed, **paced},
-                   {"variant": "gat_gs", "model": model, **CALM_AGENT, **keyed}) as fleet:
+        with Fleet(tmp_path, case_args, {**CALM_SIM, **keyed, **paced}, agent) as fleet:
             fleet.start_sim()
             intruder.wait_for_sim(fleet)
             fleet.start_agents(list(range(case.num_agents)))
@@ -451,6 +465,7 @@ def test_an_intruder_without_the_fleet_key_changes_nothing(small, model, tmp_pat
             code = intruder.spin_until_done(fleet, forge_end)
             result = fleet.result()
             logs = fleet.logs()
+            agent_log = "".join(p.output() for p in fleet.agents.values())
     finally:
         intruder.close()
     _assert_no_process_left(pids)
@@ -475,6 +490,8 @@ def test_an_intruder_without_the_fleet_key_changes_nothing(small, model, tmp_pat
         assert forged["sense"] > 0 and forged["status"] == 1
         assert sum(result["rejected_by_robots"]) >= forged["sense"] // 2
         assert all(n > 0 for n in result["rejected_by_robots"])
+        if transport == "topic":  # a made-up embedding near the step asked is refused
+            assert forged["embedding"] > 0 and "): embedding on robot" in agent_log
     except AssertionError:
         print(logs)
         raise

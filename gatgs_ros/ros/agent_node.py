@@ -209,6 +209,13 @@ class RobotAgent(FeatureRequests, Node):
     def _signature_problem(self, kind: str, msg) -> Optional[str]:
         return None if self.key is None else self.key.check(kind, msg, msg.signature)
 
+    def embedding_problem(self, msg) -> Optional[str]:
+        """Return why a sample on a peer's embedding topic is not believed (``None``: it is)."""
+        problem = self._signature_problem("embedding", msg)
+        if problem is None and msg.episode_id != self.episode:
+            problem = "other_episode"
+        return problem
+
     def _binds(self, msg: EpisodeStatus) -> bool:
         """Whether an unbound robot takes this (checked) status's episode as its own."""
         if self.wanted_episode:

@@ -72,6 +72,8 @@ class FeatureRequests:
                                       requester_id=self.robot_id, exchange_round=round_)
         protocol.sign_message(request, "request", self.key)
         inbox = self.shared.inbox  # topic transport: a yes comes back, the value on a topic
+        if inbox is not None:
+            inbox.asking(step)  # before any request: the value may beat the yes
         accept = {j: self._reply_acceptor(j, step, round_, width if inbox is None else 0)
                   for j in clients}
         pending = {j: [] for j, seen in ready.items() if seen}
@@ -127,8 +129,9 @@ class FeatureRequests:
                                deadline: float) -> dict:
         """Take each peer's value of this step and round from its topic, until ``deadline``.
 
-        A sample that fails the checks (signature, episode, not this value) is
-        rejected once and the robot waits on for a good one; a peer whose value
+        A sample that fails the checks (signature, episode: checked again, the
+        episode may have been bound since it came; not this value) is rejected
+        once and the robot waits on for a good one; a peer whose value
         has not come by the deadline is left out (counted failed and timed out).
         """
         inbox, got, judged = self.shared.inbox, {}, set()
@@ -140,11 +143,8 @@ class FeatureRequests:
                     if id(msg) in judged:
                         continue
                     judged.add(id(msg))
-                    problem = self._signature_problem("embedding", msg)
-                    if problem is None and msg.episode_id != self.episode:
-                        problem = "other_episode"
-                    if problem is None:
-                        problem = protocol.check_embedding(msg, j, step, round_, width)
+                    problem = self.embedding_problem(msg) or \
+                        protocol.check_embedding(msg, j, step, round_, width)
                     if problem is None:
                         got[j] = list(msg.features)
                         break

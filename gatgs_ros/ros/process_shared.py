@@ -84,7 +84,8 @@ class ProcessShared:
             self._gather_timer = node.create_timer(GATHER_S, self._gathered,
                                                    callback_group=self.group, autostart=False)
             if node.embedding_pub is not None:
-                self.inbox = EmbeddingInbox(node, self.group, node.embedding_depth, self.nudge)
+                self.inbox = EmbeddingInbox(node, self.group, node.embedding_depth, self.nudge,
+                                            node.embedding_problem, node._reject)
 
     def nudge(self) -> None:
         """Get the tasks that await a future just resolved going again.
