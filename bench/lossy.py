@@ -4,25 +4,31 @@ Each episode runs through ``scripts/netns_fleet.sh``: grid_sim and the robots on
 ``--hosts`` network-namespace hosts over UDP, ``--loss`` per cent of every host's
 datagrams dropped in both directions (nftables inside the namespaces only; root).
 The case is ``--preset`` case ``i`` of ``--seed``; the methods run the shipped
-models under CS-PIBT (config/sim.yaml's shield); a method ``VARIANT/topic`` runs
+models under ``--shield`` (default ``pibt``, CS-PIBT; ``idle`` is the paper's); a
+method ``VARIANT/topic`` runs
 the agents with ``embedding_transport:=topic`` (the embeddings on the robots'
 topics instead of in the service replies).  Per (loss, method) cell: the
 success rate with its Wilson interval, mean ``f_v`` over the successes with a
 t interval, makespan, feature requests sent / failed / timed out, robots lost at
 some step, steps per second and the datagrams dropped.  One JSON line per episode
 goes to ``OUT/lossy.jsonl`` as soon as it ends; a rerun skips the episodes there
-(resumable).  The Markdown table goes to stdout and ``OUT/lossy.md``, the figure to
-``OUT/lossy.png``.
+(resumable).  ``--jobs`` runs that many episodes at once, each on hosts of its own
+(under loss an episode mostly waits for resent datagrams; at 0% the episodes share
+the CPU, so their step rates are lower than alone).  The Markdown table goes to
+stdout and ``OUT/lossy.md``, the figure to ``OUT/lossy.png``.
 
     sudo python bench/lossy.py --out docs/results/lossy --cases 10
     sudo python bench/lossy.py --out runs/lossy --loss 0 20 --methods gat_gs --cases 3
     sudo python bench/lossy.py --out runs/lossy --methods gat_gs gat_gs/topic --cases 10
+    sudo python bench/lossy.py --out runs/lossy_idle --shield idle --preset 28x28_20 --jobs 3
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import threading
+from concurrent.futures import ThreadPoolExecutor
 import os
 import re
 import subprocess
@@ -33,6 +39,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from gatgs_ros.core.arbiter import PIBT, SHIELDS  # noqa: E402
 from gatgs_ros.evaluation.aggregation import wilson_interval  # noqa: E402
 from gatgs_ros.evaluation.paired import mean_interval  # noqa: E402
 
@@ -48,7 +55,7 @@ def episode(args, loss: int, method: str, index: int) -> dict:
     with tempfile.TemporaryDirectory(prefix="gatgs_lossy_") as run_dir:
         cmd = ["bash", str(SCRIPT), "--hosts", str(args.hosts), "--loss", str(loss),
                "--run-dir", run_dir, "--preset", args.preset, "--seed", str(args.seed),
-               "--case-index", str(index), "--variant", variant,
+               "--case-index", str(index), "--variant", variant, "--shield", args.shield,
                "--per-process", str(args.per_process), "--timeout", str(args.timeout),
                "--json"]
         if transport:
@@ -60,8 +67,8 @@ def episode(args, loss: int, method: str, index: int) -> dict:
         dropped = sum(map(int, DROPPED.findall(loss_log.read_text()))) \
             if loss_log.is_file() else 0
     line = {"loss": loss, "method": method, "preset": args.preset, "seed": args.seed,
-            "index": index, "code": done.returncode, "wall_s": round(wall, 2),
-            "dropped": dropped}
+            "shield": args.shield, "index": index, "code": done.returncode,
+            "wall_s": round(wall, 2), "dropped": dropped}
     try:
         result = json.loads(done.stdout)
     except json.JSONDecodeError:
@@ -173,35 +180,44 @@ def main(argv=None) -> int:
     ap.add_argument("--cases", type=int, default=10)
     ap.add_argument("--hosts", type=int, default=3)
     ap.add_argument("--per-process", type=int, default=5)
+    ap.add_argument("--shield", choices=SHIELDS, default=PIBT)
     ap.add_argument("--timeout", type=int, default=900, help="seconds an episode may take")
+    ap.add_argument("--jobs", type=int, default=1, help="episodes run at once")
     args = ap.parse_args(argv)
     if os.geteuid() != 0:
         print("lossy.py: error: needs root (network namespaces)", file=sys.stderr)
         return 2
-    if args.cases <= 0 or any(not 0 <= p <= 100 for p in args.loss):
-        print("lossy.py: error: --cases must be positive, --loss 0..100", file=sys.stderr)
+    if args.cases <= 0 or args.jobs <= 0 or any(not 0 <= p <= 100 for p in args.loss):
+        print("lossy.py: error: --cases and --jobs must be positive, --loss 0..100",
+              file=sys.stderr)
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     store = out / "lossy.jsonl"
     lines = [json.loads(x) for x in store.read_text().splitlines()] if store.is_file() else []
-    done = {(x["loss"], x["method"], x["preset"], x["seed"], x["index"]) for x in lines}
+    lines = [x for x in lines if x["preset"] == args.preset and x["seed"] == args.seed
+             and x.get("shield", PIBT) == args.shield]
+    done = {(x["loss"], x["method"], x["index"]) for x in lines}
+    todo = [(loss, method, index) for loss in args.loss for method in args.methods
+            for index in range(args.cases) if (loss, method, index) not in done]
+    lock = threading.Lock()
     with store.open("a") as fh:
-        for loss in args.loss:
-            for method in args.methods:
-                for index in range(args.cases):
-                    if (loss, method, args.preset, args.seed, index) in done:
-                        continue
-                    line = episode(args, loss, method, index)
-                    fh.write(json.dumps(line, separators=(",", ":")) + "\n")
-                    fh.flush()
-                    lines.append(line)
-                    print(f"loss {loss}% {method} case {index}: "
-                          f"{'success' if line.get('success') else line.get('error', 'failed')}"
-                          f" in {line['wall_s']} s", file=sys.stderr, flush=True)
+        def run(cell):
+            line = episode(args, *cell)
+            with lock:
+                fh.write(json.dumps(line, separators=(",", ":")) + "\n")
+                fh.flush()
+                lines.append(line)
+                print(f"loss {line['loss']}% {line['method']} case {line['index']}: "
+                      f"{'success' if line.get('success') else line.get('error', 'failed')}"
+                      f" in {line['wall_s']} s", file=sys.stderr, flush=True)
+
+        with ThreadPoolExecutor(max_workers=args.jobs) as pool:
+            list(pool.map(run, todo))
     rows = [summarize(lines, loss, method) for loss in args.loss for method in args.methods]
     text = (f"bench/lossy.py, {time.strftime('%Y-%m-%d')}, {args.hosts} hosts, "
-            f"{args.preset} seed {args.seed}, {args.cases} cases a cell, shipped models\n\n"
+            f"{args.preset} seed {args.seed}, shield {args.shield}, {args.cases} cases a "
+            f"cell, shipped models\n\n"
             + table(rows) + "\n")
     (out / "lossy.md").write_text(text)
     figure(rows, out / "lossy.png")

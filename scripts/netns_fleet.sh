@@ -19,7 +19,7 @@
 # Fast DDS is held to UDPv4 (FASTDDS_BUILTIN_TRANSPORTS): its shared-memory transport
 # would otherwise carry the traffic between the namespaces past the network.  Unless
 # FASTRTPS_DEFAULT_PROFILES_FILE names another, config/fastdds.xml is its profile: a
-# reliable writer announces its samples every 50 ms instead of every 3 s, so a lost
+# reliable writer announces its samples every 10 ms instead of every 3 s, so a lost
 # one is sent again within a step (docs/multihost.md).
 # --cut H:S:T takes host H's link down (on the switch side) once grid_sim has logged
 # step S, for T seconds, then brings it back; repeatable.  The cuts are logged in
