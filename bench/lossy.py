@@ -12,7 +12,10 @@ success rate with its Wilson interval, mean ``f_v`` over the successes with a
 t interval, makespan, feature requests sent / failed / timed out, robots lost at
 some step, steps per second and the datagrams dropped.  One JSON line per episode
 goes to ``OUT/lossy.jsonl`` as soon as it ends; a rerun skips the episodes there
-(resumable).  ``--jobs`` runs that many episodes at once, each on hosts of its own
+(resumable).  ``--sim-param`` and ``--agent-param`` (``KEY:=VALUE``, repeatable)
+go to grid_sim and every agent (e.g. ``step_deadline_s:=2.0``); an episode's line
+records them, and a run summarizes only the lines of its own shield and parameters.
+``--jobs`` runs that many episodes at once, each on hosts of its own
 (under loss an episode mostly waits for resent datagrams; at 0% the episodes share
 the CPU, so their step rates are lower than alone).  The Markdown table goes to
 stdout and ``OUT/lossy.md``, the figure to ``OUT/lossy.png``.
@@ -60,6 +63,9 @@ def episode(args, loss: int, method: str, index: int) -> dict:
                "--json"]
         if transport:
             cmd += ["--agent-param", f"embedding_transport:={transport}"]
+        for flag, params in (("--sim-param", args.sim_param), ("--agent-param", args.agent_param)):
+            for param in params:
+                cmd += [flag, param]
         began = time.perf_counter()
         done = subprocess.run(cmd, capture_output=True, text=True)
         wall = time.perf_counter() - began
@@ -67,8 +73,8 @@ def episode(args, loss: int, method: str, index: int) -> dict:
         dropped = sum(map(int, DROPPED.findall(loss_log.read_text()))) \
             if loss_log.is_file() else 0
     line = {"loss": loss, "method": method, "preset": args.preset, "seed": args.seed,
-            "shield": args.shield, "index": index, "code": done.returncode,
-            "wall_s": round(wall, 2), "dropped": dropped}
+            "shield": args.shield, "params": _params(args), "index": index,
+            "code": done.returncode, "wall_s": round(wall, 2), "dropped": dropped}
     try:
         result = json.loads(done.stdout)
     except json.JSONDecodeError:
@@ -82,6 +88,11 @@ def episode(args, loss: int, method: str, index: int) -> dict:
                 steps_per_s=result["wall"]["steps_per_s"],
                 connect_s=result["wall"]["connect_s"], trajectories=result["paths"])
     return line
+
+
+def _params(args) -> list:
+    """Return the extra node parameters of the run, as each episode's line records them."""
+    return [f"sim:{p}" for p in args.sim_param] + [f"agent:{p}" for p in args.agent_param]
 
 
 def summarize(lines, loss: int, method: str) -> dict:
@@ -183,9 +194,14 @@ def main(argv=None) -> int:
     ap.add_argument("--shield", choices=SHIELDS, default=PIBT)
     ap.add_argument("--timeout", type=int, default=900, help="seconds an episode may take")
     ap.add_argument("--jobs", type=int, default=1, help="episodes run at once")
+    ap.add_argument("--sim-param", action="append", default=[], metavar="KEY:=VALUE")
+    ap.add_argument("--agent-param", action="append", default=[], metavar="KEY:=VALUE")
     args = ap.parse_args(argv)
     if os.geteuid() != 0:
         print("lossy.py: error: needs root (network namespaces)", file=sys.stderr)
+        return 2
+    if any(":=" not in p for p in args.sim_param + args.agent_param):
+        print("lossy.py: error: --sim-param and --agent-param take KEY:=VALUE", file=sys.stderr)
         return 2
     if args.cases <= 0 or args.jobs <= 0 or any(not 0 <= p <= 100 for p in args.loss):
         print("lossy.py: error: --cases and --jobs must be positive, --loss 0..100",
@@ -196,7 +212,7 @@ def main(argv=None) -> int:
     store = out / "lossy.jsonl"
     lines = [json.loads(x) for x in store.read_text().splitlines()] if store.is_file() else []
     lines = [x for x in lines if x["preset"] == args.preset and x["seed"] == args.seed
-             and x.get("shield", PIBT) == args.shield]
+             and x.get("shield", PIBT) == args.shield and x.get("params", []) == _params(args)]
     done = {(x["loss"], x["method"], x["index"]) for x in lines}
     todo = [(loss, method, index) for loss in args.loss for method in args.methods
             for index in range(args.cases) if (loss, method, index) not in done]
@@ -217,7 +233,7 @@ def main(argv=None) -> int:
     rows = [summarize(lines, loss, method) for loss in args.loss for method in args.methods]
     text = (f"bench/lossy.py, {time.strftime('%Y-%m-%d')}, {args.hosts} hosts, "
             f"{args.preset} seed {args.seed}, shield {args.shield}, {args.cases} cases a "
-            f"cell, shipped models\n\n"
+            f"cell, shipped models{''.join(', ' + p for p in _params(args))}\n\n"
             + table(rows) + "\n")
     (out / "lossy.md").write_text(text)
     figure(rows, out / "lossy.png")
