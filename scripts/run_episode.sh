@@ -21,6 +21,7 @@
 # `head -c 32 /dev/urandom | base64 > FILE`): every message is then signed and
 # unsigned ones rejected (see the README).  Without --model it uses the shipped model of the variant
 # (models/<variant>.pt); when none is shipped it says so and runs an untrained model.
+# --variant pibt: the non-learned baseline (goal-distance orders under PIBT, no model).
 # --per-process: robots per agent process; auto (default) = one process per CPU
 # core, which measured fastest at every size (the robots of a process think and
 # decide in batches; one process per robot costs ~300 MB each and loses to context
@@ -192,7 +193,9 @@ if [ "$per_process" = auto ]; then
   per_process=$(( (n + procs - 1) / procs ))
 fi
 
-if [ -z "$model" ]; then
+if [ "$variant" = pibt ]; then  # the baseline: goal-distance orders, no model
+  [ -z "$model" ] || die "--variant pibt runs no model (drop --model)"
+elif [ -z "$model" ]; then
   shipped=$(python -c '
 import sys
 from gatgs_ros.policy.checkpoint import shipped_model_path
@@ -223,7 +226,7 @@ sim_params=("${case_args[@]}" -p "episode_id:='$episode_id'")
 [ "$serve" -eq 1 ] && sim_params+=(-p "serve:=true")
 [ -n "$tasks" ] && sim_params+=(-p "tasks_file:=$tasks")
 [ -n "$task_seed" ] && sim_params+=(-p "task_seed:=$task_seed")
-agent_params=("${case_args[@]}" -p "variant:=$variant" -p "model:=$model"
+agent_params=("${case_args[@]}" -p "variant:=$variant" -p "model:='$model'"
               -p "episode_id:='$episode_id'")
 if [ -n "$fleet_key" ]; then
   sim_params+=(-p "fleet_key_file:=$fleet_key")
@@ -240,7 +243,7 @@ for ns in "$sim_netns" "${hosts[@]}"; do
     || die "cannot enter network namespace $ns (it must exist, and this needs root)"
 done
 
-echo "run_episode.sh: $n robots, variant $variant, model $model," \
+echo "run_episode.sh: $n robots, variant $variant, model ${model:-none}," \
      "shield ${shield:-of config/sim.yaml}, ROS_DOMAIN_ID=$ROS_DOMAIN_ID," \
      "episode $episode_id, fleet key ${fleet_key:-none}, logs in $run_dir" >&2
 # The fleet itself: started, awaited, summarised and stopped by the project's launcher

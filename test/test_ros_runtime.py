@@ -207,6 +207,29 @@ def test_other_variants_equal_in_process(variant, cases, tmp_path):
     assert expected.comm_frequency > 0
 
 
+@pytest.mark.timeout(300)
+def test_pibt_baseline_over_ros_equals_in_process(cases, tmp_path):
+    """``variant:=pibt``: robots that load no model and ask for nothing (torch blocked in
+    their processes) give the in-process ``pibt`` baseline's episode exactly."""
+    from gatgs_ros.policy.simulator import simulate
+    from gatgs_ros.settings import sim_settings
+
+    for name, per_process in (("small", 2), ("mid", None)):
+        case_args, case = cases[name]
+        expected = simulate(case, None, time_limit=TIME_LIMIT, settings=sim_settings())
+        assert expected.variant == "pibt" and expected.comm_frequency == 0
+        code, result, fleet = _run_fleet(tmp_path / name, case_args, case.num_agents, "pibt",
+                                         "", per_process, sim={"shield": "pibt"},
+                                         agent_env=without_torch(tmp_path))
+        try:
+            assert "the rule: no model, no features" in fleet.logs()
+            assert_same_as_in_process(result, expected, code)
+            assert result["messages_by_kind"]["feature_request"] == 0
+        except AssertionError:
+            print(fleet.logs())
+            raise
+
+
 @pytest.mark.timeout(400)
 def test_run_episode_script_ten_agents_one_process_each(cases, model, tmp_path):
     """Check run_episode.sh runs 10 agent processes end to end, same as in-process.

@@ -28,55 +28,22 @@ the rollout only, not the expert solve that sets the limit.
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from typing import List, Optional
 
 from gatgs_ros.core import metrics
-from gatgs_ros.core.arbiter import BASELINE, PIBT, Arbiter, ShieldSettings
+from gatgs_ros.core.arbiter import BASELINE, PIBT
 from gatgs_ros.core.episode_result import EpisodeResult, end_message, horizon_message
 from gatgs_ros.core.episode_settings import SimSettings
 from gatgs_ros.core.astar import DistanceCache
-from gatgs_ros.core.grid import STAY
 from gatgs_ros.core.movingai import map_rows
-from gatgs_ros.core.preferences import distance_preferences, uniforms
 from gatgs_ros.core.reference import (
     ExpertReference, episode_time_limit, expert_reference, lower_bound)
 from gatgs_ros.core.shielding import apply_actions
 from gatgs_ros.core.tasks import GoalTracker
 from gatgs_ros.core.validate import validate_paths
 
-from .api import Planner, Policy, StepResult
-
-BASELINE_MODE = "rule"  # the mode the baseline's robots report
-
-
-class BaselinePlanner:
-    """The ``pibt`` baseline: distance-to-goal preferences, PIBT, nothing learned."""
-
-    def __init__(self, gmap, goals, distances: DistanceCache, settings: ShieldSettings):
-        self.gmap = gmap
-        self.goals = [(int(g[0]), int(g[1])) for g in goals]
-        self.fields = [distances.field(g) for g in self.goals]
-        settings = replace(settings, shield=PIBT)  # PIBT whatever the episode's shield
-        self.arbiter = Arbiter(settings, gmap, self.goals, distances)
-        self.seed = settings.rule.seed
-        self.steps = 0
-
-    def set_goal(self, robot: int, goal, position) -> None:
-        """Give ``robot`` its next goal, between two steps (lifelong)."""
-        self.goals[robot] = (int(goal[0]), int(goal[1]))
-        self.fields[robot] = self.arbiter.distances.field(self.goals[robot])
-        self.arbiter.set_goal(robot, goal, position)
-
-    def step(self, positions) -> StepResult:
-        """One step of every robot (equal moves in the order of each robot's draws)."""
-        prefs = [distance_preferences(f, self.gmap, p, draws=uniforms(self.seed, i, self.steps))
-                 for i, (f, p) in enumerate(zip(self.fields, positions))]
-        self.steps += 1
-        n = len(positions)
-        return StepResult(actions=self.arbiter.resolve(positions, [STAY] * n, prefs),
-                          proposed=[p[0] for p in prefs], transfers=[0] * n,
-                          requests=[()] * n, modes=[BASELINE_MODE] * n, preferences=prefs)
+from .api import Planner, Policy
+from .baseline import BaselinePlanner
 
 
 class _Rollout:

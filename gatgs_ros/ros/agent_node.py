@@ -35,6 +35,9 @@ what it sends.  A rejected message is counted by reason (the total goes out with
 each action) and otherwise ignored.  The robot acts on the next step at once and on
 a jump ahead only once the step after it confirms it (:class:`~.protocol.StepGate`).
 Its obstacle channel is the FOV window of its own sensor message.
+
+``variant:=pibt`` runs the baseline (:class:`gatgs_ros.policy.baseline.RuleBrain`, no
+model): the order of its goal-distance field, no features asked for or served.
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from gatgs_ros.config import load_node_config
+from gatgs_ros.core.arbiter import BASELINE
 from gatgs_ros.core.grid import STAY
 from gatgs_ros.core.preferences import PreferenceRule
 from gatgs_ros.policy.switching import EXPERT
@@ -69,7 +73,6 @@ from .params import UnknownParameterError, check_overrides, declare_config
 from .alarms import Alarms
 from .feature_requests import FeatureRequests
 from .process_shared import ProcessShared, footprint
-
 
 TERMINAL = protocol.TERMINAL_STATES
 # Rejections logged in full per reason, then every LOG_EVERY-th; maps kept by digest;
@@ -136,6 +139,7 @@ class RobotAgent(FeatureRequests, Node):
         self.poll_s = float(settings["service_poll_s"])
         self.preconnect = str(settings["preconnect"])
         self.brain = None
+        self.fov: Optional[Tuple[int, int]] = None  # the sensor's, once bound
         self.step = -1
         self.gate = protocol.StepGate()
         self.episode: Optional[str] = None      # the bound episode id
@@ -182,9 +186,11 @@ class RobotAgent(FeatureRequests, Node):
                 event_callbacks=protocol.lean_pub())
         self.shared.adopt(self, self.timeout_s, self.first_retry_s, self.poll_s)
         self._timeouts, self._polls = self.shared.timeouts, self.shared.polls
+        deciding = (f"variant {BASELINE}, the rule: no model, no features" if policy is None
+                    else f"variant {policy.variant.name}, "
+                    f"{'torch-free' if policy.net is None else 'torch'} inference")
         self.get_logger().info(
-            f"agent robot_id={self.robot_id} started (variant {policy.variant.name}, "
-            f"{'torch-free' if policy.net is None else 'torch'} inference, "
+            f"agent robot_id={self.robot_id} started ({deciding}, "
             f"goal {goal}, preferences {self.rule.kind} T={self.rule.temperature} "
             f"seed {self.rule.seed} w={self.rule.distance_weight}, "
             f"embeddings by {self.transport}, fleet key {'on' if key is not None else 'off'}, "
@@ -258,15 +264,16 @@ class RobotAgent(FeatureRequests, Node):
             self._fatal(f"robot id {self.robot_id} is not in the case "
                         f"({msg.num_agents} robots: 0..{msg.num_agents - 1})")
             return
-        fov = tuple(self.policy.variant.fov)
-        if (msg.fov_height, msg.fov_width) != fov:
-            self._fatal(f"the sensor FOV {msg.fov_height}x{msg.fov_width} does not match "
-                        f"the model's {fov[0]}x{fov[1]}")
+        fov = (int(msg.fov_height), int(msg.fov_width))
+        if self.policy is not None and fov != tuple(self.policy.variant.fov):
+            self._fatal(f"the sensor FOV {fov[0]}x{fov[1]} does not match the model's "
+                        "{}x{}".format(*self.policy.variant.fov))
             return
+        self.fov = fov
         self.episode, self.episode_status = msg.episode_id, msg
         self.num_agents = int(msg.num_agents)
         self.get_logger().info(f"bound to episode {self.episode} ({msg.num_agents} robots)")
-        if self.preconnect == "all":  # before step 0: discovery is done by the first request
+        if self.preconnect == "all" and self.policy is not None:  # discovery before step 0
             for j in range(self.num_agents):
                 if j != self.robot_id:
                     self._client(j)
@@ -297,6 +304,7 @@ class RobotAgent(FeatureRequests, Node):
         """Build the brain once bound and the episode's map is here; take a held sense."""
         from gatgs_ros.core.grid import GridMap
         from gatgs_ros.policy.api import AgentBrain
+        from gatgs_ros.policy.baseline import RuleBrain
 
         if self.brain is not None or self.episode is None:
             return
@@ -309,9 +317,12 @@ class RobotAgent(FeatureRequests, Node):
             self._fatal(f"goal {self.goal} of robot {self.robot_id} is not a free cell of "
                         f"the {gmap.height}x{gmap.width} map")
             return
-        self.brain = AgentBrain(self.policy, gmap, self.goal, self.robot_id,
-                                windows=self._sensor)
-        self.brain.distances.field(self.goal)  # the goal's distance field, before step 0
+        if self.policy is None:
+            self.brain = RuleBrain(gmap, self.goal, self.robot_id)
+        else:
+            self.brain = AgentBrain(self.policy, gmap, self.goal, self.robot_id,
+                                    windows=self._sensor)
+            self.brain.distances.field(self.goal)  # the goal's distance field, before step 0
         self.shared.announce_when_connected(self, self.timeout_s)
 
     def announce(self) -> None:
@@ -328,7 +339,7 @@ class RobotAgent(FeatureRequests, Node):
         """Return why this (bound, mapped) robot rejects a sense, or ``None``."""
         if msg.episode_id != self.episode:
             return "other_episode"
-        problem = protocol.check_sense(msg, self.robot_id, self.brain.fov,
+        problem = protocol.check_sense(msg, self.robot_id, self.fov,
                                        self.brain.gmap.grid.shape, self.num_agents)
         if problem is None and not self.brain.gmap.is_free((msg.goal_row, msg.goal_col)):
             return "bad_goal"
@@ -378,6 +389,11 @@ class RobotAgent(FeatureRequests, Node):
         goal = (int(msg.goal_row), int(msg.goal_col))
         if goal != brain.goal:  # a lifelong episode's next task
             brain.set_goal(goal)
+        if self.policy is None:  # the pibt baseline: its rule, nothing exchanged
+            order = brain.preferences((int(msg.row), int(msg.col)), step, self.rule.seed)
+            await self._publish(step, order[0], order, RobotAction.MODE_RULE, [], 0, 0, 0,
+                                began, float(msg.deadline_s))
+            return
         self._sensor.update((msg.row, msg.col), protocol.sense_window(msg))
         requests, action = await self.shared.think(brain, (msg.row, msg.col), neighbours,
                                                    step)
@@ -559,12 +575,17 @@ def build_agents() -> List[RobotAgent]:
     except protocol.FleetKeyError as err:
         raise NodeExit(EXIT_BAD_INPUT, str(err))
     goals, digest = robot_goals(settings, ids)
-    policy, source = resolve_model(settings)
-    if source == "untrained":
-        print(f"[WARN] robots {ids}: UNTRAINED model (random weights, seed "
-              f"{settings['untrained_seed']}, gain {settings['untrained_gain']})",
-              file=sys.stderr)
-    policy.warm_up()  # its first evaluations' one-time costs, before the first step
+    policy = None  # variant:=pibt: the rule, no model
+    if settings["variant"] != BASELINE:
+        policy, source = resolve_model(settings)
+        if source == "untrained":
+            print(f"[WARN] robots {ids}: UNTRAINED model (random weights, seed "
+                  f"{settings['untrained_seed']}, gain {settings['untrained_gain']})",
+                  file=sys.stderr)
+        policy.warm_up()  # its first evaluations' one-time costs, before the first step
+    elif settings["model"]:
+        raise NodeExit(EXIT_BAD_INPUT, f"variant {BASELINE} runs no model: leave model "
+                       f"empty, not {settings['model']!r}")
     shared = ProcessShared()
     return [RobotAgent(i, settings, policy, goals[i], shared, rule, key, digest)
             for i in ids]

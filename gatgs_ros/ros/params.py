@@ -128,5 +128,7 @@ def ros_args(params: Mapping[str, Any]) -> List[str]:
     for key, value in params.items():
         if isinstance(value, (list, tuple)):
             value = "[" + ",".join(str(v) for v in value) + "]"
+        elif value == "":
+            value = "''"  # rcl refuses an empty override
         out += ["-p", f"{key}:={value}"]
     return out

@@ -53,7 +53,7 @@ MESSAGE_KINDS = ("map", "sense", "action", "feature_request", "feature_reply",
                  "episode_status", "clock", "markers")
 
 # RobotAction.MODE_* and EpisodeStatus.STATE_*, as the .msg files define them.
-MODE_LEARNED, MODE_EXPERT = 0, 1
+MODE_LEARNED, MODE_EXPERT, MODE_RULE = 0, 1, 2
 STATE_WAITING, STATE_RUNNING, STATE_SUCCESS, STATE_FAILED = 0, 1, 2, 3
 TERMINAL_STATES = (STATE_SUCCESS, STATE_FAILED)
 
@@ -347,7 +347,7 @@ def check_action(msg: Mapping, num_robots: int, max_requests: int) -> Optional[s
     if not 0 <= int(msg["action"]) < NUM_ACTIONS or \
             (len(order) and check_preferences(order) is not None):
         return "bad_action"
-    if int(msg["mode"]) not in (MODE_LEARNED, MODE_EXPERT):
+    if int(msg["mode"]) not in (MODE_LEARNED, MODE_EXPERT, MODE_RULE):
         return "bad_mode"
     if not (_ids_ok(msg["received_from"], num_robots, rid)
             and _ids_ok(msg["served_to"], num_robots, rid)):

@@ -10,8 +10,11 @@ uint8 action
 # The robot's full order of the five actions, best first: what grid_sim's pibt
 # shield uses (empty: the robot may only take `action`).
 uint8[] preferences
+# How the robot decided: the policy, the expert's static path (strategy switching),
+# or the rule of the pibt baseline (variant:=pibt: goal distance, nothing learned).
 uint8 MODE_LEARNED=0
 uint8 MODE_EXPERT=1
+uint8 MODE_RULE=2
 uint8 mode
 # Ids whose features this robot requested and received for this step, one entry per
 # feature: the transfers j -> i of the paper's communication count (the GNN
