@@ -15,7 +15,9 @@
     # The policy: a variant of config/policy.yaml and its weights.  model: a checkpoint
     # path; "" = the shipped <share>/models/<weights>.pt of the variant; "untrained" =
     # reproducible random weights (untrained_seed; untrained_gain scales them, ~8 makes
-    # a random policy react to its neighbours), for smoke tests only.
+    # a random policy react to its neighbours), for smoke tests only.  variant: pibt is
+    # the non-learned baseline: goal-distance orders under grid_sim's pibt shield, no
+    # model (model stays ""), no feature exchange.
     variant: gat_gs
     model: ""
     # How the robot runs the policy (the same decisions, bit for bit, either way):
