@@ -44,7 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from gatgs_ros.core.arbiter import PIBT, SHIELDS  # noqa: E402
 from gatgs_ros.evaluation.aggregation import wilson_interval  # noqa: E402
-from gatgs_ros.evaluation.paired import mean_interval  # noqa: E402
+from gatgs_ros.evaluation.paired import compare_paired, mean_interval  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 SCRIPT = REPO / "scripts" / "netns_fleet.sh"
@@ -149,6 +149,41 @@ def table(rows) -> str:
     return "\n".join(out)
 
 
+def paired(lines, levels, methods, reference="gat_gs", other="gat_g") -> str:
+    """Return the Markdown table of ``reference`` against ``other`` on the same cases.
+
+    Per loss level and embedding transport: the paired success difference with
+    Newcombe's interval and the exact McNemar p, the mean ``f_v`` difference over
+    the cases both solved with its t interval, and the median over the cases of
+    the ratio of their step rates.  An episode without a result counts as failed.
+    """
+    out = ["| loss % | transport | success, GAT-GS - GAT-G [95% CI] | McNemar p "
+           "| f_v, GAT-GS - GAT-G [95% CI] (cases) | step rate, GAT-GS / GAT-G (median) |",
+           "|---|---|---|---|---|---|"]
+    for suffix, transport in (("", "service"), ("/topic", "topic")):
+        if reference + suffix not in methods or other + suffix not in methods:
+            continue
+        for loss in levels:
+            def records(method):
+                return [{"index": x["index"], "success": bool(x.get("success")),
+                         "flowtime_variation": x.get("flowtime_variation"),
+                         "rate": x.get("steps_per_s")}
+                        for x in lines if x["loss"] == loss and x["method"] == method]
+            mine, theirs = records(reference + suffix), records(other + suffix)
+            if not mine or not theirs:
+                continue
+            c = compare_paired(reference, mine, other, theirs, CONFIDENCE, key="index")
+            rate = {x["index"]: x["rate"] for x in theirs if x["rate"]}
+            ratios = sorted(x["rate"] / rate[x["index"]] for x in mine
+                            if x["rate"] and x["index"] in rate)
+            out.append(
+                f"| {loss} | {transport} | {c.difference:+.3f} [{c.ci_low:+.3f}, "
+                f"{c.ci_high:+.3f}] | {c.mcnemar_p:.2g} | {c.fv_difference:+.4f} "
+                f"[{c.fv_ci_low:+.4f}, {c.fv_ci_high:+.4f}] ({c.fv_n}) "
+                f"| {_fmt(ratios[len(ratios) // 2] if ratios else None, 2)} |")
+    return "\n".join(out)
+
+
 def figure(rows, path: Path) -> None:
     """Success and f_v against loss, one line per method."""
     import matplotlib  # noqa: PLC0415
@@ -235,6 +270,9 @@ def main(argv=None) -> int:
             f"{args.preset} seed {args.seed}, shield {args.shield}, {args.cases} cases a "
             f"cell, shipped models{''.join(', ' + p for p in _params(args))}\n\n"
             + table(rows) + "\n")
+    pairs = paired(lines, args.loss, args.methods)
+    if pairs.count("\n") > 1:
+        text += "\nGAT-GS against GAT-G on the same cases:\n\n" + pairs + "\n"
     (out / "lossy.md").write_text(text)
     figure(rows, out / "lossy.png")
     print(text)
