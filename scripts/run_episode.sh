@@ -226,8 +226,8 @@ sim_params=("${case_args[@]}" -p "episode_id:='$episode_id'")
 [ "$serve" -eq 1 ] && sim_params+=(-p "serve:=true")
 [ -n "$tasks" ] && sim_params+=(-p "tasks_file:=$tasks")
 [ -n "$task_seed" ] && sim_params+=(-p "task_seed:=$task_seed")
-agent_params=("${case_args[@]}" -p "variant:=$variant" -p "model:='$model'"
-              -p "episode_id:='$episode_id'")
+agent_params=("${case_args[@]}" -p "variant:=$variant" -p "episode_id:='$episode_id'")
+[ -n "$model" ] && agent_params+=(-p "model:=$model")  # none for pibt: the agent's "" holds
 if [ -n "$fleet_key" ]; then
   sim_params+=(-p "fleet_key_file:=$fleet_key")
   agent_params+=(-p "fleet_key_file:=$fleet_key")
