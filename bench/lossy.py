@@ -4,12 +4,12 @@ Each episode runs through ``scripts/netns_fleet.sh``: grid_sim and the robots on
 ``--hosts`` network-namespace hosts over UDP, ``--loss`` per cent of every host's
 datagrams dropped in both directions (nftables inside the namespaces only; root).
 The case is ``--preset`` case ``i`` of ``--seed``; the methods run the shipped
-models under ``--shield`` (default ``pibt``, CS-PIBT; ``idle`` is the paper's); a
-method ``VARIANT/topic`` runs
-the agents with ``embedding_transport:=topic`` (the embeddings on the robots'
-topics instead of in the service replies).  Per (loss, method) cell: the
-success rate with its Wilson interval, mean ``f_v`` over the successes with a
-t interval, makespan, feature requests sent / failed / timed out, robots lost at
+models under ``--shield`` (default ``pibt``, CS-PIBT; ``idle`` is the paper's), and
+the method ``pibt`` the non-learned baseline (no model, no features); a method
+``VARIANT/topic`` runs the agents with ``embedding_transport:=topic`` (the
+embeddings on the robots' topics instead of in the service replies).  Per (loss,
+method) cell: the success rate with its Wilson interval, mean ``f_v`` over the
+successes with a t interval, makespan, feature requests sent / failed / timed out, robots lost at
 some step, steps per second and the datagrams dropped.  One JSON line per episode
 goes to ``OUT/lossy.jsonl`` as soon as it ends; a rerun skips the episodes there
 (resumable).  ``--sim-param`` and ``--agent-param`` (``KEY:=VALUE``, repeatable)
@@ -30,14 +30,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import threading
-from concurrent.futures import ThreadPoolExecutor
 import os
 import re
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
