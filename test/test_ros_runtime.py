@@ -494,6 +494,7 @@ def test_bad_parameters_end_with_one_clear_line(model, tmp_path):
         ("agent", {**base, "model": model, "distance_weight": -2.0},
          "distance_weight must be a finite number >= 0"),
         ("agent", {**base, "model": model, "preconnect": "some"}, "preconnect must be one of"),
+        ("agent", {**base, "variant": "pibt", "model": model}, "variant pibt runs no model"),
         ("agent", {**base, "model": model, "fleet_key_file": tmp_path / "no.key"},
          "cannot read the fleet key file"),
         ("grid_sim", {"preset": "20x20_10", "fleet_key_file": short_key},
