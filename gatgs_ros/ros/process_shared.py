@@ -22,6 +22,11 @@ if TYPE_CHECKING:  # pragma: no cover
     from .agent_node import RobotAgent
 
 NUDGE_S = 1e-6  # the one-shot timer of ProcessShared.nudge: due at once
+# Statuses the process's subscription keeps until it takes them.  Every grid_sim's
+# status is latched, so a process that starts while two grid_sims share the domain
+# gets both latched statuses at once; with one slot the second could drop the first,
+# its own episode's, and the robots would never bind.
+KEEP_STATUSES = 8
 # The longest a think batch waits for the senses of the process's other robots (the
 # same step's senses come as one burst; a lost one must not hold the others up long).
 GATHER_S = 0.005
@@ -73,7 +78,8 @@ class ProcessShared:
         if self.owner is None:
             self.owner = node
             node.create_subscription(EpisodeStatus, protocol.STATUS_TOPIC, self._on_status,
-                                     protocol.latched_qos(), callback_group=self.group,
+                                     protocol.latched_qos(KEEP_STATUSES),
+                                     callback_group=self.group,
                                      event_callbacks=protocol.lean_sub())
             # Request retries and timeouts (resolution a tenth of the timeout, a
             # quarter of the retry interval) and discovery polls.
