@@ -384,7 +384,6 @@ class RobotAgent(FeatureRequests, Node):
             return
         self.gate.enter(step)
         self._enter_step(step)
-        neighbours = protocol.sense_neighbours(msg)
         brain = self.brain
         goal = (int(msg.goal_row), int(msg.goal_col))
         if goal != brain.goal:  # a lifelong episode's next task
@@ -394,6 +393,7 @@ class RobotAgent(FeatureRequests, Node):
             await self._publish(step, order[0], order, RobotAction.MODE_RULE, [], 0, 0, 0,
                                 began, float(msg.deadline_s))
             return
+        neighbours = protocol.sense_neighbours(msg)
         self._sensor.update((msg.row, msg.col), protocol.sense_window(msg))
         requests, action = await self.shared.think(brain, (msg.row, msg.col), neighbours,
                                                    step)
