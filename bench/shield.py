@@ -5,8 +5,8 @@ Per preset (default 65x65_100, 100 robots):
 * **The shield's own cost per step**: the states and preference orders of real
   GAT-GS + CS-PIBT episodes are recorded, then every step is shielded again
   in a tight loop, by a fresh :class:`gatgs_ros.core.arbiter.Arbiter` of each
-  kind (``pibt``: priorities and PIBT with swap; ``noswap``: the same without
-  PIBT's swap; ``idle``: the paper's shield on the same steps' proposed
+  kind (``pibt``: priorities and PIBT with swap and hindrance; ``noswap``: plain
+  PIBT, neither; ``idle``: the paper's shield on the same steps' proposed
   actions).  Median and 95th percentile in ms.
 * **Whole episodes in-process** (:func:`gatgs_ros.policy.simulator.simulate`,
   expert solve not timed) under idle and pibt: wall seconds per episode and
@@ -39,25 +39,26 @@ from gatgs_ros.presets import generate_cases  # noqa: E402
 from gatgs_ros.core.metrics import percentile  # noqa: E402
 from gatgs_ros.core.reference import episode_time_limit, expert_reference  # noqa: E402
 from gatgs_ros.core.shielding import apply_actions  # noqa: E402
+from gatgs_ros.evaluation.rows import ROW_SHIELDS  # noqa: E402
 from gatgs_ros.policy.api import Planner, Policy  # noqa: E402
 from gatgs_ros.policy.simulator import simulate  # noqa: E402
 from gatgs_ros.settings import sim_settings  # noqa: E402
 
 
-# The shields timed per step: name -> (shield, swap).
-TIMED = {"pibt": ("pibt", True), "noswap": ("pibt", False), "idle": ("idle", None)}
+# The shields timed per step: name -> the overrides of its bench row.
+TIMED = {name: ROW_SHIELDS[name] for name in ("pibt", "noswap", "idle")}
 
 
 SIM = sim_settings()
 
 
-def _settings(shield: str, swap=None) -> ShieldSettings:
-    return SIM.with_shielding({"shield": shield, "swap": swap}).shielding
+def _settings(overrides) -> ShieldSettings:
+    return SIM.with_shielding(overrides).shielding
 
 
 def record_steps(case, policy, limit, distances):
     """Roll GAT-GS + CS-PIBT out; return each step's (positions, proposed, preferences)."""
-    planner = Planner(policy, case.gmap, case.goals, _settings("pibt"), distances)
+    planner = Planner(policy, case.gmap, case.goals, _settings(ROW_SHIELDS["pibt"]), distances)
     positions, steps = list(case.starts), []
     for _ in range(limit):
         if positions == list(case.goals):
@@ -111,9 +112,9 @@ def main() -> int:
             limit = args.horizon or episode_time_limit(case, expert, distances,
                                                        SIM.time_limit)[0]
             steps = record_steps(case, policy, limit, distances)
-            for name, (shield, swap) in TIMED.items():
-                ms[name] += time_shield(case, steps, _settings(shield, swap), distances,
-                                        args.repeat)
+            for name, overrides in TIMED.items():
+                ms[name] += time_shield(case, steps, _settings(overrides),
+                                        distances, args.repeat)
             for shield in ("idle", "pibt"):
                 res = simulate(case, policy, time_limit=args.horizon, expert=expert,
                                distances=distances,

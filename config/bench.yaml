@@ -25,10 +25,11 @@ expert: true
 methods: [gat_gs, gat_s, gat_g, gat_gs_nos, gat_gq, gnn, magat_b]
 # The shields every learned method runs under (config/sim.yaml, gatgs_ros.core.arbiter):
 # idle (the paper's: its rows keep the method's name and reproduce the paper),
-# pibt (CS-PIBT with sim.yaml's swap setting: rows named <method>+pibt) and noswap
-# (CS-PIBT without PIBT's swap: <method>+noswap).  With pibt the non-learned
-# baseline row `pibt` (PIBT, distance-to-goal preferences) is added, with noswap
-# `pibt+noswap`.
+# pibt (CS-PIBT with sim.yaml's swap and hindrance settings: rows named
+# <method>+pibt), noswap (plain PIBT, neither swap nor hindrance: <method>+noswap) and
+# nohindrance (swap without hindrance: <method>+nohindrance).  Each PIBT shield adds the
+# non-learned baseline row under it: `pibt` (PIBT, distance-to-goal preferences),
+# `pibt+noswap`, `pibt+nohindrance`.
 shields: [idle, pibt]
 # `gatgs bench --dense`: dense fleets, where plain PIBT livelocks in corridors, run
 # as MAPF benchmarks run them: a fixed horizon, no expert (ECBS rarely solves 64
@@ -49,7 +50,7 @@ dense:
 lifelong:
   presets: [lifelong]
   methods: [gat_gs]
-  shields: [pibt]
+  shields: [pibt, nohindrance]
   cases: 20
   seed: 0
   horizon: 256
@@ -84,10 +85,12 @@ labels:
   magat_b: MAGAT-B
   pibt: PIBT (no learning)
   pibt+noswap: PIBT without swap (no learning)
+  pibt+nohindrance: PIBT without hindrance (no learning)
 # A row <method>+<shield> is labelled "<method's label> + <shield's label>".
 shield_labels:
   pibt: CS-PIBT
   noswap: CS-PIBT without swap
+  nohindrance: CS-PIBT without hindrance
 
 # Files of a results folder.
 files:

@@ -44,6 +44,11 @@ shielding:
   # pulls the other into its cell, instead of the two pushing each other back and
   # forth until time runs out (false: plain PIBT, as CS-PIBT publishes it).
   swap: true
+  # pibt only: PIBT's hindrance (Okumura & Nagai, SoCS 2025; gatgs_ros.core.pibt): of two
+  # moves equally far from its goal that a robot's order ranks side by side, it takes
+  # the one that stands in fewer unplanned neighbours' way (a cell closer to their
+  # goals than their own cells) first (false: the orders as the robots sent them).
+  hindrance: true
 
 # Check every finished episode with gatgs_ros.core.validate (cheap; a failed
 # check is a bug and raises).

@@ -76,7 +76,8 @@ def test_records_cover_every_method_and_case(bench):
             assert r["model"] == (f"untrained:0|pibt:{sh['preferences']}:"
                                   f"T={sh['temperature']:g}:seed={sh['seed']}:"
                                   f"w={sh['distance_weight']:g}"
-                                  + (":swap" if sh["swap"] else ""))
+                                  + (":swap" if sh["swap"] else "")
+                                  + (":hind" if sh["hindrance"] else ""))
     with spec.file("summary").open() as fh:
         rows = list(csv.DictReader(fh))
     assert [r["method"] for r in rows] == [spec.expert] + _rows(spec)
@@ -228,7 +229,7 @@ def test_a_fixed_horizon_without_expert_scores_every_case(tmp_path):
     assert all(r["flowtime_variation"] is None and r["expert_makespan"] is None
                for r in records)
     models = {r["method"]: r["model"] for r in records}
-    assert models["pibt"].endswith(":swap") and not models["pibt+noswap"].endswith(":swap")
+    assert models["pibt"].endswith(":swap:hind") and models["pibt+noswap"] == "rule:pibt:seed=0"
     # PIBT brings ten robots home within 40 steps; its SoC is set over the distance bound
     baseline = [r for r in records if r["method"].startswith("pibt")]
     assert all(r["success"] for r in baseline)
@@ -256,7 +257,8 @@ def test_a_lifelong_run_scores_throughput_and_resumes(tmp_path):
                                  progress=False)
     assert spec.lifelong and spec.task_seed == 0 and not spec.solve_expert
     result = run_bench(spec)
-    assert result.ran == 4  # gat_gs+pibt and the pibt baseline, two cases each
+    # gat_gs under CS-PIBT with and without hindrance, the pibt baseline likewise: 2 cases each
+    assert result.ran == 8
     records = list(read_jsonl(spec.file("cases")))
     for r in records:
         assert r["task_seed"] == 0 and r["steps"] == 30
@@ -274,7 +276,7 @@ def test_a_lifelong_run_scores_throughput_and_resumes(tmp_path):
                                   presets=["random_20x20_8"],
                                   cases=2, horizon=30, untrained=True, workers=1,
                                   progress=False, task_seed=1)
-    assert run_bench(other).ran == 4  # another stream is another run
+    assert run_bench(other).ran == 8  # another stream is another run
     with pytest.raises(BenchError, match="horizon and no expert"):
         BenchSpec.from_config(tmp_path, BENCH, SIM, section="lifelong", horizon=None,
                               solve_expert=True)

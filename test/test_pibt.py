@@ -144,6 +144,33 @@ def test_swap_leaves_open_maps_alone():
         == pibt_step(gmap, starts, prefs, [0, 1])
 
 
+def test_hindrance_leaves_the_cell_a_neighbour_needs():
+    """Of two moves equally close to its goal, a robot takes the one no unplanned neighbour needs.
+
+    Robot 0 at the centre of an open 3x3 map wants the top-right corner: up and
+    right both bring it one step away.  Robot 1 in the top-left corner wants the
+    top middle, the cell "up" reaches; "right" is in nobody's way.
+    """
+    gmap = GridMap(np.zeros((3, 3), dtype=np.uint8))
+    starts, goals = [(1, 1), (0, 0)], [(0, 2), (0, 1)]
+    dist = DistanceCache(gmap)
+    fields = [dist.field(g) for g in goals]
+    prefs = [[UP, RIGHT, STAY, LEFT, DOWN], [RIGHT, DOWN, STAY, UP, LEFT]]
+    assert pibt_step(gmap, starts, prefs, [0, 1], goals, fields) == [UP, DOWN]
+    assert pibt_step(gmap, starts, prefs, [0, 1], goals, fields, hindrance=True) == [RIGHT, RIGHT]
+    # a neighbour that has planned (here: to stay) is in nobody's way any more
+    staying = [prefs[0], [STAY]]
+    assert pibt_step(gmap, starts, staying, [1, 0], goals, fields, hindrance=True) == [UP, STAY]
+    # moves the order does not rank side by side keep the robot's order
+    apart = [[UP, STAY, RIGHT, LEFT, DOWN], prefs[1]]
+    assert pibt_step(gmap, starts, apart, [0, 1], goals, fields, hindrance=True) == [UP, DOWN]
+    # alone, a robot's order is never changed
+    assert pibt_step(gmap, starts[:1], prefs[:1], [0], goals[:1], fields[:1],
+                     hindrance=True) == [UP]
+    with pytest.raises(ValueError, match="hindrance needs"):
+        pibt_step(gmap, starts, prefs, [0, 1], hindrance=True)
+
+
 def test_random_dense_cases_always_validate():
     """Random preferences on dense random maps: every PIBT step is conflict-free."""
     rng = random.Random(7)
@@ -160,9 +187,10 @@ def test_random_dense_cases_always_validate():
         for step in range(10):
             prefs = [rng.sample(range(5), rng.randint(1, 5)) for _ in positions]
             order = rng.sample(range(n), n)
-            swap = step % 2 == 1
-            actions = pibt_step(gmap, positions, prefs, order, goals if swap else None,
-                                fields if swap else None)
+            swap, hindrance = step % 2 == 1, step % 4 >= 2
+            with_fields = swap or hindrance
+            actions = pibt_step(gmap, positions, prefs, order, goals if with_fields else None,
+                                fields if with_fields else None, swap=swap, hindrance=hindrance)
             after = apply_actions(positions, actions)
             assert first_violation(gmap, [[a, b] for a, b in zip(positions, after)]) is None
             for i, a in enumerate(actions):  # a robot moves only to an action it listed
@@ -274,7 +302,7 @@ def test_check_preferences():
     {"shield": "coin"}, {"preferences": "best"}, {"temperature": 0.0},
     {"temperature": float("nan")}, {"temperature": "hot"}, {"seed": -1}, {"seed": 1.5},
     {"vertex_tie": "coin"}, {"colour": "red"}, {"distance_weight": -1.0},
-    {"distance_weight": float("inf")}, {"swap": "yes"}, {"swap": 1},
+    {"distance_weight": float("inf")}, {"swap": "yes"}, {"swap": 1}, {"hindrance": "on"},
 ])
 def test_bad_settings_are_one_clear_error(override):
     """A bad shield, preference kind, temperature, seed or an unknown key raises ValueError."""

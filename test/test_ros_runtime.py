@@ -104,8 +104,9 @@ def test_ros_run_equals_in_process(variant, transport, cases, model, tmp_path):
 
 @pytest.mark.timeout(300)
 def test_ros_run_equals_in_process_where_pibt_swaps(model, tmp_path):
-    """A 2-wide maze packed with robots: PIBT's swap (config/sim.yaml's default) changes
-    the run, and grid_sim's arbiter swaps exactly as the in-process one does."""
+    """A 2-wide maze packed with robots: PIBT's swap and hindrance (config/sim.yaml's
+    defaults) each change the run, and grid_sim's arbiter applies them exactly as the
+    in-process one does."""
     import random
 
     from gatgs_ros.core.cases import random_case
@@ -122,11 +123,14 @@ def test_ros_run_equals_in_process_where_pibt_swaps(model, tmp_path):
     expected = in_process(case, model, "gat_gs", limit, shield="pibt", swap=True)
     assert expected.paths != in_process(case, model, "gat_gs", limit, shield="pibt",
                                         swap=False).paths
+    assert expected.paths != in_process(case, model, "gat_gs", limit, shield="pibt",
+                                        hindrance=False).paths
     code, result, fleet = _run_fleet(tmp_path / "run", {"map": map_path, "scen": scen_path},
                                      case.num_agents, "gat_gs", model,
                                      sim={"shield": "pibt", "time_limit": limit})
     try:
         assert result["shield_settings"]["swap"] is True
+        assert result["shield_settings"]["hindrance"] is True
         assert_same_as_in_process(result, expected, code)
     except AssertionError:
         print(fleet.logs())

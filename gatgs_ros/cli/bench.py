@@ -26,7 +26,8 @@ def register(subparsers):
                         "the expert row is always added")
     parser.add_argument("--shields", nargs="+", metavar="SHIELD",
                         help="shields every method runs under: idle (the paper's), "
-                        "noswap (CS-PIBT without swap) and/or "
+                        "noswap (plain PIBT), nohindrance (CS-PIBT without "
+                        "hindrance) and/or "
                         f"pibt (CS-PIBT, adds the PIBT baseline row; default: "
                         f"{' '.join(cfg['shields'])})")
     parser.add_argument("--dense", action="store_true",

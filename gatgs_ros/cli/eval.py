@@ -34,7 +34,7 @@ comparisons as one JSON object.
 Shield: ``--shield idle|pibt`` (default ``config/sim.yaml``'s ``pibt``, CS-PIBT;
 ``idle`` is the paper's), ``--preferences sorted|sampled`` and ``--temperature T``
 for how the learned logits become PIBT's preference orders, ``--swap on|off``
-for PIBT's swap.  The variant ``pibt``
+for PIBT's swap, ``--hindrance on|off`` for its hindrance re-ranking.  The variant ``pibt``
 is the non-learned baseline (PIBT with distance-to-goal preferences, no model).
 
 Models: ``--model PATH`` (a checkpoint used for every variant, or a folder
@@ -88,6 +88,9 @@ def register(subparsers):
                         "(default sim.yaml's)")
     parser.add_argument("--swap", choices=("on", "off"), default=None,
                         help="pibt: PIBT's swap in corridors (default sim.yaml's)")
+    parser.add_argument("--hindrance", choices=("on", "off"), default=None,
+                        help="pibt: of equally good moves take the one fewer neighbours "
+                             "need (default sim.yaml's)")
     parser.add_argument("--out", default=None, help="write per-case JSON lines here")
     parser.add_argument("--paired-against", default=None, metavar="VARIANT",
                         help="compare every other variant with VARIANT on the same cases "
@@ -222,7 +225,8 @@ def run(args) -> int:
         raise UsageError("--paired-against needs at least one other variant")
     overrides = {"shield": args.shield, "preferences": args.preferences,
                  "temperature": args.temperature, "distance_weight": args.distance_weight,
-                 "swap": None if args.swap is None else args.swap == "on"}
+                 "swap": None if args.swap is None else args.swap == "on",
+                 "hindrance": None if args.hindrance is None else args.hindrance == "on"}
     try:
         sim = sim_settings().with_shielding(overrides)
     except ValueError as err:
@@ -296,7 +300,8 @@ def run(args) -> int:
     rule = settings.rule
     print(f"shield {settings.shield}"
           + (f" ({rule.kind} preferences, temperature {rule.temperature:g}, "
-             f"distance weight {rule.distance_weight:g}, swap {'on' if settings.swap else 'off'})"
+             f"distance weight {rule.distance_weight:g}, swap {'on' if settings.swap else 'off'}, "
+             f"hindrance {'on' if settings.hindrance else 'off'})"
              if settings.shield == PIBT else "")
           + (f"; the {BASELINE} baseline always runs under pibt"
              if BASELINE in variants and settings.shield != PIBT else ""))

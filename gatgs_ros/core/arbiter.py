@@ -8,7 +8,9 @@ Two shields, chosen by the ``shielding`` section of ``config/sim.yaml``:
   (:mod:`gatgs_ros.core.preferences`) and PIBT (:mod:`gatgs_ros.core.pibt`)
   resolves conflicts by priority inheritance, so robots give way instead of
   freezing; with ``swap`` (the default) PIBT also lets two robots pass each
-  other in a corridor instead of pushing each other back and forth.
+  other in a corridor instead of pushing each other back and forth, and with
+  ``hindrance`` (the default) a robot picks, of equally good cells, the one
+  fewer neighbours are heading for.
 
 The in-process :class:`~gatgs_ros.policy.api.Planner` and the ``grid_sim`` node
 both step an :class:`Arbiter`, so both move the robots alike.
@@ -30,7 +32,7 @@ SHIELDS = (IDLE, PIBT)
 # The method name of the non-learned baseline: PIBT with distance-to-goal preferences.
 BASELINE = PIBT
 SETTING_KEYS = ("shield", "vertex_tie", "preferences", "temperature", "seed",
-                "distance_weight", "swap")
+                "distance_weight", "swap", "hindrance")
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,7 @@ class ShieldSettings:
     vertex_tie: str
     rule: PreferenceRule
     swap: bool = True
+    hindrance: bool = True
 
     @classmethod
     def from_config(cls, cfg: Mapping, overrides: Optional[Mapping] = None) -> "ShieldSettings":
@@ -60,18 +63,20 @@ class ShieldSettings:
         if merged["vertex_tie"] not in VERTEX_TIES:
             raise ValueError(f"vertex_tie must be one of {', '.join(VERTEX_TIES)}, "
                              f"not {merged['vertex_tie']!r}")
-        if not isinstance(merged["swap"], bool):
-            raise ValueError(f"swap must be true or false, not {merged['swap']!r}")
+        for key in ("swap", "hindrance"):
+            if not isinstance(merged[key], bool):
+                raise ValueError(f"{key} must be true or false, not {merged[key]!r}")
         return cls(merged["shield"], merged["vertex_tie"],
                    PreferenceRule(merged["preferences"], merged["temperature"], merged["seed"],
-                                  merged["distance_weight"]), merged["swap"])
+                                  merged["distance_weight"]), merged["swap"],
+                   merged["hindrance"])
 
     def as_dict(self) -> dict:
         """Return the section again, for results and cache keys."""
         return {"shield": self.shield, "vertex_tie": self.vertex_tie,
                 "preferences": self.rule.kind, "temperature": self.rule.temperature,
                 "seed": self.rule.seed, "distance_weight": self.rule.distance_weight,
-                "swap": self.swap}
+                "swap": self.swap, "hindrance": self.hindrance}
 
 
 class Arbiter:
@@ -120,9 +125,10 @@ class Arbiter:
         self.priorities.update([p == g for p, g in zip(pos, self.goals)])
         prefs = preferences if preferences is not None else [None] * len(pos)
         orders = [list(p) if p is not None else [int(a)] for p, a in zip(prefs, actions)]
-        if not self.settings.swap:
+        if not (self.settings.swap or self.settings.hindrance):
             return pibt_step(self.gmap, pos, orders, self.priorities.order())
         if self.fields is None:
             self.fields = [self.distances.field(g) for g in self.goals]
         return pibt_step(self.gmap, pos, orders, self.priorities.order(), self.goals,
-                         self.fields)
+                         self.fields, swap=self.settings.swap,
+                         hindrance=self.settings.hindrance)

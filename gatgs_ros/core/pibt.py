@@ -29,6 +29,19 @@ case applies the same test one step ahead, to a neighbour that would follow
 robot along an action of its own order, so a robot that sent a single action
 is never pulled.
 
+**Hindrance** (Okumura & Nagai, "Lightweight and Effective Preference
+Construction in PIBT for Large-Scale Multi-Agent Pathfinding", SoCS 2025; the
+``hindrance`` setting): of two cells equally far from ``i``'s goal, the one that
+stands in fewer unplanned neighbours' way is better, a neighbour ``j`` being in
+the way when the cell is closer to ``j``'s goal than ``j``'s own cell.  When
+``i`` plans, the actions of its order that reach equally distant cells and stand
+next to each other in it are re-ranked by that count (a stable sort: the order
+stays the robot's wherever the count ties), so a learned order is changed only
+between moves it could not tell apart by distance, and a distance order becomes
+(distance, hindrance, tie-break).  In crowds it keeps robots off the cells their
+neighbours are heading for (lifelong throughput on random 20x20 maps with 64
+robots: +3%, docs/results.md).
+
 Vertex and swap conflicts cannot arise; following into a cell being vacated and
 rotations are allowed (the rules of :mod:`gatgs_ros.core.validate`).
 
@@ -75,14 +88,16 @@ class Priorities:
 
 def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Sequence[int]],
               order: Sequence[int], goals: Optional[Sequence[Cell]] = None,
-              fields: Optional[Sequence[np.ndarray]] = None) -> List[int]:
+              fields: Optional[Sequence[np.ndarray]] = None, swap: bool = True,
+              hindrance: bool = False) -> List[int]:
     """Return one safe action per robot: PIBT over ``preferences`` in priority ``order``.
 
     ``positions`` must be distinct free cells; ``preferences[i]`` lists robot
     ``i``'s actions best first (a shorter list, e.g. ``[STAY]``, limits it to
     those); moves off the map or into obstacles are skipped.  With ``goals``
     and ``fields`` (each robot's goal-distance field,
-    :meth:`gatgs_ros.core.astar.DistanceCache.field`) PIBT swaps (module doc).
+    :meth:`gatgs_ros.core.astar.DistanceCache.field`) PIBT swaps unless ``swap``
+    is false, and re-ranks by hindrance when ``hindrance`` is true (module doc).
     """
     n = len(positions)
     pos = [(int(p[0]), int(p[1])) for p in positions]
@@ -91,9 +106,11 @@ def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Se
     occupant: Dict[Cell, int] = {c: i for i, c in enumerate(pos)}
     if len(occupant) != n:
         raise ValueError("two agents share a cell before shielding")
-    swap = fields is not None
-    if swap and (goals is None or len(goals) != n or len(fields) != n):
-        raise ValueError("swap needs one goal and one distance field per robot")
+    if hindrance and fields is None:
+        raise ValueError("hindrance needs one distance field per robot")
+    if fields is not None and (goals is None or len(goals) != n or len(fields) != n):
+        raise ValueError("swap and hindrance need one goal and one distance field per robot")
+    swap = swap and fields is not None
     goal_of = [(int(g[0]), int(g[1])) for g in goals] if swap else []
     reserved: Dict[Cell, int] = {}
     chosen: List[Optional[int]] = [None] * n
@@ -147,17 +164,17 @@ def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Se
             v_pusher, v_puller = v_puller, on[0]
         return False
 
-    def first_cell(i: int) -> Cell:
+    def first_cell(i: int, choices: Sequence[int]) -> Cell:
         here = pos[i]
-        for a in preferences[i]:
+        for a in choices:
             cell = (here[0] + DELTAS[a][0], here[1] + DELTAS[a][1])
             if a == STAY or gmap.is_free(cell):
                 return cell
         return here
 
-    def swap_partner(i: int) -> Optional[int]:
+    def swap_partner(i: int, choices: Sequence[int]) -> Optional[int]:
         """Return the robot ``i`` should pull into its cell, or ``None`` (module doc)."""
-        here, best = pos[i], first_cell(i)
+        here, best = pos[i], first_cell(i, choices)
         j = occupant.get(best)
         if j is not None and j != i and chosen[j] is None \
                 and swap_required(i, j, here, best) and swap_possible(best, here):
@@ -170,10 +187,33 @@ def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Se
                     return k
         return None
 
+    def in_the_way(i: int, cell: Cell) -> int:
+        """Count the unplanned neighbours of ``cell`` (not ``i``) it is closer to the goal of."""
+        count = 0
+        for u in neighbours(cell):
+            k = occupant.get(u)
+            if k is not None and k != i and chosen[k] is None and dist(k, cell) < dist(k, u):
+                count += 1
+        return count
+
+    def by_hindrance(i: int, choices: Sequence[int]) -> List[int]:
+        """Re-rank each run of adjacent, equally distant choices by :func:`in_the_way`."""
+        here, out, run, run_dist = pos[i], [], [], None
+        for a in choices:
+            cell = (here[0] + DELTAS[a][0], here[1] + DELTAS[a][1])
+            d = dist(i, cell) if a == STAY or gmap.is_free(cell) else None
+            if run and d is not None and d == run_dist:
+                run.append((a, cell))
+                continue
+            out.extend(b for b, _ in sorted(run, key=lambda t: in_the_way(i, t[1])))
+            run, run_dist = [(a, cell)], d
+        out.extend(b for b, _ in sorted(run, key=lambda t: in_the_way(i, t[1])))
+        return out
+
     def plan(i: int) -> bool:
         here = pos[i]
-        choices = preferences[i]
-        partner = swap_partner(i) if swap else None
+        choices = by_hindrance(i, preferences[i]) if hindrance else preferences[i]
+        partner = swap_partner(i, choices) if swap else None
         if partner is not None:
             choices = list(reversed(choices))
         for a in choices:

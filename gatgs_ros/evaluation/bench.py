@@ -73,7 +73,7 @@ def resolve_presets(names: Iterable[str]) -> List[str]:
 
 
 def resolve_shields(names: Iterable[str]) -> List[str]:
-    """Check the row shield names (``idle``, ``pibt``, ``noswap``); keep order, drop repeats."""
+    """Check the row shield names (keys of ``ROW_SHIELDS``); keep order, drop repeats."""
     out: List[str] = []
     for name in names:
         if name not in ROW_SHIELDS:

@@ -41,16 +41,21 @@ class ModelSpec:
 
 
 def row_settings(sim: SimSettings, shield: str) -> SimSettings:
-    """Return the settings a row of ``shield`` (``idle``, ``pibt``, ``noswap``) runs with."""
+    """Return the settings a row of ``shield`` (a key of ``ROW_SHIELDS``) runs with."""
     return sim.with_shielding(ROW_SHIELDS[shield])
 
 
 def pibt_rule_id(settings) -> str:
-    """Return a PIBT row's settings as a cache id (``pibt:sampled:T=1:seed=0:w=5:swap``)."""
+    """Return a PIBT row's settings as a cache id (``pibt:sampled:T=1:seed=0:w=5:swap:hind``)."""
     rule = settings.rule
     weight = f":w={rule.distance_weight:g}" if rule.distance_weight else ""
-    swap = ":swap" if settings.swap else ""
-    return f"pibt:{rule.kind}:T={rule.temperature:g}:seed={rule.seed}{weight}{swap}"
+    return f"pibt:{rule.kind}:T={rule.temperature:g}:seed={rule.seed}{weight}" \
+        + pibt_options_id(settings)
+
+
+def pibt_options_id(settings) -> str:
+    """Return the PIBT options part of a cache id: ``:swap``, ``:hind``, both or neither."""
+    return (":swap" if settings.swap else "") + (":hind" if settings.hindrance else "")
 
 
 def model_specs(methods: Sequence[str], sim: SimSettings, models_dir: Optional[Path] = None,
@@ -98,10 +103,10 @@ def model_specs(methods: Sequence[str], sim: SimSettings, models_dir: Optional[P
     for shield in shields:
         if shield in PIBT_SHIELDS:
             # the baseline draws its tie-breaks from the rule's seed and uses the swap
-            # setting, nothing else of the settings
+            # and hindrance settings, nothing else of the settings
             pibt = row_settings(sim, shield).shielding
-            swap = ":swap" if pibt.swap else ""
             row = row_name(None, shield)
-            specs[row] = ModelSpec(row, None, f"rule:pibt:seed={pibt.rule.seed}{swap}",
+            specs[row] = ModelSpec(row, None,
+                                   f"rule:pibt:seed={pibt.rule.seed}{pibt_options_id(pibt)}",
                                    None, None, shield)
     return specs

@@ -2,7 +2,8 @@
 
 ``gat_gs`` is GAT-GS under the paper's ``idle`` shield (the reproduction rows),
 ``gat_gs+pibt`` the same weights under CS-PIBT, ``pibt`` the non-learned
-baseline; ``gat_gs+noswap`` and ``pibt+noswap`` run CS-PIBT without PIBT's swap.
+baseline; ``gat_gs+noswap`` and ``pibt+noswap`` run CS-PIBT without PIBT's swap,
+``+nohindrance`` without its hindrance re-ranking.
 Labels come from ``config/bench.yaml`` (``labels``, ``shield_labels``).
 """
 
@@ -14,9 +15,11 @@ from gatgs_ros.core.arbiter import BASELINE, IDLE, PIBT
 
 ROW_SEP = "+"
 # The shields a row runs under, as overrides of config/sim.yaml's shielding: idle (the
-# paper's), pibt (CS-PIBT with sim.yaml's swap setting) and noswap (CS-PIBT, plain PIBT).
+# paper's), pibt (CS-PIBT with sim.yaml's swap and hindrance settings), noswap (CS-PIBT,
+# plain PIBT) and nohindrance (CS-PIBT, the orders as the robots send them).
 ROW_SHIELDS = {IDLE: {"shield": IDLE}, PIBT: {"shield": PIBT},
-               "noswap": {"shield": PIBT, "swap": False}}
+               "noswap": {"shield": PIBT, "swap": False, "hindrance": False},
+               "nohindrance": {"shield": PIBT, "hindrance": False}}
 PIBT_SHIELDS = tuple(s for s, o in ROW_SHIELDS.items() if o["shield"] == PIBT)
 
 

@@ -54,7 +54,7 @@ def episode_result(node, success: bool, message: str, startup_missing) -> Episod
             "fleet_key": node.key is not None, **flags,
             # grid_sim's own shield settings; the preference rule is each agent's (its log)
             "shield_settings": {k: node.shielding.as_dict()[k]
-                                for k in ("shield", "vertex_tie", "swap")},
+                                for k in ("shield", "vertex_tie", "swap", "hindrance")},
             "requests": {"sent": sum(r.requests_sent for r in book.robots),
                          "failed": sum(r.requests_failed for r in book.robots),
                          "timed_out": sum(r.requests_timed_out for r in book.robots)},
