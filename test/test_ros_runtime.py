@@ -152,7 +152,8 @@ def test_lifelong_ros_run_equals_in_process(source, cases, model, tmp_path):
         path.write_text(json.dumps({"goals": goals}))
         tasks, param = task_list({"goals": goals}, case.gmap, case.starts), str(path)
     else:
-        tasks, param = task_stream(case.gmap, case.starts, case.goals, 5), 5
+        # stream 2: the tests' untrained net reaches a second goal within the horizon
+        tasks, param = task_stream(case.gmap, case.starts, case.goals, 2), 2
     expected = in_process_lifelong(case, model, "gat_gs", tasks, horizon, shield="pibt")
     assert max(len(r) for r in expected.reached) >= 2  # next goals were handed out
     code, result, fleet = _run_fleet(tmp_path / "run", case_args, case.num_agents, "gat_gs",

@@ -39,8 +39,9 @@ next to each other in it are re-ranked by that count (a stable sort: the order
 stays the robot's wherever the count ties), so a learned order is changed only
 between moves it could not tell apart by distance, and a distance order becomes
 (distance, hindrance, tie-break).  In crowds it keeps robots off the cells their
-neighbours are heading for (lifelong throughput on random 20x20 maps with 64
-robots: +3%, docs/results.md).
+neighbours are heading for (docs/results.md: lifelong throughput with 64 robots on
+random 20x20 maps +2.9% for PIBT, +1.2% for GAT-GS; lower sums of costs on every
+dense preset).
 
 Vertex and swap conflicts cannot arise; following into a cell being vacated and
 rotations are allowed (the rules of :mod:`gatgs_ros.core.validate`).
