@@ -200,15 +200,21 @@ def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Se
     def by_hindrance(i: int, choices: Sequence[int]) -> List[int]:
         """Re-rank each run of adjacent, equally distant choices by :func:`in_the_way`."""
         here, out, run, run_dist = pos[i], [], [], None
+
+        def flush():
+            if len(run) > 1:
+                run.sort(key=lambda t: in_the_way(i, t[1]))
+            out.extend(b for b, _ in run)
+
         for a in choices:
             cell = (here[0] + DELTAS[a][0], here[1] + DELTAS[a][1])
             d = dist(i, cell) if a == STAY or gmap.is_free(cell) else None
             if run and d is not None and d == run_dist:
                 run.append((a, cell))
                 continue
-            out.extend(b for b, _ in sorted(run, key=lambda t: in_the_way(i, t[1])))
+            flush()
             run, run_dist = [(a, cell)], d
-        out.extend(b for b, _ in sorted(run, key=lambda t: in_the_way(i, t[1])))
+        flush()
         return out
 
     def plan(i: int) -> bool:
