@@ -98,9 +98,9 @@ def main() -> int:
     print(f"bench/shield.py, {time.strftime('%Y-%m-%d')}, {platform.machine()}, "
           f"{os.cpu_count()} cores, Python {platform.python_version()}, model {args.model}, "
           f"preferences {rule.kind} (T={rule.temperature:g})\n")
-    print("| preset | robots | steps timed | PIBT ms/step median | p95 | PIBT without swap "
-          "median | p95 | idle ms/step median | p95 | episode s idle | episode s pibt "
-          "| success idle | success pibt |")
+    print("| preset | robots | steps timed | PIBT ms/step median | p95 | plain PIBT (no swap, "
+          "no hindrance) median | p95 | idle ms/step median | p95 | episode s idle | "
+          "episode s pibt | success idle | success pibt |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for preset in args.presets:
         ms = {name: [] for name in TIMED}
