@@ -9,7 +9,7 @@ only :mod:`gatgs_ros.core.movingai` converts.  The map is a ``uint8`` array with
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterator, Tuple
+from typing import Dict, Iterator, Tuple
 
 import numpy as np
 
@@ -79,6 +79,14 @@ class GridMap:
             nxt = apply_action(cell, action)
             if self.is_free(nxt):
                 yield nxt
+
+    def adjacency(self) -> Dict[Cell, Tuple[Cell, ...]]:
+        """Every free cell's free 4-neighbours, built once per map (PIBT asks every step)."""
+        adjacency = self.__dict__.get("_adjacency")
+        if adjacency is None:
+            adjacency = {cell: tuple(self.neighbours(cell)) for cell in self.free_cells()}
+            object.__setattr__(self, "_adjacency", adjacency)
+        return adjacency
 
     def free_cells(self) -> list:
         """All free cells in row-major order."""

@@ -116,14 +116,11 @@ def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Se
     reserved: Dict[Cell, int] = {}
     chosen: List[Optional[int]] = [None] * n
     target: List[Optional[Cell]] = [None] * n
-    ways: Dict[Cell, List[Cell]] = {}
-    walk_limit = int((gmap.grid == 0).sum()) + 1 if swap else 0
+    ways = gmap.adjacency()  # free cell -> its free neighbours
+    walk_limit = len(ways) + 1 if swap else 0
 
-    def neighbours(cell: Cell) -> List[Cell]:
-        got = ways.get(cell)
-        if got is None:
-            got = ways[cell] = list(gmap.neighbours(cell))
-        return got
+    def neighbours(cell: Cell) -> Sequence[Cell]:
+        return ways.get(cell, ())
 
     def dist(i: int, cell: Cell) -> float:
         d = int(fields[i][cell[0], cell[1]])
@@ -169,7 +166,7 @@ def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Se
         here = pos[i]
         for a in choices:
             cell = (here[0] + DELTAS[a][0], here[1] + DELTAS[a][1])
-            if a == STAY or gmap.is_free(cell):
+            if a == STAY or cell in ways:
                 return cell
         return here
 
@@ -208,7 +205,7 @@ def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Se
 
         for a in choices:
             cell = (here[0] + DELTAS[a][0], here[1] + DELTAS[a][1])
-            d = dist(i, cell) if a == STAY or gmap.is_free(cell) else None
+            d = dist(i, cell) if a == STAY or cell in ways else None
             if run and d is not None and d == run_dist:
                 run.append((a, cell))
                 continue
@@ -226,7 +223,7 @@ def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Se
         for a in choices:
             dr, dc = DELTAS[a]
             cell = (here[0] + dr, here[1] + dc)
-            if cell in reserved or (a != STAY and not gmap.is_free(cell)):
+            if cell in reserved or (a != STAY and cell not in ways):
                 continue
             k = occupant.get(cell)
             if k is not None and k != i and target[k] == here:
