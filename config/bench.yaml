@@ -84,12 +84,12 @@ labels:
   gnn: GNN
   magat_b: MAGAT-B
   pibt: PIBT (no learning)
-  pibt+noswap: PIBT without swap (no learning)
+  pibt+noswap: PIBT without swap or hindrance (no learning)
   pibt+nohindrance: PIBT without hindrance (no learning)
 # A row <method>+<shield> is labelled "<method's label> + <shield's label>".
 shield_labels:
   pibt: CS-PIBT
-  noswap: CS-PIBT without swap
+  noswap: CS-PIBT without swap or hindrance
   nohindrance: CS-PIBT without hindrance
 
 # Files of a results folder.

@@ -238,8 +238,8 @@ def test_a_fixed_horizon_without_expert_scores_every_case(tmp_path):
     with open(spec.file("summary")) as f:
         summary = {row["method"]: row for row in csv.DictReader(f)}
     assert "expert" not in summary
-    assert summary["pibt+noswap"]["label"] == "PIBT without swap (no learning)"
-    assert summary["gat_gs+noswap"]["label"] == "GAT-GS + CS-PIBT without swap"
+    assert summary["pibt+noswap"]["label"] == "PIBT without swap or hindrance (no learning)"
+    assert summary["gat_gs+noswap"]["label"] == "GAT-GS + CS-PIBT without swap or hindrance"
     ratios = [r["soc_ratio"] for r in baseline if r["method"] == "pibt"]
     assert float(summary["pibt"]["soc_ratio_mean"]) == pytest.approx(
         sum(ratios) / len(ratios), abs=1e-3)
