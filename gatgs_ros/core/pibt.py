@@ -59,7 +59,8 @@ offers a one-step PIBT (with swap) over given preference orders.
 from __future__ import annotations
 
 import sys
-from typing import Dict, List, Optional, Sequence
+from typing import (Callable, Container, Dict, FrozenSet, List, Mapping, Optional, Sequence,
+                    Tuple)
 
 import numpy as np
 
@@ -85,6 +86,92 @@ class Priorities:
     def order(self) -> List[int]:
         """Robot ids, highest priority first."""
         return sorted(range(len(self.base)), key=lambda i: (-self.waiting[i], -self.base[i], i))
+
+
+def field_distance(field: np.ndarray, cell: Cell) -> float:
+    """Return a goal-distance field's value at ``cell``: ``inf`` where the goal is unreachable."""
+    d = int(field[cell[0], cell[1]])
+    return d if d >= 0 else float("inf")
+
+
+def parked_dead_ends(ways: Mapping[Cell, Sequence[Cell]], positions: Sequence[Cell],
+                     goals: Sequence[Cell]) -> FrozenSet[Cell]:
+    """Return the dead-end cells a robot stands on as its goal: walls for the swap walks."""
+    return frozenset(p for p, g in zip(positions, goals) if p == g and len(ways.get(p, ())) == 1)
+
+
+def onward(ways: Mapping[Cell, Sequence[Cell]], walls: Container[Cell], behind: Cell,
+           ahead: Cell) -> List[Cell]:
+    """Return the cells to go on to from ``ahead``: not back, not into a parked dead end."""
+    return [u for u in ways.get(ahead, ()) if u != behind and u not in walls]
+
+
+def swap_required(ways: Mapping[Cell, Sequence[Cell]], walls: Container[Cell],
+                  pusher: np.ndarray, puller: np.ndarray, v_pusher: Cell,
+                  v_puller: Cell) -> bool:
+    """Whether pushing along the corridor ahead fails and the two must swap (module doc).
+
+    ``pusher`` and ``puller`` are the two robots' goal-distance fields.
+    """
+    while field_distance(pusher, v_puller) < field_distance(pusher, v_pusher):
+        on = onward(ways, walls, v_pusher, v_puller)
+        if len(on) >= 2:
+            return False  # room to pass: pushing works
+        if not on:
+            break
+        v_pusher, v_puller = v_puller, on[0]
+    return field_distance(puller, v_pusher) < field_distance(puller, v_puller) and (
+        field_distance(pusher, v_pusher) == 0
+        or field_distance(pusher, v_puller) < field_distance(pusher, v_pusher))
+
+
+def swap_possible(ways: Mapping[Cell, Sequence[Cell]], walls: Container[Cell], v_pusher: Cell,
+                  v_puller: Cell) -> bool:
+    """Whether, walking from ``v_puller`` away from ``v_pusher``, there is room to let by."""
+    origin = v_pusher
+    for _ in range(len(ways) + 1):
+        if v_puller == origin:
+            return False
+        on = onward(ways, walls, v_pusher, v_puller)
+        if len(on) >= 2:
+            return True
+        if not on:
+            return False
+        v_pusher, v_puller = v_puller, on[0]
+    return False
+
+
+def first_cell(ways: Mapping[Cell, Sequence[Cell]], here: Cell, choices: Sequence[int]) -> Cell:
+    """Return the cell of the first action in ``choices`` that stays on free cells."""
+    for a in choices:
+        cell = (here[0] + DELTAS[a][0], here[1] + DELTAS[a][1])
+        if a == STAY or cell in ways:
+            return cell
+    return here
+
+
+def rank_by_hindrance(ways: Mapping[Cell, Sequence[Cell]], here: Cell, choices: Sequence[int],
+                      field: np.ndarray, in_the_way: Callable[[Cell], int]) -> List[int]:
+    """Re-rank each run of adjacent, equally distant choices by ``in_the_way`` (module doc)."""
+    out: List[int] = []
+    run: List[Tuple[int, Cell]] = []
+    run_dist = None
+
+    def flush():
+        if len(run) > 1:
+            run.sort(key=lambda t: in_the_way(t[1]))
+        out.extend(b for b, _ in run)
+
+    for a in choices:
+        cell = (here[0] + DELTAS[a][0], here[1] + DELTAS[a][1])
+        d = field_distance(field, cell) if a == STAY or cell in ways else None
+        if run and d is not None and d == run_dist:
+            run.append((a, cell))
+            continue
+        flush()
+        run, run_dist = [(a, cell)], d
+    flush()
+    return out
 
 
 def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Sequence[int]],
@@ -117,106 +204,41 @@ def pibt_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Se
     chosen: List[Optional[int]] = [None] * n
     target: List[Optional[Cell]] = [None] * n
     ways = gmap.adjacency()  # free cell -> its free neighbours
-    walk_limit = len(ways) + 1 if swap else 0
 
-    def neighbours(cell: Cell) -> Sequence[Cell]:
-        return ways.get(cell, ())
-
-    def dist(i: int, cell: Cell) -> float:
-        d = int(fields[i][cell[0], cell[1]])
-        return d if d >= 0 else float("inf")
-
-    def onward(behind: Cell, ahead: Cell) -> List[Cell]:
-        """Return the cells to go on to from ``ahead``: not back, not into a parked dead end."""
-        out = []
-        for u in neighbours(ahead):
-            if u == behind:
-                continue
-            k = occupant.get(u)
-            if k is not None and goal_of[k] == u and len(neighbours(u)) == 1:
-                continue
-            out.append(u)
-        return out
-
-    def swap_required(pusher: int, puller: int, v_pusher: Cell, v_puller: Cell) -> bool:
-        while dist(pusher, v_puller) < dist(pusher, v_pusher):
-            on = onward(v_pusher, v_puller)
-            if len(on) >= 2:
-                return False  # room to pass: pushing works
-            if not on:
-                break
-            v_pusher, v_puller = v_puller, on[0]
-        return dist(puller, v_pusher) < dist(puller, v_puller) and (
-            dist(pusher, v_pusher) == 0 or dist(pusher, v_puller) < dist(pusher, v_pusher))
-
-    def swap_possible(v_pusher: Cell, v_puller: Cell) -> bool:
-        origin = v_pusher
-        for _ in range(walk_limit):
-            if v_puller == origin:
-                return False
-            on = onward(v_pusher, v_puller)
-            if len(on) >= 2:
-                return True
-            if not on:
-                return False
-            v_pusher, v_puller = v_puller, on[0]
-        return False
-
-    def first_cell(i: int, choices: Sequence[int]) -> Cell:
-        here = pos[i]
-        for a in choices:
-            cell = (here[0] + DELTAS[a][0], here[1] + DELTAS[a][1])
-            if a == STAY or cell in ways:
-                return cell
-        return here
+    walls = parked_dead_ends(ways, pos, goal_of) if swap else frozenset()
 
     def swap_partner(i: int, choices: Sequence[int]) -> Optional[int]:
         """Return the robot ``i`` should pull into its cell, or ``None`` (module doc)."""
-        here, best = pos[i], first_cell(i, choices)
+        here, best = pos[i], first_cell(ways, pos[i], choices)
         j = occupant.get(best)
         if j is not None and j != i and chosen[j] is None \
-                and swap_required(i, j, here, best) and swap_possible(best, here):
+                and swap_required(ways, walls, fields[i], fields[j], here, best) \
+                and swap_possible(ways, walls, best, here):
             return j
         if best != here:  # clear: would a follower get stuck behind i?
-            for u in neighbours(here):
+            for u in ways.get(here, ()):
                 k = occupant.get(u)
-                if k is not None and u != best and swap_required(k, i, here, best) \
-                        and swap_possible(best, here):
+                if k is not None and u != best \
+                        and swap_required(ways, walls, fields[k], fields[i], here, best) \
+                        and swap_possible(ways, walls, best, here):
                     return k
         return None
 
     def in_the_way(i: int, cell: Cell) -> int:
         """Count the unplanned neighbours of ``cell`` (not ``i``) it is closer to the goal of."""
         count = 0
-        for u in neighbours(cell):
+        for u in ways.get(cell, ()):
             k = occupant.get(u)
-            if k is not None and k != i and chosen[k] is None and dist(k, cell) < dist(k, u):
+            if k is not None and k != i and chosen[k] is None \
+                    and field_distance(fields[k], cell) < field_distance(fields[k], u):
                 count += 1
         return count
 
-    def by_hindrance(i: int, choices: Sequence[int]) -> List[int]:
-        """Re-rank each run of adjacent, equally distant choices by :func:`in_the_way`."""
-        here, out, run, run_dist = pos[i], [], [], None
-
-        def flush():
-            if len(run) > 1:
-                run.sort(key=lambda t: in_the_way(i, t[1]))
-            out.extend(b for b, _ in run)
-
-        for a in choices:
-            cell = (here[0] + DELTAS[a][0], here[1] + DELTAS[a][1])
-            d = dist(i, cell) if a == STAY or cell in ways else None
-            if run and d is not None and d == run_dist:
-                run.append((a, cell))
-                continue
-            flush()
-            run, run_dist = [(a, cell)], d
-        flush()
-        return out
-
     def plan(i: int) -> bool:
         here = pos[i]
-        choices = by_hindrance(i, preferences[i]) if hindrance else preferences[i]
+        choices = rank_by_hindrance(ways, here, preferences[i], fields[i],
+                                    lambda cell: in_the_way(i, cell)) \
+            if hindrance else preferences[i]
         partner = swap_partner(i, choices) if swap else None
         if partner is not None:
             choices = list(reversed(choices))
