@@ -49,6 +49,13 @@ shielding:
   # the one that stands in fewer unplanned neighbours' way (a cell closer to their
   # goals than their own cells) first (false: the orders as the robots sent them).
   hindrance: true
+  # pibt only: who runs PIBT (gatgs_ros.core.arbiter):
+  #   central:    one arbiter hears every robot's order and plans everyone (the
+  #               in-process simulator, grid_sim);
+  #   negotiated: the robots negotiate it among themselves, message by message
+  #               (gatgs_ros.core.negotiation, docs/negotiation.md): the same moves,
+  #               no central planner.
+  arbitration: central
 
 # Check every finished episode with gatgs_ros.core.validate (cheap; a failed
 # check is a bug and raises).

@@ -303,6 +303,7 @@ def test_check_preferences():
     {"temperature": float("nan")}, {"temperature": "hot"}, {"seed": -1}, {"seed": 1.5},
     {"vertex_tie": "coin"}, {"colour": "red"}, {"distance_weight": -1.0},
     {"distance_weight": float("inf")}, {"swap": "yes"}, {"swap": 1}, {"hindrance": "on"},
+    {"arbitration": "vote"},
 ])
 def test_bad_settings_are_one_clear_error(override):
     """A bad shield, preference kind, temperature, seed or an unknown key raises ValueError."""

@@ -53,7 +53,7 @@ from typing import Dict, List, Tuple
 
 from gatgs_ros.cli.main import EXIT_OK, UsageError, finite_float
 from gatgs_ros.config import load_config
-from gatgs_ros.core.arbiter import BASELINE, PIBT, SHIELDS
+from gatgs_ros.core.arbiter import ARBITRATIONS, BASELINE, PIBT, SHIELDS
 from gatgs_ros.core.preferences import PREFERENCE_KINDS
 from gatgs_ros.settings import sim_settings
 
@@ -91,6 +91,9 @@ def register(subparsers):
     parser.add_argument("--hindrance", choices=("on", "off"), default=None,
                         help="pibt: of equally good moves take the one fewer neighbours "
                              "need (default sim.yaml's)")
+    parser.add_argument("--arbitration", choices=ARBITRATIONS, default=None,
+                        help="pibt: one arbiter plans everyone, or the robots negotiate "
+                             "(the same moves; default sim.yaml's)")
     parser.add_argument("--out", default=None, help="write per-case JSON lines here")
     parser.add_argument("--paired-against", default=None, metavar="VARIANT",
                         help="compare every other variant with VARIANT on the same cases "
@@ -226,7 +229,8 @@ def run(args) -> int:
     overrides = {"shield": args.shield, "preferences": args.preferences,
                  "temperature": args.temperature, "distance_weight": args.distance_weight,
                  "swap": None if args.swap is None else args.swap == "on",
-                 "hindrance": None if args.hindrance is None else args.hindrance == "on"}
+                 "hindrance": None if args.hindrance is None else args.hindrance == "on",
+                 "arbitration": args.arbitration}
     try:
         sim = sim_settings().with_shielding(overrides)
     except ValueError as err:
@@ -301,7 +305,8 @@ def run(args) -> int:
     print(f"shield {settings.shield}"
           + (f" ({rule.kind} preferences, temperature {rule.temperature:g}, "
              f"distance weight {rule.distance_weight:g}, swap {'on' if settings.swap else 'off'}, "
-             f"hindrance {'on' if settings.hindrance else 'off'})"
+             f"hindrance {'on' if settings.hindrance else 'off'}, "
+             f"{settings.arbitration} arbitration)"
              if settings.shield == PIBT else "")
           + (f"; the {BASELINE} baseline always runs under pibt"
              if BASELINE in variants and settings.shield != PIBT else ""))

@@ -12,6 +12,11 @@ Two shields, chosen by the ``shielding`` section of ``config/sim.yaml``:
   ``hindrance`` (the default) a robot picks, of equally good cells, the one
   fewer neighbours are heading for.
 
+Who runs PIBT is the ``arbitration`` setting: ``central`` (one arbiter plans
+every robot, :mod:`gatgs_ros.core.pibt`) or ``negotiated`` (the robots negotiate
+it message by message, :mod:`gatgs_ros.core.negotiation`: the same moves, and
+:attr:`Arbiter.messages` counts what it took).
+
 The in-process :class:`~gatgs_ros.policy.api.Planner` and the ``grid_sim`` node
 both step an :class:`Arbiter`, so both move the robots alike.
 """
@@ -23,6 +28,7 @@ from typing import List, Mapping, Optional, Sequence
 
 from .astar import DistanceCache
 from .grid import Cell, GridMap
+from .negotiation import Tally, negotiate_step
 from .pibt import Priorities, pibt_step
 from .preferences import PreferenceRule
 from .shielding import VERTEX_TIES, shield
@@ -31,8 +37,10 @@ IDLE, PIBT = "idle", "pibt"  # the shields
 SHIELDS = (IDLE, PIBT)
 # The method name of the non-learned baseline: PIBT with distance-to-goal preferences.
 BASELINE = PIBT
+CENTRAL, NEGOTIATED = "central", "negotiated"  # who runs PIBT
+ARBITRATIONS = (CENTRAL, NEGOTIATED)
 SETTING_KEYS = ("shield", "vertex_tie", "preferences", "temperature", "seed",
-                "distance_weight", "swap", "hindrance")
+                "distance_weight", "swap", "hindrance", "arbitration")
 
 
 @dataclass(frozen=True)
@@ -44,6 +52,7 @@ class ShieldSettings:
     rule: PreferenceRule
     swap: bool = True
     hindrance: bool = True
+    arbitration: str = CENTRAL
 
     @classmethod
     def from_config(cls, cfg: Mapping, overrides: Optional[Mapping] = None) -> "ShieldSettings":
@@ -66,17 +75,21 @@ class ShieldSettings:
         for key in ("swap", "hindrance"):
             if not isinstance(merged[key], bool):
                 raise ValueError(f"{key} must be true or false, not {merged[key]!r}")
+        if merged["arbitration"] not in ARBITRATIONS:
+            raise ValueError(f"arbitration must be one of {', '.join(ARBITRATIONS)}, "
+                             f"not {merged['arbitration']!r}")
         return cls(merged["shield"], merged["vertex_tie"],
                    PreferenceRule(merged["preferences"], merged["temperature"], merged["seed"],
                                   merged["distance_weight"]), merged["swap"],
-                   merged["hindrance"])
+                   merged["hindrance"], merged["arbitration"])
 
     def as_dict(self) -> dict:
         """Return the section again, for results and cache keys."""
         return {"shield": self.shield, "vertex_tie": self.vertex_tie,
                 "preferences": self.rule.kind, "temperature": self.rule.temperature,
                 "seed": self.rule.seed, "distance_weight": self.rule.distance_weight,
-                "swap": self.swap, "hindrance": self.hindrance}
+                "swap": self.swap, "hindrance": self.hindrance,
+                "arbitration": self.arbitration}
 
 
 class Arbiter:
@@ -90,6 +103,7 @@ class Arbiter:
         self.distances = distances if distances is not None else DistanceCache(gmap)
         self.priorities: Optional[Priorities] = None
         self.fields: Optional[list] = None
+        self.messages: List[Tally] = []  # negotiated: each step's messages
 
     @property
     def kind(self) -> str:
@@ -125,6 +139,13 @@ class Arbiter:
         self.priorities.update([p == g for p, g in zip(pos, self.goals)])
         prefs = preferences if preferences is not None else [None] * len(pos)
         orders = [list(p) if p is not None else [int(a)] for p, a in zip(prefs, actions)]
+        if self.settings.arbitration == NEGOTIATED:
+            moves, tally = negotiate_step(self.gmap, pos, orders, self.priorities.waiting,
+                                          self.priorities.base, self.goals,
+                                          self.distances.field, self.settings.swap,
+                                          self.settings.hindrance)
+            self.messages.append(tally)
+            return moves
         if not (self.settings.swap or self.settings.hindrance):
             return pibt_step(self.gmap, pos, orders, self.priorities.order())
         if self.fields is None:

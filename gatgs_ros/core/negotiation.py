@@ -80,11 +80,11 @@ class Link:
         """Tell ``receivers`` that ``sender`` reserved ``cell`` (and so is planned)."""
         raise NotImplementedError
 
-    def ask(self, sender: int, receiver: int, sender_cell: Cell) -> Optional[bool]:
+    async def ask(self, sender: int, receiver: int, sender_cell: Cell) -> Optional[bool]:
         """Ask ``receiver`` to leave its cell for ``sender``; whether it moved."""
         raise NotImplementedError
 
-    def pull(self, sender: int, receiver: int, cell: Cell) -> None:
+    async def pull(self, sender: int, receiver: int, cell: Cell) -> Optional[bool]:
         """Ask ``receiver`` to follow into ``cell``, the cell ``sender`` is leaving."""
         raise NotImplementedError
 
@@ -125,19 +125,21 @@ class Negotiator:
         self.reserved[cell] = sender
         self.planned.add(sender)
 
-    def on_request(self, asker: int, asker_cell: Cell) -> bool:
+    async def on_request(self, asker: int, asker_cell: Cell) -> bool:
         """``asker`` reserved this robot's cell: plan now, never into ``asker_cell``."""
         self.reserved[self.cell] = asker
         self.planned.add(asker)
-        return self.plan(asker_cell)
+        return await self.plan(asker_cell)
 
-    def on_pull(self, puller: int, cell: Cell) -> None:
-        """Follow ``puller`` into ``cell`` if this robot's order has that move."""
+    def on_pull(self, puller: int, cell: Cell) -> bool:
+        """Follow ``puller`` into ``cell`` if this robot's order has that move: followed?"""
         self.planned.add(puller)
         move = action_between(self.cell, cell)
         if self.action is None and cell not in self.reserved and move in self.order:
             self._reserve(cell, move)
             self.closes = True
+            return True
+        return False
 
     def is_planned(self) -> bool:
         """Whether this robot has its move for the step."""
@@ -201,7 +203,7 @@ class Negotiator:
                     return k
         return None
 
-    def plan(self, barred: Optional[Cell] = None) -> bool:
+    async def plan(self, barred: Optional[Cell] = None) -> bool:
         """PIBT for this robot (a session's root when ``barred`` is ``None``): moved?"""
         here = self.cell
         choices = self.order
@@ -220,13 +222,13 @@ class Negotiator:
             k = self.occupant.get(cell)
             if k is not None and self._unplanned(k):
                 self.planned.add(k)  # it plans now, answered or not
-                if not self.link.ask(self.robot, k, here):
+                if not await self.link.ask(self.robot, k, here):
                     continue  # it cannot leave (or is silent): the next choice
             elif k is not None and k != self.robot:
                 self.closes = True
             if partner is not None and partner not in self.planned \
                     and here not in self.reserved:
-                self.link.pull(self.robot, partner, here)  # it says if it follows
+                await self.link.pull(self.robot, partner, here)  # it says if it follows
             return True
         self._reserve(here, STAY)
         return False
@@ -234,7 +236,11 @@ class Negotiator:
 
 @dataclass
 class Tally:
-    """Messages one step of negotiation sent, by kind and by sender, and its rounds."""
+    """Messages one step of negotiation sent, by kind and by sender, and its rounds.
+
+    A broadcast to a robot's neighbours (hello, reserve) is one message, as it is
+    one publication on the wire; a relayed turn is one message per hop.
+    """
 
     sent: Dict[str, List[int]]
     rounds: int = 0  # the longest cluster's message rounds (hello rounds + its sequence)
@@ -265,19 +271,19 @@ class LocalLink(Link):
     sequence: int = 0  # the messages of the current cluster that wait on each other
 
     def announce(self, sender: int, receivers: Sequence[int], cell: Cell) -> None:
-        """Deliver a reservation to each listening neighbour (all at once: no round)."""
+        """Deliver a reservation to every listening neighbour: one broadcast, no round."""
+        self.tally.sent["reserve"][sender] += 1 if receivers else 0
         for r in receivers:
-            self.tally.sent["reserve"][sender] += 1
             if r not in self.silent:
                 self.robots[r].on_reserve(sender, cell)
 
-    def ask(self, sender: int, receiver: int, sender_cell: Cell) -> Optional[bool]:
+    async def ask(self, sender: int, receiver: int, sender_cell: Cell) -> Optional[bool]:
         """Request and (unless the receiver is silent) reply."""
         self.tally.sent["request"][sender] += 1
         self.sequence += 1
         if receiver in self.silent:
             return None
-        moved = self.robots[receiver].on_request(sender, sender_cell)
+        moved = await self.robots[receiver].on_request(sender, sender_cell)
         if receiver in self.crashing:  # dies before it replies: it moves nowhere
             self.robots[receiver].action = STAY
             self.silent = self.silent | {receiver}
@@ -286,12 +292,25 @@ class LocalLink(Link):
         self.sequence += 1
         return moved
 
-    def pull(self, sender: int, receiver: int, cell: Cell) -> None:
-        """Ask the swap partner to follow."""
+    async def pull(self, sender: int, receiver: int, cell: Cell) -> Optional[bool]:
+        """Ask the swap partner to follow; it answers whether it did."""
         self.tally.sent["pull"][sender] += 1
         self.sequence += 1
-        if receiver not in self.silent:
-            self.robots[receiver].on_pull(sender, cell)
+        if receiver in self.silent:
+            return None
+        self.tally.sent["reply"][receiver] += 1
+        self.sequence += 1
+        return self.robots[receiver].on_pull(sender, cell)
+
+
+def run_now(coroutine):
+    """Run a coroutine that never waits (every message answered at once): its value."""
+    try:
+        coroutine.send(None)
+    except StopIteration as done:
+        return done.value
+    coroutine.close()
+    raise RuntimeError("a negotiation waited on something in process")
 
 
 def neighbour_ids(ways: Mapping[Cell, Sequence[Cell]],
@@ -321,8 +340,9 @@ def _hello_rounds(hellos: Dict[int, Hello],
         for i, batch in fresh.items():
             if not batch:
                 continue
+            if hellos[i].heard:
+                tally.sent["hello"][i] += 1  # one broadcast to its neighbours
             for r in hellos[i].heard:
-                tally.sent["hello"][i] += 1
                 incoming[r].extend(batch)
         fresh = {}
         for r, batch in incoming.items():
@@ -370,8 +390,8 @@ def negotiate_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequen
     talking = [i for i in range(n) if i not in silent]
     hellos = {i: Hello(i, pos[i], goal_of[i], int(waiting[i]), int(base[i]),
                        tuple(r for r in near[i] if r not in silent)) for i in talking}
-    for i in talking:  # round 0: the hello itself, to every robot sensed near
-        tally.sent["hello"][i] += len(near[i])
+    for i in talking:  # round 0: the hello itself, to the robots sensed near
+        tally.sent["hello"][i] += 1 if near[i] else 0
     known, hello_rounds = _hello_rounds(hellos, tally)
     walls = frozenset(p for p, g in zip(pos, goal_of)
                       if p == g and len(ways.get(p, ())) == 1)  # the parked bulletin
@@ -398,7 +418,7 @@ def negotiate_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequen
                 link.sequence += hops
                 holder = r
             if not robots[r].is_planned():
-                robots[r].plan()
+                run_now(robots[r].plan())
         tally.rounds = max(tally.rounds, 1 + hello_rounds + link.sequence)
         tally.clusters += 1
     confirmed, confirm_rounds = _confirm(robots, link.silent, tally)
