@@ -67,6 +67,12 @@
     feature_first_retry_s: 0.1
     # How often a pending request checks whether the peer's service is discovered.
     service_poll_s: 0.005
+
+    # Negotiated arbitration (grid_sim's arbitration:=negotiated; gatgs_ros.ros.negotiation_peer):
+    # the longest a robot waits for its neighbours' hellos, a reply to a request, or the
+    # word that the robot ahead of it left; past it the neighbour counts as unable to
+    # move (or the robot stays this step).
+    negotiation_timeout_s: 2.0
     # Which feature clients a robot creates before it needs them, so that discovery is
     # done by the first request (a request to an undiscovered service waits for it):
     # all = of every robot of the episode, once bound to it (before step 0; the robots

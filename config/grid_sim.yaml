@@ -46,6 +46,11 @@
     # config/sim.yaml's shielding.shield (a test keeps them equal), as are vertex_tie
     # and swap.
     shield: pibt
+    # pibt only: who runs PIBT: central (this node hears every robot's order and plans
+    # everyone) or negotiated (the robots negotiate it among themselves, message by
+    # message, and this node only applies and checks their moves: docs/negotiation.md).
+    # The default is config/sim.yaml's shielding.arbitration (a test keeps them equal).
+    arbitration: central
 
     # Wall-clock seconds to wait for a step's actions; a robot that misses it stays
     # that step, is logged, and is not waited for again until it speaks.

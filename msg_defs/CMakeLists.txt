@@ -9,6 +9,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RobotAction.msg"
   "msg/EpisodeStatus.msg"
   "msg/Embedding.msg"
+  "msg/Negotiation.msg"
   "srv/GetFeatures.srv"
   "action/Navigate.action"
 )

@@ -158,7 +158,7 @@ def test_the_nodes_defaults_are_the_simulators():
     """grid_sim's shield and the agents' preference rule default to config/sim.yaml's."""
     sim = load_config("sim")["shielding"]
     agent, grid_sim = load_node_config("agent"), load_node_config("grid_sim")
-    assert grid_sim["shield"] == sim["shield"]
+    assert grid_sim["shield"] == sim["shield"] and grid_sim["arbitration"] == sim["arbitration"]
     assert [agent[k] for k in ("preferences", "temperature", "preference_seed",
                                "distance_weight")] == \
         [sim[k] for k in ("preferences", "temperature", "seed", "distance_weight")]

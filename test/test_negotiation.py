@@ -27,6 +27,17 @@ def _free(gmap):
     return [(r, c) for r in range(h) for c in range(w) if gmap.grid[r, c] == 0]
 
 
+# What one robot sends in a step at most, whatever the crowd: one hello, one turn, a
+# request and a reservation per choice (five actions, and its stay), a reply to a
+# request and to a pull, one pull, one left.
+BOUNDS = {"hello": 1, "turn": 1, "request": 4, "reserve": 6, "reply": 2, "pull": 1, "left": 1}
+
+
+def _assert_bounded(tally):
+    for kind, most in BOUNDS.items():
+        assert max(tally.sent[kind], default=0) <= most, kind
+
+
 def test_random_steps_equal_central_pibt():
     """Random maps, crowds, orders and priorities: every swap/hindrance setting, same moves."""
     rng = random.Random(1)
@@ -46,9 +57,10 @@ def test_random_steps_equal_central_pibt():
             for swap in (False, True):
                 for hindrance in (False, True):
                     central = pibt_step(gmap, pos, prefs, order, goals, fields, swap, hindrance)
-                    negotiated, _ = negotiate_step(gmap, pos, prefs, waiting, base, goals,
-                                                   dist.field, swap, hindrance)
+                    negotiated, tally = negotiate_step(gmap, pos, prefs, waiting, base, goals,
+                                                       dist.field, swap, hindrance)
                     assert negotiated == central
+                    _assert_bounded(tally)
                     steps += 1
             pos = apply_actions(pos, central)
     assert steps >= 1000
@@ -121,8 +133,7 @@ def test_message_counts_of_a_hand_worked_step():
     actions, tally = negotiate_step(gmap, pos, [[RIGHT, STAY], [STAY, RIGHT]], [1, 0], [3, 0],
                                     goals, dist.field, swap=False)
     assert actions == [RIGHT, RIGHT]
-    # round 0: each hello; round 1: each passes its own on; round 2: the other's (nothing new)
-    assert tally.sent["hello"] == [3, 3]
+    assert tally.sent["hello"] == [1, 1]  # one broadcast each
     assert tally.sent["request"] == [1, 0] and tally.sent["reply"] == [0, 1]
     # robot 0 reserves (0,1); robot 1, barred from (0,0) and its own cell, reserves (0,2)
     assert tally.sent["reserve"] == [1, 1]
@@ -140,7 +151,7 @@ def test_a_far_away_robot_sends_nothing_to_another_cluster():
     prefs = [[RIGHT, STAY]] * 2 + [[LEFT, STAY]] * 2
     _, tally = negotiate_step(gmap, pos, prefs, [0] * 4, [3, 3, 2, 4], goals, dist.field)
     assert tally.clusters == 2
-    assert tally.sent["hello"] == [3, 3, 3, 3]
+    assert tally.sent["hello"] == [1, 1, 1, 1]
 
 
 @pytest.mark.parametrize("fault", ["silent", "crashing"])

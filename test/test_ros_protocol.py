@@ -16,7 +16,8 @@ from gatgs_ros.ros.protocol import FleetKey, FleetKeyError, StepGate
 MSG_DEFS = Path(__file__).resolve().parent.parent / "msg_defs"
 KINDS = {"sense": ("msg/RobotSense.msg", 0), "action": ("msg/RobotAction.msg", 0),
          "status": ("msg/EpisodeStatus.msg", 0), "request": ("srv/GetFeatures.srv", 0),
-         "reply": ("srv/GetFeatures.srv", 1), "embedding": ("msg/Embedding.msg", 0)}
+         "reply": ("srv/GetFeatures.srv", 1), "embedding": ("msg/Embedding.msg", 0),
+         "negotiation": ("msg/Negotiation.msg", 0)}
 
 
 def _fields_of(path: str, part: int):
@@ -42,7 +43,7 @@ def _sense(**fields):
     base = dict(episode_id="ep", step=3, robot_id=1, row=2, col=2, goal_row=4, goal_col=0,
                 fov_height=3, fov_width=3,
                 fov_obstacles=[0] * 9, visible_ids=[0], visible_drow=[-1], visible_dcol=[1],
-                deadline_s=1.0, final=False, signature=b"")
+                parked_rows=[4], parked_cols=[0], deadline_s=1.0, final=False, signature=b"")
     return SimpleNamespace(**{**base, **fields})
 
 
@@ -56,9 +57,33 @@ def _action(**fields):
 
 def _status(**fields):
     base = dict(episode_id="ep", case_digest="c", map_digest="m", started_s=1.5,
-                fov_height=7, fov_width=7, state=1, step=0, time_limit=10, num_agents=3,
+                fov_height=7, fov_width=7, arbitration="central", swap=True, hindrance=True,
+                state=1, step=0, time_limit=10, num_agents=3,
                 agents_at_goal=0, message="step 0", signature=b"")
     return SimpleNamespace(**{**base, **fields})
+
+
+def _negotiation(**fields):
+    base = dict(episode_id="ep", step=3, sender=1, kind=protocol.RESERVE, receivers=[0, 2],
+                cluster=0, seq=4, row=2, col=3, goal_row=0, goal_col=0, waiting=0, base=0,
+                ok=False, origin=0, signature=b"")
+    return SimpleNamespace(**{**base, **fields})
+
+
+@pytest.mark.parametrize("fields, reason", [
+    ({}, None),
+    ({"kind": protocol.HELLO, "goal_row": 4, "goal_col": 4}, None),
+    ({"kind": 8}, "bad_negotiation"),
+    ({"sender": 3}, "bad_negotiation"),             # not in the case
+    ({"receivers": [0, 5]}, "bad_negotiation"),
+    ({"origin": 9}, "bad_negotiation"),
+    ({"row": 5}, "bad_negotiation"),                # the cell off the 5x5 map
+    ({"kind": protocol.HELLO, "goal_col": -1}, "bad_negotiation"),
+    ({"kind": protocol.TURN, "row": 9}, None),      # a turn names no cell
+])
+def test_a_negotiation_message_is_checked(fields, reason):
+    """Check a robot's negotiation check: kind, robot ids, cells."""
+    assert protocol.check_negotiation(_negotiation(**fields), 3, (5, 5)) == reason
 
 
 def _reply(**fields):
@@ -84,6 +109,8 @@ def _reply(**fields):
      "bad_neighbours"),
     ({"visible_drow": [2]}, "bad_neighbours"),            # outside the 3x3 FOV
     ({"visible_drow": [0], "visible_dcol": [0]}, "bad_neighbours"),
+    ({"parked_rows": [4, 1]}, "bad_position"),
+    ({"parked_cols": [5]}, "bad_position"),
     ({"deadline_s": math.nan}, "bad_value"),
     ({"deadline_s": 0.0}, "bad_value"),
 ])
@@ -138,6 +165,7 @@ def test_a_request_is_checked(fields, reason):
 @pytest.mark.parametrize("fields, bad", [
     ({}, False), ({"episode_id": ""}, True), ({"episode_id": "a b"}, True),
     ({"state": 7}, True), ({"agents_at_goal": 4}, True), ({"started_s": math.inf}, True),
+    ({"arbitration": "vote"}, True), ({"arbitration": "negotiated"}, False),
 ])
 def test_a_status_is_checked(fields, bad):
     """Check a malformed status (no episode id, an unknown state, counts) is refused."""
@@ -157,7 +185,8 @@ def test_a_signature_covers_every_field_and_the_episode():
                                           exchange_round=0, signature=b""),
                "embedding": SimpleNamespace(episode_id="ep", step=3, robot_id=2,
                                             exchange_round=0, features=[0.5, -1.0],
-                                            signature=b"")}
+                                            signature=b""),
+               "negotiation": _negotiation()}
     changed = {"str": "other", "int": 77, "f64": 2.5, "f32": 0.25, "ints": [1, 2, 3],
                "f32s": [9.0]}
     for kind, msg in samples.items():

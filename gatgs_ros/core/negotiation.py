@@ -7,15 +7,15 @@ protocol between them:
 
 * **hello** (start of a step): a robot tells the robots within two moves (its
   *neighbours*: every robot that can want a cell next to it) its cell, goal and
-  priority (steps waited, start distance, id), then passes on, in rounds, what it
-  heard, so every robot of a *cluster* (robots linked by chains of neighbours)
-  learns the cluster's robots, cells and priorities.  A robot that does not say
-  hello in the first round is not heard of: it counts as a wall.
+  priority (steps waited, start distance, id).  The robots linked by chains of
+  neighbours that said hello are a *cluster*; every robot of it overhears the
+  cluster's hellos, so each knows the cluster's robots, cells and priorities.  A
+  robot that does not say hello is not heard of: it counts as a wall.
 * **turn**: the cluster's highest-priority robot plans first; whoever ends a
-  session hands the turn to the next robot in priority order that it does not know
-  to be planned (relayed along neighbours).  Robots of other clusters cannot touch
-  the same cells or robots, so clusters negotiate at once, and sessions in priority
-  order within a cluster give exactly central PIBT's result.
+  session hands the turn to the next robot in priority order that is not planned
+  yet.  Robots of other clusters cannot touch the same cells or robots, so clusters
+  negotiate at once, and sessions in priority order within a cluster give exactly
+  central PIBT's result.
 * **request / reply** (priority inheritance): a robot that wants the cell of an
   unplanned neighbour reserves it and asks it to move; the occupant plans with the
   asker's cell barred and replies whether it moved; on "cannot" (or no reply) the
@@ -24,6 +24,15 @@ protocol between them:
   neighbours, the only robots that could want that cell.
 * **pull** (PIBT's swap): a robot that backs off asks its swap partner to follow
   into its cell; the partner does if its own order has that move.
+
+Hellos, requests, replies, reservations and pulls are addressed to neighbours, the
+turn to the robot it passes to; every robot of a cluster also *overhears* its
+cluster's hellos and sequence (one shared channel, as a DDS topic is, or a radio
+whose range covers the cluster), which is how each learns its cluster, who is
+planned and, over ROS, applies the messages in one order.  So a robot *sends* a
+small bounded number of messages a step (one hello, one turn, a request and a
+reservation per choice it tries, one reply, pull, left ...), and *hears* its
+cluster's.
 
 A robot moves only into a cell it reserved, and only its neighbours could reserve
 that cell, before or after it in its cluster's single sequence of sessions: so no
@@ -34,17 +43,16 @@ walks' walls, which can lie beyond anyone's neighbours) are a fleet-wide bulleti
 a robot says so when it parks there or leaves, not every step.
 
 Exact equality with central PIBT needs each cluster's sessions in priority order,
-and a robot cannot know by itself that no higher robot's push is coming through
-its lower-priority neighbours: so hello spreads through the whole cluster and the
-turn walks it, and messages per robot grow with a cluster's size and diameter
-(:class:`Tally` counts them; docs/negotiation.md measures them).
+and a robot cannot know from its neighbours alone that no higher robot's push is
+coming through its lower-priority neighbours: that is why the cluster overhears
+its hellos and the turn goes round it in priority order (:class:`Tally` counts the
+messages; docs/negotiation.md measures them).
 
 Written by hand: no package runs PIBT as a message protocol.
 """
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 from typing import Callable, Dict, FrozenSet, List, Mapping, Optional, Sequence, Set, Tuple
 
@@ -243,7 +251,7 @@ class Tally:
     """
 
     sent: Dict[str, List[int]]
-    rounds: int = 0  # the longest cluster's message rounds (hello rounds + its sequence)
+    rounds: int = 0  # the longest cluster's message rounds (hello, its sequence, confirming)
     clusters: int = 0
 
     @classmethod
@@ -269,10 +277,13 @@ class LocalLink(Link):
     silent: FrozenSet[int] = frozenset()
     crashing: FrozenSet[int] = frozenset()
     sequence: int = 0  # the messages of the current cluster that wait on each other
+    overheard: Optional[Set[int]] = None  # the current cluster's robots heard reserving
 
     def announce(self, sender: int, receivers: Sequence[int], cell: Cell) -> None:
         """Deliver a reservation to every listening neighbour: one broadcast, no round."""
         self.tally.sent["reserve"][sender] += 1 if receivers else 0
+        if self.overheard is not None:
+            self.overheard.add(sender)
         for r in receivers:
             if r not in self.silent:
                 self.robots[r].on_reserve(sender, cell)
@@ -313,57 +324,37 @@ def run_now(coroutine):
     raise RuntimeError("a negotiation waited on something in process")
 
 
+def within_two_moves(ways: Mapping[Cell, Sequence[Cell]], cell: Cell,
+                     occupant: Mapping[Cell, int]) -> List[int]:
+    """The robots of ``occupant`` (cell -> id) two moves or fewer from ``cell``, ids ascending."""
+    seen, frontier = {cell}, [cell]
+    for _ in range(2):
+        frontier = [u for c in frontier for u in ways.get(c, ()) if u not in seen]
+        seen.update(frontier)
+    return sorted(occupant[c] for c in seen if c in occupant and c != cell)
+
+
 def neighbour_ids(ways: Mapping[Cell, Sequence[Cell]],
                   positions: Sequence[Cell]) -> List[List[int]]:
     """Each robot's neighbours: the robots within two moves of it, ids ascending."""
     occupant = {p: i for i, p in enumerate(positions)}
-    out = []
-    for i, p in enumerate(positions):
-        seen = {p}
-        frontier = [p]
-        for _ in range(2):
-            frontier = [u for c in frontier for u in ways.get(c, ()) if u not in seen]
-            seen.update(frontier)
-        out.append(sorted(occupant[c] for c in seen if c in occupant and occupant[c] != i))
+    return [within_two_moves(ways, p, occupant) for p in positions]
+
+
+def clusters_of(hellos: Mapping[int, Hello]) -> Dict[int, Dict[int, Hello]]:
+    """Each robot's cluster: the hellos of the robots linked to it by chains of heard ones."""
+    out: Dict[int, Dict[int, Hello]] = {}
+    for start in hellos:
+        if start in out:
+            continue
+        cluster, frontier = {start: hellos[start]}, [start]
+        while frontier:
+            frontier = [r for at in frontier for r in hellos[at].heard
+                        if r in hellos and r not in cluster]
+            cluster.update((r, hellos[r]) for r in frontier)
+        for r in cluster:
+            out[r] = cluster
     return out
-
-
-def _hello_rounds(hellos: Dict[int, Hello],
-                  tally: Tally) -> Tuple[Dict[int, Dict[int, Hello]], int]:
-    """Spread every hello through its cluster in rounds; return what each robot knows."""
-    known = {i: {i: h} for i, h in hellos.items()}
-    fresh = {i: [h] for i, h in hellos.items()}
-    rounds = 0
-    while any(fresh.values()):
-        rounds += 1
-        incoming: Dict[int, List[Hello]] = {i: [] for i in hellos}
-        for i, batch in fresh.items():
-            if not batch:
-                continue
-            if hellos[i].heard:
-                tally.sent["hello"][i] += 1  # one broadcast to its neighbours
-            for r in hellos[i].heard:
-                incoming[r].extend(batch)
-        fresh = {}
-        for r, batch in incoming.items():
-            new = {h.robot: h for h in batch if h.robot not in known[r]}
-            known[r].update(new)
-            fresh[r] = sorted(new.values(), key=lambda h: h.robot)
-    return known, rounds
-
-
-def _route(known: Mapping[int, Hello], start: int, goal: int) -> int:
-    """Hops from ``start`` to ``goal`` along heard neighbours (breadth first)."""
-    hops, seen, frontier = 0, {start}, deque([(start, 0)])
-    while frontier:
-        at, hops = frontier.popleft()
-        if at == goal:
-            return hops
-        for r in known[at].heard:
-            if r not in seen and r in known:
-                seen.add(r)
-                frontier.append((r, hops + 1))
-    return hops
 
 
 def negotiate_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequence[Sequence[int]],
@@ -390,9 +381,9 @@ def negotiate_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequen
     talking = [i for i in range(n) if i not in silent]
     hellos = {i: Hello(i, pos[i], goal_of[i], int(waiting[i]), int(base[i]),
                        tuple(r for r in near[i] if r not in silent)) for i in talking}
-    for i in talking:  # round 0: the hello itself, to the robots sensed near
+    for i in talking:  # one broadcast to the robots sensed near (the cluster overhears)
         tally.sent["hello"][i] += 1 if near[i] else 0
-    known, hello_rounds = _hello_rounds(hellos, tally)
+    known = clusters_of(hellos)
     walls = frozenset(p for p, g in zip(pos, goal_of)
                       if p == g and len(ways.get(p, ())) == 1)  # the parked bulletin
     robots = {i: Negotiator(i, gmap, field_of, swap, hindrance) for i in talking}
@@ -406,20 +397,19 @@ def negotiate_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequen
             continue
         cluster = sorted(known[i].values(), key=lambda h: h.rank)
         done.update(h.robot for h in cluster)
-        link.sequence = 0
+        link.sequence, link.overheard = 0, set()
         holder = cluster[0].robot
-        for h in cluster:  # the turn walks the cluster in priority order
+        for h in cluster:  # the turn goes round the cluster in priority order
             r = h.robot
             if r != holder:
-                if r in robots[holder].planned:
+                if r in link.overheard:
                     continue
-                hops = _route(known[holder], holder, r)
-                tally.sent["turn"][holder] += hops  # the holder and each relay send once
-                link.sequence += hops
+                tally.sent["turn"][holder] += 1
+                link.sequence += 1
                 holder = r
             if not robots[r].is_planned():
                 run_now(robots[r].plan())
-        tally.rounds = max(tally.rounds, 1 + hello_rounds + link.sequence)
+        tally.rounds = max(tally.rounds, 1 + link.sequence)
         tally.clusters += 1
     confirmed, confirm_rounds = _confirm(robots, link.silent, tally)
     tally.rounds += confirm_rounds

@@ -56,7 +56,7 @@ from rclpy.node import Node
 from rclpy.task import Future
 
 from gatgs_ros.config import load_node_config
-from gatgs_ros.core.arbiter import BASELINE
+from gatgs_ros.core.arbiter import BASELINE, NEGOTIATED
 from gatgs_ros.core.grid import STAY
 from gatgs_ros.core.preferences import PreferenceRule
 from gatgs_ros.policy.switching import EXPERT
@@ -73,35 +73,12 @@ from .params import UnknownParameterError, check_overrides, declare_config
 from .alarms import Alarms
 from .feature_requests import FeatureRequests
 from .process_shared import ProcessShared, footprint
+from .sensor_window import SensorWindow
 
 TERMINAL = protocol.TERMINAL_STATES
 # Rejections logged in full per reason, then every LOG_EVERY-th; maps kept by digest;
 # senses kept while the robot waits for its episode and map.
 LOG_REJECTIONS, LOG_EVERY, KEEP_MAPS, KEEP_PENDING = 3, 100, 4, 8
-
-
-class SensorWindow:
-    """The obstacle channel of a robot's observation: its sensor's current FOV window.
-
-    Given to :class:`~gatgs_ros.policy.api.AgentBrain` as its ``windows``, so the
-    observation's obstacles are what the robot's sensor message says, not a
-    window of the static map.
-    """
-
-    def __init__(self):
-        self.cell: Optional[Tuple[int, int]] = None
-        self.window: Optional[np.ndarray] = None
-
-    def update(self, cell: Tuple[int, int], window: np.ndarray) -> None:
-        """Take the reading of a sense message: the robot's cell and its FOV window."""
-        self.cell, self.window = (int(cell[0]), int(cell[1])), window
-
-    def __call__(self, rows, cols) -> np.ndarray:
-        """Return ``[1, r_h, r_w]``: the window, for the robot's own cell only."""
-        if len(rows) != 1 or (int(rows[0]), int(cols[0])) != self.cell:
-            raise ValueError(f"the sensor window is of cell {self.cell}, not of "
-                             f"{list(zip(rows, cols))}")
-        return self.window[None]
 
 
 class RobotAgent(FeatureRequests, Node):
@@ -139,6 +116,7 @@ class RobotAgent(FeatureRequests, Node):
         self.poll_s = float(settings["service_poll_s"])
         self.preconnect = str(settings["preconnect"])
         self.brain = None
+        self.peer = None  # its side of the negotiation, under negotiated arbitration
         self.fov: Optional[Tuple[int, int]] = None  # the sensor's, once bound
         self.step = -1
         self.gate = protocol.StepGate()
@@ -323,6 +301,8 @@ class RobotAgent(FeatureRequests, Node):
             self.brain = AgentBrain(self.policy, gmap, self.goal, self.robot_id,
                                     windows=self._sensor)
             self.brain.distances.field(self.goal)  # the goal's distance field, before step 0
+        if self.episode_status.arbitration == NEGOTIATED:
+            self.peer = self.shared.negotiation_peer(self, gmap, self.brain.distances)
         self.shared.announce_when_connected(self, self.timeout_s)
 
     def announce(self) -> None:
@@ -390,8 +370,10 @@ class RobotAgent(FeatureRequests, Node):
             brain.set_goal(goal)
         if self.policy is None:  # the pibt baseline: its rule, nothing exchanged
             order = brain.preferences((int(msg.row), int(msg.col)), step, self.rule.seed)
-            await self._publish(step, order[0], order, RobotAction.MODE_RULE, [], 0, 0, 0,
-                                began, float(msg.deadline_s))
+            action = await self._arbitrate(step, msg, order, order[0])
+            if self.step == step:
+                await self._publish(step, action, order, RobotAction.MODE_RULE, [], 0, 0, 0,
+                                    began, float(msg.deadline_s))
             return
         neighbours = protocol.sense_neighbours(msg)
         self._sensor.update((msg.row, msg.col), protocol.sense_window(msg))
@@ -427,12 +409,26 @@ class RobotAgent(FeatureRequests, Node):
                 return
         order = brain.preferences(step, self.rule)
         mode = RobotAction.MODE_EXPERT if brain.mode == EXPERT else RobotAction.MODE_LEARNED
+        action = await self._arbitrate(step, msg, order, action)
+        if self.step != step:  # superseded while it negotiated
+            return
         await self._publish(step, action, order, mode, received, sent, failed, timed_out,
                             began, float(msg.deadline_s))
         if self.preconnect == "visible":
             # After the action is out: creating a client costs milliseconds.
             for j, _, _ in neighbours:
                 self._client(j)
+
+    async def _arbitrate(self, step: int, msg: RobotSense, order, action: int) -> int:
+        """Under negotiated arbitration the move won from the neighbours, else ``action``."""
+        if self.peer is None:
+            return action
+        seen = {(msg.row + dr, msg.col + dc): j for j, dr, dc in protocol.sense_neighbours(msg)}
+        status = self.episode_status
+        move, _ = await self.peer.negotiate(
+            step, (int(msg.row), int(msg.col)), (int(msg.goal_row), int(msg.goal_col)), seen,
+            list(zip(msg.parked_rows, msg.parked_cols)), order, status.swap, status.hindrance)
+        return move
 
     def _enter_step(self, step: int) -> None:
         """Make ``step`` current: past values and waiters go, late waiters are refused."""

@@ -50,7 +50,7 @@ from rosgraph_msgs.msg import Clock
 from visualization_msgs.msg import MarkerArray
 
 from gatgs_ros.config import load_config, load_node_config
-from gatgs_ros.core.arbiter import Arbiter
+from gatgs_ros.core.arbiter import CENTRAL, NEGOTIATED, PIBT, Arbiter
 from gatgs_ros.core.astar import DistanceCache
 from gatgs_ros.core.episode_result import end_message, horizon_message
 from gatgs_ros.core.reference import episode_time_limit, expert_reference
@@ -64,6 +64,7 @@ from .domain_watch import DomainWatch
 from .episode import EpisodeBook
 from .grid_sim_result import episode_result
 from .markers import episode_markers
+from .negotiated_world import NegotiatedWorld
 from .node_runtime import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, NodeExit, run_node
 from .params import UnknownParameterError, check_overrides, declare_config
 
@@ -122,7 +123,8 @@ class GridSimNode(DomainWatch, Node):
         self.get_logger().info(
             f"grid_sim started: {self.case_name}, {self.case.gmap.height}x"
             f"{self.case.gmap.width}, {self.book.num_robots} robots, "
-            f"FOV {self.fov[0]}x{self.fov[1]}, shield {self.shielding.shield}, episode "
+            f"FOV {self.fov[0]}x{self.fov[1]}, shield {self.shielding.shield} "
+            f"({self.arbitration} arbitration), episode "
             f"{self.episode_id}, fleet key {'on' if self.key is not None else 'off'}")
 
     # -- start-up, in steps --------------------------------------------------------
@@ -162,10 +164,13 @@ class GridSimNode(DomainWatch, Node):
         """Load the case, the sensor and the shield; raise :class:`NodeExit` on bad ones."""
         cfg = self.cfg
         try:
-            self.sim = sim_settings().with_shielding({"shield": cfg["shield"]})
+            self.sim = sim_settings().with_shielding({"shield": cfg["shield"],
+                                                      "arbitration": cfg["arbitration"]})
             self.shielding = self.sim.shielding
         except ValueError as err:
             raise NodeExit(EXIT_BAD_INPUT, f"bad shield: {err}")
+        self.arbitration = self.shielding.arbitration if self.shielding.shield == PIBT \
+            else CENTRAL  # who runs PIBT: this node, or the robots (negotiated)
         source = dict(map_file=cfg["map"], scen_file=cfg["scen"], agents=cfg["agents"],
                       preset=cfg["preset"], seed=cfg["seed"], case_index=cfg["case_index"])
         self.case_name = describe(**source)
@@ -268,6 +273,8 @@ class GridSimNode(DomainWatch, Node):
                                                self._on_deadline, autostart=False)
         self._scan_timer = self.create_timer(float(cfg["graph_scan_period_s"]),
                                              self._scan_graph)
+        self.negotiated = None if self.arbitration != NEGOTIATED else NegotiatedWorld(
+            self, self.case.gmap, self.shielding.vertex_tie, self.shielding.swap)
         if self.serve:
             from .navigate import NavigateServers  # noqa: PLC0415
 
@@ -299,6 +306,8 @@ class GridSimNode(DomainWatch, Node):
     # -- world -----------------------------------------------------------------
 
     def _advance(self, positions, actions, preferences):
+        if self.negotiated is not None:
+            return self.negotiated.advance(self.book.step, positions, actions)
         safe = self.arbiter.resolve(positions, actions, preferences)
         return apply_actions(positions, safe)
 
@@ -316,7 +325,9 @@ class GridSimNode(DomainWatch, Node):
         msg = EpisodeStatus(
             episode_id=self.episode_id, case_digest=self.case_digest,
             map_digest=self.map_digest, started_s=self.started_s,
-            fov_height=self.fov[0], fov_width=self.fov[1], state=state, step=self.book.step,
+            fov_height=self.fov[0], fov_width=self.fov[1], arbitration=self.arbitration,
+            swap=self.shielding.swap, hindrance=self.shielding.hindrance, state=state,
+            step=self.book.step,
             time_limit=self.book.time_limit, num_agents=self.book.num_robots,
             agents_at_goal=sum(self.book.at_goal()), message=message)
         protocol.sign_message(msg, "status", self.key)
@@ -406,10 +417,11 @@ class GridSimNode(DomainWatch, Node):
         timer = self._report_timer if book.final_round else self._deadline_timer
         deadline = float(self.cfg["final_report_timeout_s"]) if book.final_round \
             else self.deadline_s
+        parked = self.negotiated.parked(book.positions, book.goals) if self.negotiated else []
         for i, pub in enumerate(self.sense_pubs):
             msg = RobotSense(episode_id=self.episode_id)
             protocol.fill_sense(msg, book.step, i, book.positions[i], book.goals[i],
-                                windows[i], seen[i], deadline, book.final_round)
+                                windows[i], seen[i], deadline, book.final_round, parked)
             protocol.sign_message(msg, "sense", self.key)
             pub.publish(msg)
         book.count("sense", book.num_robots)
@@ -505,8 +517,6 @@ class GridSimNode(DomainWatch, Node):
             return
         self._state = "running"
         self._begin_step()
-
-    # -- strangers ---------------------------------------------------------------
 
     # -- the end ---------------------------------------------------------------
 

@@ -53,8 +53,10 @@ def episode_result(node, success: bool, message: str, startup_missing) -> Episod
             "episode_id": node.episode_id, "case_digest": node.case_digest,
             "fleet_key": node.key is not None, **flags,
             # grid_sim's own shield settings; the preference rule is each agent's (its log)
-            "shield_settings": {k: node.shielding.as_dict()[k]
-                                for k in ("shield", "vertex_tie", "swap", "hindrance")},
+            "shield_settings": dict({k: node.shielding.as_dict()[k]
+                                     for k in ("shield", "vertex_tie", "swap", "hindrance")},
+                                    arbitration=node.arbitration),
+            **({} if node.negotiated is None else {"negotiation": node.negotiated.summary()}),
             "requests": {"sent": sum(r.requests_sent for r in book.robots),
                          "failed": sum(r.requests_failed for r in book.robots),
                          "timed_out": sum(r.requests_timed_out for r in book.robots)},

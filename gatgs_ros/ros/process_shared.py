@@ -17,6 +17,7 @@ from gatgs_ros.policy.variants import GRAPH_FILTER
 from . import protocol
 from .alarms import Alarms
 from .embedding_inbox import EmbeddingInbox
+from .negotiation_peer import NegotiationPeer, NegotiationWire
 
 if TYPE_CHECKING:  # pragma: no cover
     from .agent_node import RobotAgent
@@ -66,6 +67,7 @@ class ProcessShared:
         self._scheduled = {"think": False, "decide": False}  # its batch task is made
         self.robots: List["RobotAgent"] = []
         self.inbox: Optional[EmbeddingInbox] = None  # embedding_transport:=topic only
+        self.wire: Optional[NegotiationWire] = None  # arbitration:=negotiated only
 
     def adopt(self, node: "RobotAgent", timeout_s: float, retry_s: float,
               poll_s: float) -> None:
@@ -214,6 +216,16 @@ class ProcessShared:
                                     f"connected: {footprint()}")
         for robot in robots:
             robot.announce()
+
+    def negotiation_peer(self, robot: "RobotAgent", gmap, distances) -> NegotiationPeer:
+        """Return ``robot``'s side of negotiated arbitration, on the process's one wire."""
+        if self.wire is None:
+            self.wire = NegotiationWire(self.owner, self.group, robot.key, self.owner._reject,
+                                        self.nudge)
+        self.wire.num_robots, self.wire.map_shape = robot.num_agents, gmap.grid.shape
+        return NegotiationPeer(robot.robot_id, robot.episode, gmap, distances, self.wire,
+                               self.timeouts, robot.executor,
+                               float(robot.settings["negotiation_timeout_s"]))
 
     def client(self, peer: int):
         """Return the process's client of robot ``peer``'s feature service.

@@ -38,6 +38,7 @@ from typing import Any, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 
+from gatgs_ros.core.arbiter import ARBITRATIONS
 from gatgs_ros.core.grid import NUM_ACTIONS
 from gatgs_ros.core.preferences import check_preferences
 
@@ -45,6 +46,7 @@ MAP_TOPIC = "/map"
 STATUS_TOPIC = "/episode_status"
 CLOCK_TOPIC = "/clock"
 MARKERS_TOPIC = "/markers"
+NEGOTIATION_TOPIC = "/negotiation"
 FRAME_ID = "map"
 OCCUPIED, FREE = 100, 0
 
@@ -212,7 +214,8 @@ WIRE_FIELDS: Dict[str, Tuple[Tuple[str, str], ...]] = {
               ("col", "int"), ("goal_row", "int"), ("goal_col", "int"), ("fov_height", "int"),
               ("fov_width", "int"),
               ("fov_obstacles", "ints"), ("visible_ids", "ints"), ("visible_drow", "ints"),
-              ("visible_dcol", "ints"), ("deadline_s", "f64"), ("final", "int")),
+              ("visible_dcol", "ints"), ("parked_rows", "ints"), ("parked_cols", "ints"),
+              ("deadline_s", "f64"), ("final", "int")),
     "action": (("episode_id", "str"), ("step", "int"), ("robot_id", "int"),
                ("action", "int"), ("preferences", "ints"), ("mode", "int"),
                ("received_from", "ints"), ("requests_sent", "int"),
@@ -228,9 +231,14 @@ WIRE_FIELDS: Dict[str, Tuple[Tuple[str, str], ...]] = {
                   ("exchange_round", "int"), ("features", "f32s")),
     "status": (("episode_id", "str"), ("case_digest", "str"), ("map_digest", "str"),
                ("started_s", "f64"), ("fov_height", "int"), ("fov_width", "int"),
+               ("arbitration", "str"), ("swap", "int"), ("hindrance", "int"),
                ("state", "int"), ("step", "int"),
                ("time_limit", "int"), ("num_agents", "int"), ("agents_at_goal", "int"),
                ("message", "str")),
+    "negotiation": (("episode_id", "str"), ("step", "int"), ("sender", "int"), ("kind", "int"),
+                    ("receivers", "ints"), ("cluster", "int"), ("seq", "int"), ("row", "int"),
+                    ("col", "int"), ("goal_row", "int"), ("goal_col", "int"),
+                    ("waiting", "int"), ("base", "int"), ("ok", "int"), ("origin", "int")),
 }
 
 
@@ -390,6 +398,10 @@ def check_sense(msg, robot_id: int, fov: Tuple[int, int], map_shape: Tuple[int, 
             or any(abs(r) > fh // 2 or abs(c) > fw // 2 or r == c == 0
                    for r, c in zip(drow, dcol)):
         return "bad_neighbours"
+    if len(msg.parked_rows) != len(msg.parked_cols) \
+            or not all(0 <= r < map_shape[0] and 0 <= c < map_shape[1]
+                       for r, c in zip(msg.parked_rows, msg.parked_cols)):
+        return "bad_position"
     if not (_finite(msg.deadline_s) and msg.deadline_s > 0):
         return "bad_value"
     return None
@@ -437,8 +449,30 @@ def check_status(msg) -> Optional[str]:
     """Return why an ``EpisodeStatus`` is malformed, or ``None`` (reason ``bad_status``)."""
     if check_token(msg.episode_id, "episode id") is not None \
             or msg.state not in (STATE_WAITING, STATE_RUNNING) + TERMINAL_STATES \
-            or msg.agents_at_goal > msg.num_agents or not _finite(msg.started_s):
+            or msg.agents_at_goal > msg.num_agents or not _finite(msg.started_s) \
+            or msg.arbitration not in ARBITRATIONS:
         return "bad_status"
+    return None
+
+
+# Negotiation.KIND_*, as gatgs_ros.core.negotiation.KINDS names them.
+HELLO, TURN, REQUEST, REPLY, RESERVE, PULL, PROBE, LEFT = range(8)
+NEGOTIATION_KINDS = ("hello", "turn", "request", "reply", "reserve", "pull", "probe", "left")
+
+
+def check_negotiation(msg, num_robots: int, map_shape: Tuple[int, int]) -> Optional[str]:
+    """Return why a ``Negotiation`` message is malformed, or ``None`` (``bad_negotiation``).
+
+    Checked: the kind, every robot id in the case, its cells on the map.
+    """
+    cells = [(msg.row, msg.col)] if msg.kind in (HELLO, REQUEST, RESERVE, PULL) else []
+    if msg.kind == HELLO:
+        cells.append((msg.goal_row, msg.goal_col))
+    if not 0 <= msg.kind < len(NEGOTIATION_KINDS) \
+            or not all(0 <= int(i) < num_robots for i in (msg.sender, msg.origin,
+                                                          *msg.receivers)) \
+            or not all(0 <= r < map_shape[0] and 0 <= c < map_shape[1] for r, c in cells):
+        return "bad_negotiation"
     return None
 
 
@@ -505,7 +539,7 @@ class StepGate:
 
 def fill_sense(msg, step: int, robot_id: int, cell, goal, fov_window: np.ndarray,
                neighbours: Sequence[Tuple[int, int, int]], deadline_s: float,
-               final: bool = False) -> None:
+               final: bool = False, parked: Sequence[Tuple[int, int]] = ()) -> None:
     """Fill a ``RobotSense`` from one robot's sensor reading and its current goal."""
     msg.step = int(step)
     msg.robot_id = int(robot_id)
@@ -516,6 +550,8 @@ def fill_sense(msg, step: int, robot_id: int, cell, goal, fov_window: np.ndarray
     msg.visible_ids = [int(n[0]) for n in neighbours]
     msg.visible_drow = [int(n[1]) for n in neighbours]
     msg.visible_dcol = [int(n[2]) for n in neighbours]
+    msg.parked_rows = [int(c[0]) for c in parked]
+    msg.parked_cols = [int(c[1]) for c in parked]
     msg.deadline_s = float(deadline_s)
     msg.final = bool(final)
 

@@ -14,6 +14,11 @@ float64 started_s
 # The robots' sensor FOV (rows x cols): a model trained for another is refused.
 uint16 fov_height
 uint16 fov_width
+# Who runs PIBT under the pibt shield: "central" (grid_sim) or "negotiated" (the
+# robots, with PIBT's swap and hindrance as given), so every robot plays the same game.
+string arbitration
+bool swap
+bool hindrance
 uint8 state
 uint32 step
 uint32 time_limit

@@ -21,6 +21,11 @@ uint8[] fov_obstacles
 uint32[] visible_ids
 int32[] visible_drow
 int32[] visible_dcol
+# Under negotiated arbitration with swap: the dead ends where a robot stands on its
+# goal (cells, row and col), the walls of PIBT's swap walks; a map update, since they
+# can lie beyond every robot's view (empty otherwise).
+int32[] parked_rows
+int32[] parked_cols
 # Wall-clock time the simulator waits for this step's action, in seconds.
 float64 deadline_s
 # True on the round after the episode ended: the robot decides nothing and only

@@ -1,0 +1,364 @@
+"""Negotiated PIBT over ROS: one robot's side of :mod:`gatgs_ros.core.negotiation`.
+
+Under grid_sim's ``arbitration:=negotiated`` no node plans for the fleet: each
+agent, once it has its preference order, negotiates its move with the robots
+near it and sends grid_sim the move it won (grid_sim only applies and checks).
+The planning is :class:`gatgs_ros.core.negotiation.Negotiator`'s, the very code
+the in-process negotiation runs; this module carries its messages
+(``gatgs_msgs/Negotiation`` on ``/negotiation``) and keeps the protocol's order:
+
+* **hello**: a robot tells the robots its sensor sees within two moves where it is,
+  where it goes and its priority, and overhears the hellos of the step until it
+  has every hello of its cluster (at most ``timeout_s``: a robot that says nothing
+  is not heard).
+* **one sequence per cluster**: turns, requests, replies, reservations and pulls
+  carry the cluster and a sequence number; only the robot holding the turn (or
+  asked) sends, each message takes the next number, and every robot of the
+  cluster applies them in number order.  DDS keeps order per writer only; the
+  numbers make a reservation reach every neighbour before anything that comes
+  after it, which is what the in-process negotiation's direct calls give.
+* **left, probe** (after planning, in any order): a move into an occupied cell
+  stands once its occupant says it left, a rotation once its probe comes back.
+  A robot that waits longer than ``timeout_s`` for a reply counts the other as
+  unable to move; one that waits that long for its "left" stays.
+
+One :class:`NegotiationWire` per process publishes and listens (reliable,
+transient-local, so a process that matches late still gets what was sent) and
+hands every message to the process's robots; with a fleet key every message is
+signed and checked.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import Dict, List, Mapping, Optional, Sequence, Set, Tuple
+
+from gatgs_msgs.msg import Negotiation
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+
+from gatgs_ros.core.grid import STAY, Cell, GridMap
+from gatgs_ros.core.negotiation import Hello, Link, Negotiator, within_two_moves
+
+from . import protocol
+from .protocol import HELLO, LEFT, PROBE, PULL, REPLY, REQUEST, RESERVE, TURN
+
+# Messages the wire keeps for a reader that matches late, and steps a robot keeps
+# messages of before it gets there.
+HISTORY, KEEP_AHEAD = 4096, 2
+SEQUENCED = (TURN, REQUEST, REPLY, RESERVE, PULL)
+
+
+def wire_qos() -> QoSProfile:
+    """Reliable and transient-local: a reader that matches late gets what it missed."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=HISTORY,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class NegotiationWire:
+    """The process's publisher and subscription of ``/negotiation``."""
+
+    def __init__(self, node, group, key, reject, nudge):
+        self.key, self.reject, self.nudge = key, reject, nudge
+        self.peers: Dict[int, "NegotiationPeer"] = {}
+        self.num_robots: Optional[int] = None
+        self.map_shape: Optional[Tuple[int, int]] = None
+        self.pub = node.create_publisher(Negotiation, protocol.NEGOTIATION_TOPIC, wire_qos(),
+                                         event_callbacks=protocol.lean_pub())
+        node.create_subscription(Negotiation, protocol.NEGOTIATION_TOPIC, self._on_message,
+                                 wire_qos(), callback_group=group,
+                                 event_callbacks=protocol.lean_sub())
+
+    def send(self, msg: Negotiation) -> None:
+        """Sign (with a fleet key) and publish."""
+        protocol.sign_message(msg, "negotiation", self.key)
+        self.pub.publish(msg)
+
+    def _on_message(self, msg: Negotiation) -> None:
+        if not self.peers or self.num_robots is None:
+            return
+        problem = None if self.key is None else self.key.check("negotiation", msg,
+                                                               msg.signature)
+        if problem is None:
+            problem = protocol.check_negotiation(msg, self.num_robots, self.map_shape)
+        if problem is not None:
+            self.reject(problem, f"negotiation message from robot {msg.sender}")
+            return
+        for peer in self.peers.values():
+            peer.receive(msg)
+
+
+class NegotiationPeer(Link):
+    """One robot's negotiation, step by step (module doc)."""
+
+    def __init__(self, robot: int, episode: str, gmap: GridMap, distances,
+                 wire: NegotiationWire, alarms, executor, timeout_s: float):
+        self.robot, self.gmap, self.ways = robot, gmap, gmap.adjacency()
+        self.distances, self.wire, self.alarms = distances, wire, alarms
+        self.executor, self.timeout_s = executor, timeout_s
+        self.negotiator: Optional[Negotiator] = None
+        self.episode = episode
+        self.step = -1
+        self.waiting, self.base, self.goal = 0, 0, None
+        self.ahead: Dict[int, List[Negotiation]] = {}
+        wire.peers[robot] = self
+
+    # -- priorities ---------------------------------------------------------------
+
+    def _priority(self, cell: Cell, goal: Cell) -> None:
+        """Steps waited and tie-break, as :class:`gatgs_ros.core.pibt.Priorities` keeps them."""
+        if goal != self.goal:  # the first step, or a lifelong episode's next task
+            self.goal, self.waiting = goal, 0
+            self.base = max(0, self.distances.distance(cell, goal))
+        self.waiting = 0 if cell == goal else self.waiting + 1
+
+    # -- the step ---------------------------------------------------------------
+
+    def _reset(self, step: int) -> None:
+        self.step, self.active = step, False
+        self.said: Dict[int, Tuple[Hello, Tuple[int, ...]]] = {}  # hello, its receivers
+        self.known: Dict[int, Hello] = {}
+        self.cluster: Optional[int] = None
+        self.order: List[int] = []
+        self.next_seq = 0
+        self.sequenced: Dict[int, Negotiation] = {}
+        self.early: List[Negotiation] = []
+        self.final = self.confirmed = self.cycle = self.probe_sent = False
+        self.holding = False
+        self.left_from: Set[int] = set()
+        self.left_sent: Set[int] = set()
+        self.held_probes: List[int] = []
+        self._reply: Optional[Future] = None
+        self._wake: Optional[Future] = None
+
+    async def negotiate(self, step: int, cell: Cell, goal: Cell,
+                        seen: Mapping[Cell, int], parked: Sequence[Cell], order: Sequence[int],
+                        swap: bool, hindrance: bool) -> Tuple[int, bool]:
+        """Return this robot's move for ``step`` and whether it was negotiated in full.
+
+        ``seen`` is what its sensor reports (cell -> robot), ``parked`` the sense's
+        parked dead ends; ``False`` means a wait ran out and the move is "stay".
+        """
+        if self.negotiator is None:
+            self.negotiator = Negotiator(self.robot, self.gmap, self.distances.field, swap,
+                                         hindrance)
+        self._priority(cell, goal)
+        self._reset(step)
+        self.cell, self.goal_cell, self.prefs = cell, goal, list(order)
+        self.parked = frozenset(parked)
+        near = tuple(within_two_moves(self.ways, cell, seen))
+        self.sensed = {c: r for c, r in seen.items() if r in near}
+        self.said[self.robot] = (Hello(self.robot, cell, goal, self.waiting, self.base), near)
+        if near:
+            self._send(HELLO, near, cell=cell)
+        for msg in self.ahead.pop(step, []):
+            self.receive(msg)
+        self.ahead = {s: m for s, m in self.ahead.items() if s > step}
+        await self._until(self._cluster_heard)  # who said nothing by then is not heard
+        self.known = self._cluster()
+        me = self.known[self.robot]
+        self.order = [h.robot for h in sorted(self.known.values(), key=lambda h: h.rank)]
+        self.cluster = self.order[0]
+        self.negotiator.begin(me, self.prefs, self.known, self.sensed, self.parked, self)
+        self.active = True
+        early, self.early = self.early, []
+        for msg in early:
+            self._sequence(msg)
+        if self.cluster == self.robot:
+            self.holding = True
+            self._spawn(self._hold_turn)
+        if not await self._until(self._done):
+            return STAY, False
+        return self.negotiator.action, True
+
+    async def _until(self, condition) -> bool:
+        """Wait (at most ``timeout_s``) until ``condition()``; whether it came true."""
+        give_up = time.monotonic() + self.timeout_s
+        while not condition():
+            if time.monotonic() >= give_up:
+                return False
+            self._wake = Future()
+            alarm = self.alarms.at(give_up, lambda fut=self._wake: self._settle(fut, None))
+            await self._wake
+            self.alarms.drop(alarm)
+        return True
+
+    def _poke(self) -> None:
+        if self._wake is not None:
+            self._settle(self._wake, None)
+
+    def _spawn(self, coroutine, *args) -> None:
+        """Start a task of this robot, and get it going (as :meth:`_settle`)."""
+        self.executor.create_task(coroutine, *args)
+        self.wire.nudge()
+
+    def _settle(self, fut: Future, value) -> None:
+        """Resolve a future this robot's task awaits, and get the task going."""
+        if not fut.done():
+            fut.set_result(value)
+            self.wire.nudge()
+
+    def _cluster(self) -> Dict[int, Hello]:
+        """This robot's cluster from the hellos heard: robots linked by chains of hellos."""
+        cluster, frontier = {self.robot}, [self.robot]
+        while frontier:
+            frontier = [r for at in frontier for r in self.said[at][1]
+                        if r in self.said and r not in cluster]
+            cluster.update(frontier)
+        return {r: replace(self.said[r][0], heard=tuple(q for q in self.said[r][1]
+                                                        if q in self.said))
+                for r in cluster}
+
+    def _cluster_heard(self) -> bool:
+        """Whether every robot a hello of this robot's cluster went to said hello too."""
+        return all(q in self.said for r in self._cluster() for q in self.said[r][1])
+
+    def _done(self) -> bool:
+        if not self.final or self.holding:
+            return False
+        return not self.negotiator.moves() or self.confirmed
+
+    # -- sending ------------------------------------------------------------------
+
+    def _send(self, kind: int, receivers: Sequence[int], *, cell: Cell = (0, 0),
+              ok: bool = False, origin: int = 0) -> None:
+        msg = Negotiation(episode_id=self.episode, step=self.step, sender=self.robot,
+                          kind=kind, receivers=[int(r) for r in receivers], row=int(cell[0]),
+                          col=int(cell[1]), ok=bool(ok), origin=int(origin))
+        if kind == HELLO:
+            msg.goal_row, msg.goal_col = int(self.goal[0]), int(self.goal[1])
+            msg.waiting, msg.base = int(self.waiting), int(self.base)
+        if kind in SEQUENCED:
+            msg.cluster, msg.seq = self.cluster, self.next_seq
+            self.next_seq += 1
+        self.wire.send(msg)
+
+    # the Link the negotiator talks through
+    def announce(self, sender: int, receivers: Sequence[int], cell: Cell) -> None:
+        """Broadcast a reservation to the neighbours."""
+        if receivers:
+            self._send(RESERVE, receivers, cell=cell)
+
+    async def ask(self, sender: int, receiver: int, sender_cell: Cell) -> Optional[bool]:
+        """Request a neighbour to move; its answer, ``None`` after ``timeout_s``."""
+        return await self._exchange(REQUEST, receiver, sender_cell)
+
+    async def pull(self, sender: int, receiver: int, cell: Cell) -> Optional[bool]:
+        """Ask the swap partner to follow; whether it did, ``None`` after ``timeout_s``."""
+        return await self._exchange(PULL, receiver, cell)
+
+    async def _exchange(self, kind: int, receiver: int, cell: Cell) -> Optional[bool]:
+        self._reply = fut = Future()
+        self._send(kind, [receiver], cell=cell)
+        alarm = self.alarms.at(time.monotonic() + self.timeout_s,
+                               lambda: self._settle(fut, None))
+        answer = await fut
+        self.alarms.drop(alarm)
+        self._reply = None
+        return answer
+
+    # -- receiving ----------------------------------------------------------------
+
+    def receive(self, msg: Negotiation) -> None:
+        """Take one message off the wire (the wire hands every robot every message)."""
+        if msg.episode_id != self.episode or msg.sender == self.robot or msg.step < self.step:
+            return
+        if msg.step > self.step:
+            if msg.step <= self.step + KEEP_AHEAD:
+                self.ahead.setdefault(int(msg.step), []).append(msg)
+            return
+        mine = self.robot in msg.receivers
+        if msg.kind == HELLO:  # overheard, whoever it is for: it may be of the cluster
+            sender = int(msg.sender)
+            self.said[sender] = (Hello(sender, (int(msg.row), int(msg.col)),
+                                       (int(msg.goal_row), int(msg.goal_col)),
+                                       int(msg.waiting), int(msg.base)),
+                                 tuple(int(r) for r in msg.receivers))
+            self._poke()
+        elif msg.kind == LEFT and mine:
+            self.left_from.add(int(msg.sender))
+            self._confirm()
+        elif msg.kind == PROBE and mine:
+            self.held_probes.append(int(msg.origin))
+            self._confirm()
+        elif msg.kind in SEQUENCED:
+            if self.active:
+                self._sequence(msg)
+            elif self.cluster is None:
+                self.early.append(msg)
+
+    def _sequence(self, msg: Negotiation) -> None:
+        """Apply the cluster's messages in number order (the others wait for their turn)."""
+        if msg.cluster != self.cluster or msg.seq < self.next_seq:
+            return
+        self.sequenced[int(msg.seq)] = msg
+        while self.next_seq in self.sequenced:
+            self._apply(self.sequenced.pop(self.next_seq))
+
+    def _apply(self, msg: Negotiation) -> None:
+        self.next_seq += 1
+        mine = list(msg.receivers) == [self.robot]
+        sender, cell = int(msg.sender), (int(msg.row), int(msg.col))
+        if msg.kind == RESERVE:
+            if self.robot in msg.receivers:
+                self.negotiator.on_reserve(sender, cell)
+                self._confirm()
+            else:  # overheard: the sender is planned (whom the turn skips)
+                self.negotiator.planned.add(sender)
+        elif msg.kind == REPLY and mine and self._reply is not None:
+            self._settle(self._reply, bool(msg.ok))
+        elif msg.kind == REQUEST and mine:
+            self._spawn(self._answer, sender, cell)
+        elif msg.kind == PULL and mine:
+            followed = self.negotiator.on_pull(sender, cell)
+            self._send(REPLY, [sender], ok=followed)
+            self.final = self.final or followed
+            self._confirm()
+        elif msg.kind == TURN and mine:
+            self.holding = True
+            self._spawn(self._hold_turn)
+
+    async def _answer(self, asker: int, asker_cell: Cell) -> None:
+        moved = await self.negotiator.on_request(asker, asker_cell)
+        self.final = True
+        self._send(REPLY, [asker], ok=moved)
+        self._confirm()
+
+    async def _hold_turn(self) -> None:
+        if not self.negotiator.is_planned():
+            await self.negotiator.plan()
+            self.final = True
+        at = self.order.index(self.robot)
+        following = [r for r in self.order[at + 1:] if r not in self.negotiator.planned]
+        if following:
+            self._send(TURN, [following[0]])
+        self.holding = False
+        self._confirm()
+
+    # -- after planning: left and probe -----------------------------------------
+
+    def _confirm(self) -> None:
+        """Send what this robot's standing move owes (module doc); wake the step."""
+        if self.final and self.negotiator.moves():
+            neg = self.negotiator
+            occupant = neg.leaves_for()
+            if neg.closes and not self.probe_sent and occupant is not None:
+                self.probe_sent = True
+                self._send(PROBE, [occupant], origin=self.robot)
+            probes, self.held_probes = self.held_probes, []
+            for origin in probes:
+                if origin == self.robot:
+                    self.cycle = True
+                elif occupant is not None:
+                    self._send(PROBE, [occupant], origin=origin)
+            self.confirmed = self.confirmed or occupant is None or self.cycle \
+                or occupant in self.left_from
+            follower = neg.follower()
+            if self.confirmed and follower is not None and follower not in self.left_sent:
+                self.left_sent.add(follower)
+                self._send(LEFT, [follower])
+        elif self.final:
+            self.held_probes = []  # it stays: the probe ends here
+        self._poke()
