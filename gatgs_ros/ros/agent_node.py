@@ -76,6 +76,8 @@ from .process_shared import ProcessShared, footprint
 from .sensor_window import SensorWindow
 
 TERMINAL = protocol.TERMINAL_STATES
+# The share of the step deadline a robot negotiates at most: it still reports in time.
+NEGOTIATE_SHARE = 0.8
 # Rejections logged in full per reason, then every LOG_EVERY-th; maps kept by digest;
 # senses kept while the robot waits for its episode and map.
 LOG_REJECTIONS, LOG_EVERY, KEEP_MAPS, KEEP_PENDING = 3, 100, 4, 8
@@ -427,7 +429,8 @@ class RobotAgent(FeatureRequests, Node):
         status = self.episode_status
         move, _ = await self.peer.negotiate(
             step, (int(msg.row), int(msg.col)), (int(msg.goal_row), int(msg.goal_col)), seen,
-            list(zip(msg.parked_rows, msg.parked_cols)), order, status.swap, status.hindrance)
+            list(zip(msg.parked_rows, msg.parked_cols)), order, status.swap, status.hindrance,
+            NEGOTIATE_SHARE * float(msg.deadline_s))
         return move
 
     def _enter_step(self, step: int) -> None:

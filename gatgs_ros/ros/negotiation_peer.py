@@ -90,7 +90,41 @@ class NegotiationWire:
             peer.receive(msg)
 
 
-class NegotiationPeer(Link):
+class _StepLink(Link):
+    """The link of one step's negotiator: once the robot is in another step it is cut.
+
+    A task of a past step (a robot that was stopped and resumes) then sends nothing
+    and hears no answer, so it cannot disturb the step the robot is in now.
+    """
+
+    def __init__(self, peer: "NegotiationPeer", step: int):
+        self.peer, self.step = peer, step
+
+    def current(self) -> bool:
+        """Whether the robot is still in this link's step."""
+        return self.peer.step == self.step
+
+    def announce(self, sender: int, receivers: Sequence[int], cell: Cell) -> None:
+        """Broadcast a reservation to the neighbours."""
+        if receivers and self.current():
+            self.peer._send(RESERVE, receivers, cell=cell)
+
+    async def ask(self, sender: int, receiver: int, sender_cell: Cell) -> Optional[bool]:
+        """Request a neighbour to move; its answer, ``None`` after ``timeout_s``."""
+        return await self._exchange(REQUEST, receiver, sender_cell)
+
+    async def pull(self, sender: int, receiver: int, cell: Cell) -> Optional[bool]:
+        """Ask the swap partner to follow; whether it did, ``None`` after ``timeout_s``."""
+        return await self._exchange(PULL, receiver, cell)
+
+    async def _exchange(self, kind: int, receiver: int, cell: Cell) -> Optional[bool]:
+        if not self.current():
+            return None
+        answer = await self.peer._exchange(kind, receiver, cell)
+        return answer if self.current() else None
+
+
+class NegotiationPeer:
     """One robot's negotiation, step by step (module doc)."""
 
     def __init__(self, robot: int, episode: str, gmap: GridMap, distances,
@@ -126,7 +160,7 @@ class NegotiationPeer(Link):
         self.sequenced: Dict[int, Negotiation] = {}
         self.early: List[Negotiation] = []
         self.final = self.confirmed = self.cycle = self.probe_sent = False
-        self.holding = False
+        self.gave_up = False
         self.left_from: Set[int] = set()
         self.left_sent: Set[int] = set()
         self.held_probes: List[int] = []
@@ -135,15 +169,16 @@ class NegotiationPeer(Link):
 
     async def negotiate(self, step: int, cell: Cell, goal: Cell,
                         seen: Mapping[Cell, int], parked: Sequence[Cell], order: Sequence[int],
-                        swap: bool, hindrance: bool) -> Tuple[int, bool]:
+                        swap: bool, hindrance: bool, within_s: float) -> Tuple[int, bool]:
         """Return this robot's move for ``step`` and whether it was negotiated in full.
 
         ``seen`` is what its sensor reports (cell -> robot), ``parked`` the sense's
-        parked dead ends; ``False`` means a wait ran out and the move is "stay".
+        parked dead ends.  A robot whose move does not stand within ``within_s``
+        seconds gives up: ``False``, it stays, and it tells no one it left.
         """
-        if self.negotiator is None:
-            self.negotiator = Negotiator(self.robot, self.gmap, self.distances.field, swap,
-                                         hindrance)
+        give_up = time.monotonic() + within_s
+        self.negotiator = Negotiator(self.robot, self.gmap, self.distances.field, swap,
+                                     hindrance)  # one a step: a past step's tasks keep theirs
         self._priority(cell, goal)
         self._reset(step)
         self.cell, self.goal_cell, self.prefs = cell, goal, list(order)
@@ -157,25 +192,28 @@ class NegotiationPeer(Link):
             self.receive(msg)
         self.ahead = {s: m for s, m in self.ahead.items() if s > step}
         await self._until(self._cluster_heard)  # who said nothing by then is not heard
+        if step != self.step:
+            return STAY, False  # superseded: the robot is in a later step
         self.known = self._cluster()
         me = self.known[self.robot]
         self.order = [h.robot for h in sorted(self.known.values(), key=lambda h: h.rank)]
         self.cluster = self.order[0]
-        self.negotiator.begin(me, self.prefs, self.known, self.sensed, self.parked, self)
+        self.negotiator.begin(me, self.prefs, self.known, self.sensed, self.parked,
+                              _StepLink(self, step))
         self.active = True
         early, self.early = self.early, []
         for msg in early:
             self._sequence(msg)
         if self.cluster == self.robot:
-            self.holding = True
-            self._spawn(self._hold_turn)
-        if not await self._until(self._done):
+            self._spawn(self._hold_turn, step, self.negotiator)
+        if not await self._until(self._done, give_up) or step != self.step:
+            self.gave_up = True
             return STAY, False
         return self.negotiator.action, True
 
-    async def _until(self, condition) -> bool:
-        """Wait (at most ``timeout_s``) until ``condition()``; whether it came true."""
-        give_up = time.monotonic() + self.timeout_s
+    async def _until(self, condition, give_up: Optional[float] = None) -> bool:
+        """Wait (at most ``timeout_s``, or until ``give_up``) until ``condition()``: came true?"""
+        give_up = time.monotonic() + self.timeout_s if give_up is None else give_up
         while not condition():
             if time.monotonic() >= give_up:
                 return False
@@ -216,9 +254,8 @@ class NegotiationPeer(Link):
         return all(q in self.said for r in self._cluster() for q in self.said[r][1])
 
     def _done(self) -> bool:
-        if not self.final or self.holding:
-            return False
-        return not self.negotiator.moves() or self.confirmed
+        """Whether its move stands (passing the turn on goes on in the background)."""
+        return self.final and (not self.negotiator.moves() or self.confirmed)
 
     # -- sending ------------------------------------------------------------------
 
@@ -231,23 +268,11 @@ class NegotiationPeer(Link):
             msg.goal_row, msg.goal_col = int(self.goal[0]), int(self.goal[1])
             msg.waiting, msg.base = int(self.waiting), int(self.base)
         if kind in SEQUENCED:
+            if self.cluster is None:
+                return  # not in a cluster (yet): it has no place in any sequence
             msg.cluster, msg.seq = self.cluster, self.next_seq
             self.next_seq += 1
         self.wire.send(msg)
-
-    # the Link the negotiator talks through
-    def announce(self, sender: int, receivers: Sequence[int], cell: Cell) -> None:
-        """Broadcast a reservation to the neighbours."""
-        if receivers:
-            self._send(RESERVE, receivers, cell=cell)
-
-    async def ask(self, sender: int, receiver: int, sender_cell: Cell) -> Optional[bool]:
-        """Request a neighbour to move; its answer, ``None`` after ``timeout_s``."""
-        return await self._exchange(REQUEST, receiver, sender_cell)
-
-    async def pull(self, sender: int, receiver: int, cell: Cell) -> Optional[bool]:
-        """Ask the swap partner to follow; whether it did, ``None`` after ``timeout_s``."""
-        return await self._exchange(PULL, receiver, cell)
 
     async def _exchange(self, kind: int, receiver: int, cell: Cell) -> Optional[bool]:
         self._reply = fut = Future()
@@ -310,37 +335,42 @@ class NegotiationPeer(Link):
         elif msg.kind == REPLY and mine and self._reply is not None:
             self._settle(self._reply, bool(msg.ok))
         elif msg.kind == REQUEST and mine:
-            self._spawn(self._answer, sender, cell)
+            self._spawn(self._answer, self.step, self.negotiator, sender, cell)
         elif msg.kind == PULL and mine:
             followed = self.negotiator.on_pull(sender, cell)
             self._send(REPLY, [sender], ok=followed)
             self.final = self.final or followed
             self._confirm()
         elif msg.kind == TURN and mine:
-            self.holding = True
-            self._spawn(self._hold_turn)
+            self._spawn(self._hold_turn, self.step, self.negotiator)
 
-    async def _answer(self, asker: int, asker_cell: Cell) -> None:
-        moved = await self.negotiator.on_request(asker, asker_cell)
+    async def _answer(self, step: int, negotiator: Negotiator, asker: int,
+                      asker_cell: Cell) -> None:
+        moved = await negotiator.on_request(asker, asker_cell)
+        if step != self.step:
+            return
         self.final = True
         self._send(REPLY, [asker], ok=moved)
         self._confirm()
 
-    async def _hold_turn(self) -> None:
-        if not self.negotiator.is_planned():
-            await self.negotiator.plan()
+    async def _hold_turn(self, step: int, negotiator: Negotiator) -> None:
+        if not negotiator.is_planned():
+            await negotiator.plan()
+            if step != self.step:
+                return
             self.final = True
         at = self.order.index(self.robot)
-        following = [r for r in self.order[at + 1:] if r not in self.negotiator.planned]
+        following = [r for r in self.order[at + 1:] if r not in negotiator.planned]
         if following:
             self._send(TURN, [following[0]])
-        self.holding = False
         self._confirm()
 
     # -- after planning: left and probe -----------------------------------------
 
     def _confirm(self) -> None:
         """Send what this robot's standing move owes (module doc); wake the step."""
+        if self.gave_up:
+            return  # it stays: it owes nobody anything
         if self.final and self.negotiator.moves():
             neg = self.negotiator
             occupant = neg.leaves_for()
