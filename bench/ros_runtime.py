@@ -42,6 +42,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from gatgs_ros.config import load_config, load_node_config  # noqa: E402
+from gatgs_ros.core.arbiter import ARBITRATIONS  # noqa: E402
 from gatgs_ros.core.metrics import percentile  # noqa: E402
 from gatgs_ros.ros.domains import take_free_domain  # noqa: E402
 from gatgs_ros.ros.launcher import FleetLauncher  # noqa: E402
@@ -160,10 +161,11 @@ def _fleet_over_hosts(hosts, case, sim_params, agent_params, per_process, env, c
 
 
 def ros_episode(preset, seed, case_index, variant, model, per_process, time_limit, cfg,
-                folder: Path, hosts: int = 0, executor: str = ""):
+                folder: Path, hosts: int = 0, executor: str = "", arbitration: str = ""):
     """Run one episode through grid_sim and agent processes; return its numbers.
 
-    ``executor`` (both nodes' parameter) is left at the nodes' default when empty.
+    ``executor`` (both nodes' parameter) and ``arbitration`` (grid_sim's) are left at
+    the nodes' defaults when empty.
     """
     from gatgs_ros.presets import get_preset
 
@@ -179,6 +181,8 @@ def ros_episode(preset, seed, case_index, variant, model, per_process, time_limi
     agent_params = {**case, "variant": variant, "feature_timeout_s": cfg["feature_timeout_s"]}
     if executor:
         sim_params["executor"] = agent_params["executor"] = executor
+    if arbitration:
+        sim_params["arbitration"] = arbitration
     if model != UNTRAINED:
         agent_params["model"] = model
     else:
@@ -197,8 +201,10 @@ def ros_episode(preset, seed, case_index, variant, model, per_process, time_limi
     result = json.loads(result_file.read_text())
     steps = result["step_wall_s"]
     messages = sum(result["messages_by_kind"].values())
+    negotiation = result.get("negotiation", {}).get("messages", 0)
     return {"code": code, "processes": processes, "steps": len(steps),
-            "messages_per_step": messages / max(1, len(steps)),
+            "messages_per_step": (messages + negotiation) / max(1, len(steps)),
+            "negotiation_per_step": negotiation / max(1, len(steps)),
             "steps_per_s": len(steps) / sum(steps), "first_step_ms": 1e3 * steps[0],
             "later_steps_per_s": (len(steps) - 1) / sum(steps[1:]) if len(steps) > 1 else None,
             "median_ms": 1e3 * statistics.median(steps),
@@ -401,6 +407,8 @@ def main(argv=None) -> int:
     parser.add_argument("--executor", choices=EXECUTORS, default="",
                         help="the nodes' rclpy executor (default: config/agent.yaml's and "
                         "config/grid_sim.yaml's)")
+    parser.add_argument("--arbitration", choices=ARBITRATIONS, default="",
+                        help="grid_sim's arbitration (default: config/grid_sim.yaml's)")
     parser.add_argument("--hosts", type=int, default=0,
                         help="run over K network-namespace hosts (root; 0 = loopback)")
     args = parser.parse_args(argv)
@@ -415,7 +423,9 @@ def main(argv=None) -> int:
     rows = []
     print(f"ROS runtime vs in-process, {os.cpu_count()} CPUs, variant {args.variant} "
           f"(untrained: seed {cfg['untrained_seed']}, gain {cfg['untrained_gain']}), "
-          f"executor {args.executor or 'the nodes default'}; in-process: the median of "
+          f"executor {args.executor or 'the nodes default'}, "
+          f"{args.arbitration or load_node_config('grid_sim')['arbitration']} arbitration; "
+          f"in-process (central): the median of "
           f"{cfg['in_process_repeats']} roll-outs\n")
     kind = args.executor or load_node_config("agent")["executor"]
     domain, domain_lock = take_free_domain()
@@ -431,7 +441,8 @@ def main(argv=None) -> int:
     print("| preset | model | hosts | robots/process | processes | steps "
           "| ROS steps/s (after step 0) | ROS median / p95 ms | ROS step 0 ms "
           "| in-process steps/s | in-process median / p95 ms | ROS/in-process speed "
-          "| fleet peak RSS / PSS GiB | messages/step | startup s | same paths |")
+          "| fleet peak RSS / PSS GiB | messages/step (negotiation included) | startup s "
+          "| same paths |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     where = f"{args.hosts} (netns)" if args.hosts else "loopback"
     for run in runs:
@@ -459,12 +470,12 @@ def main(argv=None) -> int:
                 folder.mkdir(parents=True, exist_ok=True)
                 ros = ros_episode(preset, args.seed, args.case_index, args.variant,
                                   model, int(k), limit, cfg, folder, args.hosts,
-                                  args.executor)
+                                  args.executor, args.arbitration)
             else:
                 with tempfile.TemporaryDirectory(prefix="gatgs_bench_") as tmp:
                     ros = ros_episode(preset, args.seed, args.case_index, args.variant,
                                       model, int(k), limit, cfg, Path(tmp), args.hosts,
-                                      args.executor)
+                                      args.executor, args.arbitration)
             same = [[tuple(c) for c in p] for p in ros["result"]["paths"]] == \
                 [[tuple(c) for c in p] for p in local["paths"]]
             row = {"preset": preset, "model": label, "hosts": args.hosts,

@@ -66,14 +66,14 @@ def _status(**fields):
 def _negotiation(**fields):
     base = dict(episode_id="ep", step=3, sender=1, kind=protocol.RESERVE, receivers=[0, 2],
                 cluster=0, seq=4, row=2, col=3, goal_row=0, goal_col=0, waiting=0, base=0,
-                ok=False, origin=0, signature=b"")
+                ok=False, origin=0, view=0, signature=b"")
     return SimpleNamespace(**{**base, **fields})
 
 
 @pytest.mark.parametrize("fields, reason", [
     ({}, None),
     ({"kind": protocol.HELLO, "goal_row": 4, "goal_col": 4}, None),
-    ({"kind": 8}, "bad_negotiation"),
+    ({"kind": 9}, "bad_negotiation"),
     ({"sender": 3}, "bad_negotiation"),             # not in the case
     ({"receivers": [0, 5]}, "bad_negotiation"),
     ({"origin": 9}, "bad_negotiation"),

@@ -24,6 +24,11 @@ protocol between them:
   neighbours, the only robots that could want that cell.
 * **pull** (PIBT's swap): a robot that backs off asks its swap partner to follow
   into its cell; the partner does if its own order has that move.
+* **left, probe**: a move into a cell another robot stood on stands once that robot
+  says it *left* (it says so once its own move stands); a rotation stands once the
+  *probe* of the robot that closed it comes back round.
+* **view** (over ROS, :mod:`gatgs_ros.ros.negotiation_peer`): a digest of the cluster
+  each robot made of the hellos, so robots whose views a late hello split stay.
 
 Hellos, requests, replies, reservations and pulls are addressed to neighbours, the
 turn to the robot it passes to; every robot of a cluster also *overhears* its
@@ -38,9 +43,10 @@ A robot moves only into a cell it reserved, and only its neighbours could reserv
 that cell, before or after it in its cluster's single sequence of sessions: so no
 two robots ever take the same cell, whoever is silent.  A neighbour that does not
 answer counts as unable to move (the asker keeps the cell it asked for reserved, so
-nobody enters it).  The dead ends where a robot is parked on its goal (the swap
-walks' walls, which can lie beyond anyone's neighbours) are a fleet-wide bulletin:
-a robot says so when it parks there or leaves, not every step.
+nobody enters it), and one that dies after it answered leaves its cell occupied,
+which only a "left" would have opened.  The dead ends where a robot is parked on
+its goal (the swap walks' walls, which can lie beyond anyone's neighbours) are
+given to the robots as a map update (grid_sim's sense), not negotiated.
 
 Exact equality with central PIBT needs each cluster's sessions in priority order,
 and a robot cannot know from its neighbours alone that no higher robot's push is
@@ -61,7 +67,7 @@ import numpy as np
 from .grid import DELTAS, STAY, Cell, GridMap, action_between
 from .pibt import rank_by_hindrance, first_cell, field_distance, swap_possible, swap_required
 
-KINDS = ("hello", "turn", "request", "reply", "reserve", "pull", "probe", "left")
+KINDS = ("hello", "turn", "request", "reply", "reserve", "pull", "probe", "left", "view")
 
 
 @dataclass(frozen=True)
@@ -383,6 +389,7 @@ def negotiate_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequen
                        tuple(r for r in near[i] if r not in silent)) for i in talking}
     for i in talking:  # one broadcast to the robots sensed near (the cluster overhears)
         tally.sent["hello"][i] += 1 if near[i] else 0
+        tally.sent["view"][i] += 1 if near[i] else 0  # and one of the cluster it made of them
     known = clusters_of(hellos)
     walls = frozenset(p for p, g in zip(pos, goal_of)
                       if p == g and len(ways.get(p, ())) == 1)  # the parked bulletin

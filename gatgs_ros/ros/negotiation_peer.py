@@ -17,10 +17,18 @@ the in-process negotiation runs; this module carries its messages
   cluster applies them in number order.  DDS keeps order per writer only; the
   numbers make a reservation reach every neighbour before anything that comes
   after it, which is what the in-process negotiation's direct calls give.
+* **view**: each robot tells its neighbours a digest of the cluster it made of the
+  hellos.  Robots agree on it when every hello arrives in time; a hello that comes
+  too late for some of them (a slow or stopped robot) splits their views, and two
+  sequences could then give one free cell to two robots.  So a move stands only
+  once every neighbour in the robot's view has sent the same digest, and a robot
+  that hears another one stays.  The late robot itself heard the others: it sees
+  their digests differ from its own and stays too.
 * **left, probe** (after planning, in any order): a move into an occupied cell
   stands once its occupant says it left, a rotation once its probe comes back.
   A robot that waits longer than ``timeout_s`` for a reply counts the other as
-  unable to move; one that waits that long for its "left" stays.
+  unable to move; one whose move does not stand in time stays and tells no one
+  it left.
 
 One :class:`NegotiationWire` per process publishes and listens (reliable,
 transient-local, so a process that matches late still gets what was sent) and
@@ -30,6 +38,7 @@ signed and checked.
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import replace
 from typing import Dict, List, Mapping, Optional, Sequence, Set, Tuple
@@ -42,12 +51,18 @@ from gatgs_ros.core.grid import STAY, Cell, GridMap
 from gatgs_ros.core.negotiation import Hello, Link, Negotiator, within_two_moves
 
 from . import protocol
-from .protocol import HELLO, LEFT, PROBE, PULL, REPLY, REQUEST, RESERVE, TURN
+from .protocol import HELLO, LEFT, PROBE, PULL, REPLY, REQUEST, RESERVE, TURN, VIEW
 
 # Messages the wire keeps for a reader that matches late, and steps a robot keeps
 # messages of before it gets there.
 HISTORY, KEEP_AHEAD = 4096, 2
 SEQUENCED = (TURN, REQUEST, REPLY, RESERVE, PULL)
+
+
+def view_digest(hellos) -> int:
+    """A 63-bit digest of a cluster: its robots' hellos (cell, goal, priority, heard)."""
+    text = repr(sorted((h.robot, h.cell, h.goal, h.waiting, h.base, h.heard) for h in hellos))
+    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little") >> 1
 
 
 def wire_qos() -> QoSProfile:
@@ -153,6 +168,8 @@ class NegotiationPeer:
     def _reset(self, step: int) -> None:
         self.step, self.active = step, False
         self.said: Dict[int, Tuple[Hello, Tuple[int, ...]]] = {}  # hello, its receivers
+        self.view: Optional[int] = None  # the digest of its cluster
+        self.views: Dict[int, int] = {}  # the neighbours' digests
         self.known: Dict[int, Hello] = {}
         self.cluster: Optional[int] = None
         self.order: List[int] = []
@@ -161,6 +178,7 @@ class NegotiationPeer:
         self.early: List[Negotiation] = []
         self.final = self.confirmed = self.cycle = self.probe_sent = False
         self.gave_up = False
+        self.in_view: List[int] = []
         self.left_from: Set[int] = set()
         self.left_sent: Set[int] = set()
         self.held_probes: List[int] = []
@@ -195,6 +213,10 @@ class NegotiationPeer:
         if step != self.step:
             return STAY, False  # superseded: the robot is in a later step
         self.known = self._cluster()
+        self.view = view_digest(self.known.values())
+        self.in_view = [r for r in near if r in self.known]  # whose view must agree
+        if near:
+            self._send(VIEW, near)
         me = self.known[self.robot]
         self.order = [h.robot for h in sorted(self.known.values(), key=lambda h: h.rank)]
         self.cluster = self.order[0]
@@ -206,7 +228,8 @@ class NegotiationPeer:
             self._sequence(msg)
         if self.cluster == self.robot:
             self._spawn(self._hold_turn, step, self.negotiator)
-        if not await self._until(self._done, give_up) or step != self.step:
+        if not await self._until(self._done, give_up) or step != self.step \
+                or self._disagree():
             self.gave_up = True
             return STAY, False
         return self.negotiator.action, True
@@ -254,8 +277,17 @@ class NegotiationPeer:
         return all(q in self.said for r in self._cluster() for q in self.said[r][1])
 
     def _done(self) -> bool:
-        """Whether its move stands (passing the turn on goes on in the background)."""
-        return self.final and (not self.negotiator.moves() or self.confirmed)
+        """Whether its move stands, or it must stay (passing the turn goes on meanwhile)."""
+        return self._disagree() or self.final and (not self.negotiator.moves()
+                                                   or self._stands())
+
+    def _stands(self) -> bool:
+        """Whether its move stands: confirmed, and every neighbour of its view agrees on it."""
+        return self.confirmed and all(self.views.get(r) == self.view for r in self.in_view)
+
+    def _disagree(self) -> bool:
+        """Whether a neighbour of its view negotiates in another cluster: then it stays."""
+        return any(self.views.get(r, self.view) != self.view for r in self.in_view)
 
     # -- sending ------------------------------------------------------------------
 
@@ -267,6 +299,8 @@ class NegotiationPeer:
         if kind == HELLO:
             msg.goal_row, msg.goal_col = int(self.goal[0]), int(self.goal[1])
             msg.waiting, msg.base = int(self.waiting), int(self.base)
+        if kind == VIEW:
+            msg.view = self.view
         if kind in SEQUENCED:
             if self.cluster is None:
                 return  # not in a cluster (yet): it has no place in any sequence
@@ -302,6 +336,9 @@ class NegotiationPeer:
                                        int(msg.waiting), int(msg.base)),
                                  tuple(int(r) for r in msg.receivers))
             self._poke()
+        elif msg.kind == VIEW and mine:
+            self.views[int(msg.sender)] = int(msg.view)
+            self._confirm()
         elif msg.kind == LEFT and mine:
             self.left_from.add(int(msg.sender))
             self._confirm()
@@ -369,7 +406,7 @@ class NegotiationPeer:
 
     def _confirm(self) -> None:
         """Send what this robot's standing move owes (module doc); wake the step."""
-        if self.gave_up:
+        if self.gave_up or self._disagree():
             return  # it stays: it owes nobody anything
         if self.final and self.negotiator.moves():
             neg = self.negotiator
@@ -386,7 +423,7 @@ class NegotiationPeer:
             self.confirmed = self.confirmed or occupant is None or self.cycle \
                 or occupant in self.left_from
             follower = neg.follower()
-            if self.confirmed and follower is not None and follower not in self.left_sent:
+            if self._stands() and follower is not None and follower not in self.left_sent:
                 self.left_sent.add(follower)
                 self._send(LEFT, [follower])
         elif self.final:

@@ -238,7 +238,8 @@ WIRE_FIELDS: Dict[str, Tuple[Tuple[str, str], ...]] = {
     "negotiation": (("episode_id", "str"), ("step", "int"), ("sender", "int"), ("kind", "int"),
                     ("receivers", "ints"), ("cluster", "int"), ("seq", "int"), ("row", "int"),
                     ("col", "int"), ("goal_row", "int"), ("goal_col", "int"),
-                    ("waiting", "int"), ("base", "int"), ("ok", "int"), ("origin", "int")),
+                    ("waiting", "int"), ("base", "int"), ("ok", "int"), ("origin", "int"),
+                    ("view", "int")),
 }
 
 
@@ -456,8 +457,9 @@ def check_status(msg) -> Optional[str]:
 
 
 # Negotiation.KIND_*, as gatgs_ros.core.negotiation.KINDS names them.
-HELLO, TURN, REQUEST, REPLY, RESERVE, PULL, PROBE, LEFT = range(8)
-NEGOTIATION_KINDS = ("hello", "turn", "request", "reply", "reserve", "pull", "probe", "left")
+HELLO, TURN, REQUEST, REPLY, RESERVE, PULL, PROBE, LEFT, VIEW = range(9)
+NEGOTIATION_KINDS = ("hello", "turn", "request", "reply", "reserve", "pull", "probe", "left",
+                     "view")
 
 
 def check_negotiation(msg, num_robots: int, map_shape: Tuple[int, int]) -> Optional[str]:

@@ -14,10 +14,12 @@ uint8 KIND_RESERVE=4
 uint8 KIND_PULL=5
 uint8 KIND_PROBE=6
 uint8 KIND_LEFT=7
+uint8 KIND_VIEW=8
 # hello: "I am here" (cell, goal, priority below) to the robots the sender senses
 # within two moves; turn: "plan now"; request: "leave your cell for me"; reply: the
 # answer to a request or a pull; reserve: "I took this cell"; pull: "follow me into
-# my cell"; probe: "does this rotation close?"; left: "I left the cell you move into".
+# my cell"; probe: "does this rotation close?"; left: "I left the cell you move into";
+# view: "this is the cluster I negotiate in" (its digest, to the robots sensed near).
 uint8 kind
 # Whom it is for: a hello's and a reservation's are the sender's neighbours.
 uint32[] receivers
@@ -39,5 +41,7 @@ uint32 base
 bool ok
 # probe: the robot that sent the probe.
 uint32 origin
+# view: the digest of the sender's cluster (its robots' hellos), 63 bits.
+uint64 view
 # HMAC-SHA256 over the fields above with the fleet key (empty without one).
 uint8[] signature
