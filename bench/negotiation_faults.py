@@ -4,8 +4,10 @@ Each run starts grid_sim (``arbitration:=negotiated``) and the agents of one den
 case on a fresh loopback domain, three victims in processes of their own: at a
 random early step one is SIGKILLed, one SIGSTOPped for a random while (it wakes up
 with stale messages), and one made slow (stopped and continued in turns).  Per
-run: steps, exit code, the robots grid_sim lost, the moves it had to refuse (any
-is a bug of the protocol), and whether the trajectories are valid
+run: steps, exit code, how many robots missed a step deadline at least once, the
+moves grid_sim had to refuse as conflicts between reported moves (any is a bug of
+the protocol) and those held because a robot they followed reported too late, and
+whether the trajectories are valid
 (:func:`gatgs_ros.core.validate.first_violation`).  Exits 1 unless every run
 ended with a result, no move was refused and every trajectory set is valid.
 
@@ -71,7 +73,7 @@ def fault_run(index: int, args, folder: Path) -> dict:
     return {"run": index, "case_index": case_index, "victims": [killed, stopped, slow],
             "code": code, "steps": result["steps"],
             "lost": [x["robot"] for x in result["lost_robots"]],
-            "refused": negotiation["refused_moves"],
+            "refused": negotiation["refused_moves"], "held": negotiation["held_by_late"],
             "valid": first_violation(case.gmap, paths, case.starts) is None,
             "at_goal": sum(p[-1] == tuple(g) for p, g in zip(paths, case.goals)),
             "messages": negotiation["messages"]}
@@ -93,16 +95,17 @@ def main() -> int:
     print(f"bench/negotiation_faults.py, {time.strftime('%Y-%m-%d')}, {os.cpu_count()} CPUs, "
           f"{args.preset} seed {args.seed}, variant {args.variant}, horizon {args.horizon}, "
           f"negotiation_timeout_s {args.timeout}\n")
-    print("| run | case | killed, stopped, slow | exit | steps | lost | refused moves | "
-          "valid paths | at goal | negotiation messages |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| run | case | killed, stopped, slow | exit | steps | robots late at least once | "
+          "refused moves | moves held by a late robot | valid paths | at goal | "
+          "negotiation messages |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     for index in range(args.runs):
         with tempfile.TemporaryDirectory(prefix="gatgs_faults_") as tmp:
             row = fault_run(index, args, Path(tmp))
         rows.append(row)
         print(f"| {index} | {row['case_index']} | {row['victims']} | {row['code']} | "
-              f"{row['steps']} | {row['lost']} | {row['refused']} | "
+              f"{row['steps']} | {len(row['lost'])} | {row['refused']} | {row['held']} | "
               f"{'yes' if row['valid'] else 'NO'} | {row['at_goal']} | {row['messages']} |",
               flush=True)
     good = all(r["code"] in (0, 1) and r["refused"] == 0 and r["valid"] for r in rows)

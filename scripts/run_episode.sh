@@ -3,7 +3,8 @@
 #
 #   run_episode.sh (--preset P [--seed S] [--case-index K] | --map M --scen S [--agents N])
 #                  [--variant gat_gs] [--model PATH|untrained] [--per-process K|auto]
-#                  [--shield idle|pibt] [--preferences sorted|sampled] [--temperature T]
+#                  [--shield idle|pibt] [--arbitration central|negotiated]
+#                  [--preferences sorted|sampled] [--temperature T]
 #                  [--distance-weight W]
 #                  [--deadline SEC] [--horizon STEPS] [--step-period SEC]
 #                  [--run-dir DIR] [--result FILE] [--timeout SEC] [--json]
@@ -26,6 +27,9 @@
 # core, which measured fastest at every size (the robots of a process think and
 # decide in batches; one process per robot costs ~300 MB each and loses to context
 # switches; see the README).
+# --arbitration negotiated: no central planner, the robots negotiate PIBT among
+# themselves and grid_sim only applies and checks their moves (docs/negotiation.md;
+# default: config/sim.yaml's, central).
 # --shield: grid_sim's shield (default: config/sim.yaml's, pibt); --preferences,
 # --temperature and --distance-weight: how the agents turn logits into orders
 # (default: config/sim.yaml's).
@@ -57,6 +61,7 @@ here=$(cd "$(dirname "$0")" && pwd)
 preset="" seed=0 case_index=0 map="" scen="" agents=0 variant=gat_gs model=""
 per_process=auto deadline="" time_limit="" limit_flag="" step_period="" run_dir="" result=""
 timeout=0 json=0 sim_netns="" agent_netns="" shield="" preferences="" temperature="" distance_weight=""
+arbitration=""
 fleet_key="" lifelong=0 tasks="" task_seed="" serve=0
 sim_args=() agent_args=()
 while [ $# -gt 0 ]; do
@@ -71,6 +76,7 @@ while [ $# -gt 0 ]; do
     --model) need "$@"; model=$2; shift 2 ;;
     --per-process) need "$@"; per_process=$2; shift 2 ;;
     --shield) need "$@"; shield=$2; shift 2 ;;
+    --arbitration) need "$@"; arbitration=$2; shift 2 ;;
     --preferences) need "$@"; preferences=$2; shift 2 ;;
     --temperature) need "$@"; temperature=$2; shift 2 ;;
     --distance-weight) need "$@"; distance_weight=$2; shift 2 ;;
@@ -222,6 +228,7 @@ sim_params=("${case_args[@]}" -p "episode_id:='$episode_id'")
 [ -n "$time_limit" ] && sim_params+=(-p "time_limit:=$time_limit")
 [ -n "$step_period" ] && sim_params+=(-p "step_period_s:=$step_period")
 [ -n "$shield" ] && sim_params+=(-p "shield:=$shield")
+[ -n "$arbitration" ] && sim_params+=(-p "arbitration:=$arbitration")
 [ "$lifelong" -eq 1 ] && sim_params+=(-p "lifelong:=true")
 [ "$serve" -eq 1 ] && sim_params+=(-p "serve:=true")
 [ -n "$tasks" ] && sim_params+=(-p "tasks_file:=$tasks")
@@ -244,7 +251,8 @@ for ns in "$sim_netns" "${hosts[@]}"; do
 done
 
 echo "run_episode.sh: $n robots, variant $variant, model ${model:-none}," \
-     "shield ${shield:-of config/sim.yaml}, ROS_DOMAIN_ID=$ROS_DOMAIN_ID," \
+     "shield ${shield:-of config/sim.yaml}${arbitration:+ ($arbitration)}," \
+     "ROS_DOMAIN_ID=$ROS_DOMAIN_ID," \
      "episode $episode_id, fleet key ${fleet_key:-none}, logs in $run_dir" >&2
 # The fleet itself: started, awaited, summarised and stopped by the project's launcher
 # (gatgs_ros/ros/episode_runner.py); exec hands it the domain lock's descriptor.

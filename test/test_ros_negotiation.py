@@ -114,3 +114,26 @@ def test_negotiated_fleet_stays_safe_when_robots_die_or_stall(cases, model, tmp_
     except AssertionError:
         print(fleet.logs())
         raise
+
+
+def test_grid_sim_tells_a_conflict_from_a_late_robot():
+    """Refusals grid_sim counts as the negotiation's bugs: two reported robots taking one
+    cell, or one entering the cell of a reported robot that stays; not a robot that only
+    followed one whose action came too late (it stays: the fault explains the refusal)."""
+    import numpy as np
+
+    from gatgs_ros.core.grid import LEFT, RIGHT, STAY, GridMap
+    from gatgs_ros.core.shielding import shield
+    from gatgs_ros.ros.negotiated_world import conflicting
+
+    gmap = GridMap(np.zeros((3, 4), dtype=np.uint8))
+    # 0 and 1 both move into (0, 1): a conflict of two reported moves
+    pos, actions = [(0, 0), (0, 2)], [RIGHT, LEFT]
+    safe = shield(gmap, pos, actions)
+    assert conflicting(pos, actions, safe, [True, True]) == [1]
+    # robot 0 follows 1, 1 follows 2, whose action never came (it stays)
+    pos, actions = [(1, 1), (1, 2), (1, 3)], [RIGHT, RIGHT, STAY]
+    safe = shield(gmap, pos, actions)
+    assert safe == [STAY, STAY, STAY]
+    assert conflicting(pos, actions, safe, [True, False, False]) == []
+    assert conflicting(pos, actions, safe, [True, True, True]) == [1]

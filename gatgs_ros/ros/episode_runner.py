@@ -162,6 +162,10 @@ def summary(r: EpisodeResult, path: Path) -> str:
                  f" (timed out {req['timed_out']});"
                  f" cross-check {'consistent' if check['consistent'] else 'MISMATCH'}")
     lines.append(f"  messages {books['messages_by_kind']}")
+    if "negotiation" in books:
+        neg = books["negotiation"]
+        lines.append(f"  negotiated arbitration: {neg['messages']} messages"
+                     f" {neg['messages_by_kind']}, moves refused {neg['refused_moves']}")
     rejected = {k: v for k, v in books["rejected"]["by_reason"].items() if v}
     lost = [x["robot"] for x in books["lost_robots"]]
     lines.append(f"  rejected {rejected or 'none'}; lost robots {lost or 'none'}")

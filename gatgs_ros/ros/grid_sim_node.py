@@ -307,7 +307,8 @@ class GridSimNode(DomainWatch, Node):
 
     def _advance(self, positions, actions, preferences):
         if self.negotiated is not None:
-            return self.negotiated.advance(self.book.step, positions, actions)
+            return self.negotiated.advance(self.book.step, positions, actions,
+                                           [p is not None for p in preferences])
         safe = self.arbiter.resolve(positions, actions, preferences)
         return apply_actions(positions, safe)
 

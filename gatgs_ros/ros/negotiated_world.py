@@ -3,8 +3,11 @@
 The robots negotiate PIBT among themselves (:mod:`.negotiation_peer`) and each
 reports the move it won; grid_sim only moves them.  It still checks every step
 (:func:`gatgs_ros.core.shielding.shield`, the paper's rule): a move into a cell
-another robot takes, or a swap, would be a bug of the protocol, so it is refused
-(the robot stays), logged and counted (``refused_moves``).  It tells every robot
+another reporting robot takes, or a swap with one, would be a bug of the protocol,
+so it is refused (the robot stays), logged and counted (``refused_moves``).  A robot
+whose action misses the step deadline stays, as in every mode; the moves that
+counted on it leaving its cell are refused too and counted apart
+(``held_by_late``: a fault, not a bug).  It tells every robot
 the map update the swap walks need (the dead ends a robot is parked in on its
 goal) and counts the robots' negotiation messages by kind, on the wire.
 """
@@ -31,6 +34,7 @@ class NegotiatedWorld:
         self.node, self.gmap, self.vertex_tie, self.swap = node, gmap, vertex_tie, swap
         self.messages: Counter = Counter()
         self.refused: List[dict] = []
+        self.held_by_late = self._refused_before = 0
         node.create_subscription(Negotiation, protocol.NEGOTIATION_TOPIC, self._count,
                                  wire_qos(), event_callbacks=protocol.lean_sub())
 
@@ -45,19 +49,50 @@ class NegotiatedWorld:
             return []
         return sorted(parked_dead_ends(self.gmap.adjacency(), positions, goals))
 
-    def advance(self, step: int, positions: Sequence[Cell], actions: Sequence[int]):
-        """Move the robots by their negotiated actions; refuse (and log) any that conflict."""
+    def advance(self, step: int, positions: Sequence[Cell], actions: Sequence[int],
+                reported: Sequence[bool]):
+        """Move the robots by their negotiated actions; refuse (and log) any that conflict.
+
+        ``reported[i]``: robot ``i``'s action came in time (else it stays).
+        """
         safe = shield(self.gmap, positions, actions, self.vertex_tie)
-        for robot, (wanted, done) in enumerate(zip(actions, safe)):
-            if wanted != done and wanted != STAY:
-                self.refused.append({"step": int(step), "robot": robot, "action": int(wanted)})
-                self.node.get_logger().error(
-                    f"step {step}: robot {robot}'s negotiated move {wanted} conflicts with "
-                    "another robot's: refused (a bug of the negotiation)")
+        for robot in conflicting(positions, actions, safe, reported):
+            self.refused.append({"step": int(step), "robot": robot,
+                                 "action": int(actions[robot])})
+            self.node.get_logger().error(
+                f"step {step}: robot {robot}'s negotiated move {actions[robot]} conflicts "
+                "with another robot's: refused (a bug of the negotiation)")
+        self.held_by_late += sum(1 for w, d in zip(actions, safe) if w != d) - \
+            (len(self.refused) - self._refused_before)
+        self._refused_before = len(self.refused)
         return apply_actions(positions, safe)
 
     def summary(self) -> dict:
         """The result's ``negotiation`` part."""
         return {"messages_by_kind": dict(sorted(self.messages.items())),
                 "messages": sum(self.messages.values()),
-                "refused_moves": len(self.refused), "refused": self.refused[:20]}
+                "refused_moves": len(self.refused), "refused": self.refused[:20],
+                "held_by_late": self.held_by_late}
+
+
+def conflicting(positions: Sequence[Cell], actions: Sequence[int], safe: Sequence[int],
+                reported: Sequence[bool]) -> List[int]:
+    """The robots whose move the shield refused because of another *reported* move.
+
+    A refused move that only followed a robot which did not report (it stays), or
+    followed one refused in turn, is left out: the late robot explains it.
+    """
+    pos = [(int(p[0]), int(p[1])) for p in positions]
+    target = apply_actions(pos, actions)
+    here = {c: i for i, c in enumerate(pos)}
+    out = []
+    for r, (wanted, done) in enumerate(zip(actions, safe)):
+        if wanted == done or wanted == STAY:
+            continue
+        others = [q for q in range(len(pos)) if q != r and reported[q]]
+        occupant = here.get(target[r])
+        if any(target[q] == target[r] for q in others) \
+                or (occupant is not None and reported[occupant]
+                    and (actions[occupant] == STAY or target[occupant] == pos[r])):
+            out.append(r)
+    return out
