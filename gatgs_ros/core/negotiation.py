@@ -26,7 +26,9 @@ protocol between them:
   into its cell; the partner does if its own order has that move.
 * **left, probe**: a move into a cell another robot stood on stands once that robot
   says it *left* (it says so once its own move stands); a rotation stands once the
-  *probe* of the robot that closed it comes back round.
+  *probe* of the robot that closed it comes back round.  Only a robot that takes the
+  cell of one still waiting for an answer can close a rotation (every rotation has
+  one), so only such a robot sends a probe.
 * **view** (over ROS, :mod:`gatgs_ros.ros.negotiation_peer`): a digest of the cluster
   each robot made of the hellos, so robots whose views a late hello split stay.
 
@@ -102,6 +104,10 @@ class Link:
         """Ask ``receiver`` to follow into ``cell``, the cell ``sender`` is leaving."""
         raise NotImplementedError
 
+    def awaits_answer(self, robot: int) -> bool:
+        """Whether ``robot`` asked (or pulled) and waits for the answer (overheard)."""
+        raise NotImplementedError
+
 
 class Negotiator:
     """One robot's side of the protocol: its own order, and what its neighbours said."""
@@ -131,7 +137,7 @@ class Negotiator:
         self.reserved: Dict[Cell, int] = {}
         self.planned: Set[int] = set()
         self.action: Optional[int] = None
-        self.closes = False  # it takes the cell of a robot planned before it (no asking)
+        self.closes = False  # it takes the cell of a robot still waiting for an answer
 
     # what the others tell it
     def on_reserve(self, sender: int, cell: Cell) -> None:
@@ -238,8 +244,8 @@ class Negotiator:
                 self.planned.add(k)  # it plans now, answered or not
                 if not await self.link.ask(self.robot, k, here):
                     continue  # it cannot leave (or is silent): the next choice
-            elif k is not None and k != self.robot:
-                self.closes = True
+            elif k is not None and k != self.robot and self.link.awaits_answer(k):
+                self.closes = True  # it may close a rotation round the robots still asking
             if partner is not None and partner not in self.planned \
                     and here not in self.reserved:
                 await self.link.pull(self.robot, partner, here)  # it says if it follows
@@ -282,6 +288,7 @@ class LocalLink(Link):
     tally: Tally
     silent: FrozenSet[int] = frozenset()
     crashing: FrozenSet[int] = frozenset()
+    asking: Optional[Set[int]] = None  # the robots waiting for an answer
     sequence: int = 0  # the messages of the current cluster that wait on each other
     overheard: Optional[Set[int]] = None  # the current cluster's robots heard reserving
 
@@ -300,7 +307,9 @@ class LocalLink(Link):
         self.sequence += 1
         if receiver in self.silent:
             return None
+        self.asking.add(sender)
         moved = await self.robots[receiver].on_request(sender, sender_cell)
+        self.asking.discard(sender)
         if receiver in self.crashing:  # dies before it replies: it moves nowhere
             self.robots[receiver].action = STAY
             self.silent = self.silent | {receiver}
@@ -317,7 +326,14 @@ class LocalLink(Link):
             return None
         self.tally.sent["reply"][receiver] += 1
         self.sequence += 1
-        return self.robots[receiver].on_pull(sender, cell)
+        self.asking.add(sender)
+        followed = self.robots[receiver].on_pull(sender, cell)
+        self.asking.discard(sender)
+        return followed
+
+    def awaits_answer(self, robot: int) -> bool:
+        """Whether ``robot`` waits on a request or pull (a robot in the call chain)."""
+        return robot in self.asking
 
 
 def run_now(coroutine):
@@ -394,7 +410,7 @@ def negotiate_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequen
     walls = frozenset(p for p, g in zip(pos, goal_of)
                       if p == g and len(ways.get(p, ())) == 1)  # the parked bulletin
     robots = {i: Negotiator(i, gmap, field_of, swap, hindrance) for i in talking}
-    link = LocalLink(robots, tally, frozenset(silent), frozenset(crashing))
+    link = LocalLink(robots, tally, frozenset(silent), frozenset(crashing), set())
     for i in talking:
         robots[i].begin(hellos[i], preferences[i], known[i], {pos[r]: r for r in near[i]},
                         walls, link)

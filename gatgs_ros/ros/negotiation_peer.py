@@ -132,6 +132,10 @@ class _StepLink(Link):
         """Ask the swap partner to follow; whether it did, ``None`` after ``timeout_s``."""
         return await self._exchange(PULL, receiver, cell)
 
+    def awaits_answer(self, robot: int) -> bool:
+        """Whether ``robot`` waits on a request or pull, as the cluster's sequence says."""
+        return robot in self.peer.asking
+
     async def _exchange(self, kind: int, receiver: int, cell: Cell) -> Optional[bool]:
         if not self.current():
             return None
@@ -169,6 +173,7 @@ class NegotiationPeer:
         self.step, self.active = step, False
         self.said: Dict[int, Tuple[Hello, Tuple[int, ...]]] = {}  # hello, its receivers
         self.view: Optional[int] = None  # the digest of its cluster
+        self.asking: Set[int] = set()  # the cluster's robots waiting for an answer
         self.views: Dict[int, int] = {}  # the neighbours' digests
         self.known: Dict[int, Hello] = {}
         self.cluster: Optional[int] = None
@@ -306,6 +311,7 @@ class NegotiationPeer:
                 return  # not in a cluster (yet): it has no place in any sequence
             msg.cluster, msg.seq = self.cluster, self.next_seq
             self.next_seq += 1
+            self._follow(msg)  # as the others apply it
         self.wire.send(msg)
 
     async def _exchange(self, kind: int, receiver: int, cell: Cell) -> Optional[bool]:
@@ -359,8 +365,16 @@ class NegotiationPeer:
         while self.next_seq in self.sequenced:
             self._apply(self.sequenced.pop(self.next_seq))
 
+    def _follow(self, msg: Negotiation) -> None:
+        """Keep track of who waits for an answer: an asker from its request to the reply."""
+        if msg.kind in (REQUEST, PULL):
+            self.asking.add(int(msg.sender))
+        elif msg.kind == REPLY:
+            self.asking.difference_update(int(r) for r in msg.receivers)
+
     def _apply(self, msg: Negotiation) -> None:
         self.next_seq += 1
+        self._follow(msg)
         mine = list(msg.receivers) == [self.robot]
         sender, cell = int(msg.sender), (int(msg.row), int(msg.col))
         if msg.kind == RESERVE:
