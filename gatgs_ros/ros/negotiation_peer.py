@@ -172,6 +172,7 @@ class NegotiationPeer:
     def _reset(self, step: int) -> None:
         self.step, self.active = step, False
         self.said: Dict[int, Tuple[Hello, Tuple[int, ...]]] = {}  # hello, its receivers
+        self.missing: Optional[Set[int]] = None  # the cluster's robots not heard yet
         self.view: Optional[int] = None  # the digest of its cluster
         self.asking: Set[int] = set()  # the cluster's robots waiting for an answer
         self.views: Dict[int, int] = {}  # the neighbours' digests
@@ -266,20 +267,26 @@ class NegotiationPeer:
             fut.set_result(value)
             self.wire.nudge()
 
-    def _cluster(self) -> Dict[int, Hello]:
+    def _cluster_ids(self) -> Set[int]:
         """This robot's cluster from the hellos heard: robots linked by chains of hellos."""
         cluster, frontier = {self.robot}, [self.robot]
         while frontier:
             frontier = [r for at in frontier for r in self.said[at][1]
                         if r in self.said and r not in cluster]
             cluster.update(frontier)
+        return cluster
+
+    def _cluster(self) -> Dict[int, Hello]:
+        """The hellos of this robot's cluster, each with the neighbours it was heard by."""
         return {r: replace(self.said[r][0], heard=tuple(q for q in self.said[r][1]
                                                         if q in self.said))
-                for r in cluster}
+                for r in self._cluster_ids()}
 
     def _cluster_heard(self) -> bool:
         """Whether every robot a hello of this robot's cluster went to said hello too."""
-        return all(q in self.said for r in self._cluster() for q in self.said[r][1])
+        self.missing = {q for r in self._cluster_ids() for q in self.said[r][1]
+                        if q not in self.said}
+        return not self.missing
 
     def _done(self) -> bool:
         """Whether its move stands, or it must stay (passing the turn goes on meanwhile)."""
@@ -341,7 +348,8 @@ class NegotiationPeer:
                                        (int(msg.goal_row), int(msg.goal_col)),
                                        int(msg.waiting), int(msg.base)),
                                  tuple(int(r) for r in msg.receivers))
-            self._poke()
+            if self.missing is None or sender in self.missing:
+                self._poke()  # only a robot the cluster waits for can change it
         elif msg.kind == VIEW and mine:
             self.views[int(msg.sender)] = int(msg.view)
             self._confirm()
