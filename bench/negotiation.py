@@ -61,7 +61,7 @@ class CheckedArbiter:
         self.negotiated.set_goal(robot, goal, position)
 
     def resolve(self, positions, actions, preferences=None):
-        """The central answer, after checking the negotiated one against it."""
+        """Return the central answer, after checking the negotiated one against it."""
         answers = {}
         for name in ("central", "negotiated"):
             began = time.perf_counter()

@@ -141,7 +141,7 @@ class Negotiator:
 
     # what the others tell it
     def on_reserve(self, sender: int, cell: Cell) -> None:
-        """A neighbour reserved ``cell``: it is planned and nobody else may take the cell."""
+        """Take a neighbour's reservation of ``cell``: it is planned, nobody else takes it."""
         self.reserved[cell] = sender
         self.planned.add(sender)
 
@@ -152,7 +152,7 @@ class Negotiator:
         return await self.plan(asker_cell)
 
     def on_pull(self, puller: int, cell: Cell) -> bool:
-        """Follow ``puller`` into ``cell`` if this robot's order has that move: followed?"""
+        """Follow ``puller`` into ``cell`` if this robot's order has that move; whether it did."""
         self.planned.add(puller)
         move = action_between(self.cell, cell)
         if self.action is None and cell not in self.reserved and move in self.order:
@@ -170,20 +170,20 @@ class Negotiator:
         return self.action is not None and self.action != STAY
 
     def leaves_for(self) -> Optional[int]:
-        """The robot that stood at step start on the cell this one moves into, if any."""
+        """Return the robot that stood at step start on the cell this one moves into, if any."""
         if not self.moves():
             return None
         dr, dc = DELTAS[self.action]
         return self.occupant.get((self.cell[0] + dr, self.cell[1] + dc))
 
     def follower(self) -> Optional[int]:
-        """The robot that reserved this robot's cell (and moves in once it has left)."""
+        """Return the robot that reserved this robot's cell (it moves in once this one left)."""
         k = self.reserved.get(self.cell)
         return None if k is None or k == self.robot else k
 
     # planning
     def _field(self, robot: int) -> Optional[np.ndarray]:
-        """A robot's goal-distance field; ``None`` for one that did not say hello."""
+        """Return a robot's goal-distance field; ``None`` for one that did not say hello."""
         hello = self.cluster.get(robot)
         return None if hello is None else self.field_of(hello.goal)
 
@@ -224,7 +224,7 @@ class Negotiator:
         return None
 
     async def plan(self, barred: Optional[Cell] = None) -> bool:
-        """PIBT for this robot (a session's root when ``barred`` is ``None``): moved?"""
+        """Plan this robot by PIBT (a session's root when ``barred`` is ``None``); moved or not."""
         here = self.cell
         choices = self.order
         if self.hindrance:
@@ -268,7 +268,7 @@ class Tally:
 
     @classmethod
     def empty(cls, n: int) -> "Tally":
-        """A tally for ``n`` robots with nothing sent."""
+        """Return a tally for ``n`` robots with nothing sent."""
         return cls({k: [0] * n for k in KINDS})
 
     def per_robot(self) -> List[int]:
@@ -348,7 +348,7 @@ def run_now(coroutine):
 
 def within_two_moves(ways: Mapping[Cell, Sequence[Cell]], cell: Cell,
                      occupant: Mapping[Cell, int]) -> List[int]:
-    """The robots of ``occupant`` (cell -> id) two moves or fewer from ``cell``, ids ascending."""
+    """Return the robots of ``occupant`` (cell -> id) within two moves of ``cell``, ascending."""
     seen, frontier = {cell}, [cell]
     for _ in range(2):
         frontier = [u for c in frontier for u in ways.get(c, ()) if u not in seen]

@@ -44,7 +44,7 @@ class NegotiatedWorld:
             self.messages[protocol.NEGOTIATION_KINDS[msg.kind]] += 1
 
     def parked(self, positions: Sequence[Cell], goals: Sequence[Cell]) -> List[Cell]:
-        """The dead ends a robot stands on as its goal (with swap; else none)."""
+        """Return the dead ends a robot stands on as its goal (with swap; else none)."""
         if not self.swap:
             return []
         return sorted(parked_dead_ends(self.gmap.adjacency(), positions, goals))
@@ -68,7 +68,7 @@ class NegotiatedWorld:
         return apply_actions(positions, safe)
 
     def summary(self) -> dict:
-        """The result's ``negotiation`` part."""
+        """Return the result's ``negotiation`` part."""
         return {"messages_by_kind": dict(sorted(self.messages.items())),
                 "messages": sum(self.messages.values()),
                 "refused_moves": len(self.refused), "refused": self.refused[:20],
@@ -77,7 +77,7 @@ class NegotiatedWorld:
 
 def conflicting(positions: Sequence[Cell], actions: Sequence[int], safe: Sequence[int],
                 reported: Sequence[bool]) -> List[int]:
-    """The robots whose move the shield refused because of another *reported* move.
+    """Return the robots whose move the shield refused because of another *reported* move.
 
     A refused move that only followed a robot which did not report (it stays), or
     followed one refused in turn, is left out: the late robot explains it.

@@ -60,7 +60,7 @@ SEQUENCED = (TURN, REQUEST, REPLY, RESERVE, PULL)
 
 
 def view_digest(hellos) -> int:
-    """A 63-bit digest of a cluster: its robots' hellos (cell, goal, priority, heard)."""
+    """Return a 63-bit digest of a cluster: its robots' hellos (cell, goal, priority, heard)."""
     text = repr(sorted((h.robot, h.cell, h.goal, h.waiting, h.base, h.heard) for h in hellos))
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little") >> 1
 
@@ -161,7 +161,7 @@ class NegotiationPeer:
     # -- priorities ---------------------------------------------------------------
 
     def _priority(self, cell: Cell, goal: Cell) -> None:
-        """Steps waited and tie-break, as :class:`gatgs_ros.core.pibt.Priorities` keeps them."""
+        """Update steps waited and tie-break as :class:`gatgs_ros.core.pibt.Priorities` does."""
         if goal != self.goal:  # the first step, or a lifelong episode's next task
             self.goal, self.waiting = goal, 0
             self.base = max(0, self.distances.distance(cell, goal))
@@ -241,7 +241,7 @@ class NegotiationPeer:
         return self.negotiator.action, True
 
     async def _until(self, condition, give_up: Optional[float] = None) -> bool:
-        """Wait (at most ``timeout_s``, or until ``give_up``) until ``condition()``: came true?"""
+        """Wait (``timeout_s`` or until ``give_up``) until ``condition()``; whether it held."""
         give_up = time.monotonic() + self.timeout_s if give_up is None else give_up
         while not condition():
             if time.monotonic() >= give_up:
@@ -268,7 +268,7 @@ class NegotiationPeer:
             self.wire.nudge()
 
     def _cluster_ids(self) -> Set[int]:
-        """This robot's cluster from the hellos heard: robots linked by chains of hellos."""
+        """Return this robot's cluster from the hellos heard: robots linked by chains of them."""
         cluster, frontier = {self.robot}, [self.robot]
         while frontier:
             frontier = [r for at in frontier for r in self.said[at][1]
@@ -277,7 +277,7 @@ class NegotiationPeer:
         return cluster
 
     def _cluster(self) -> Dict[int, Hello]:
-        """The hellos of this robot's cluster, each with the neighbours it was heard by."""
+        """Return the hellos of this robot's cluster, each with the neighbours that heard it."""
         return {r: replace(self.said[r][0], heard=tuple(q for q in self.said[r][1]
                                                         if q in self.said))
                 for r in self._cluster_ids()}
