@@ -5,7 +5,8 @@ obstacles, ids and offsets of the robots in its FOV), waits for every live
 robot's action (and preference order) or the step deadline, makes the moves safe
 with one :class:`gatgs_ros.core.arbiter.Arbiter` per episode (the in-process
 simulator's shield: ``idle`` on the actions, ``pibt`` on the preference orders;
-parameter ``shield``, "" = ``config/sim.yaml``'s) and moves the robots.  It
+parameter ``shield``) or, with ``arbitration:=negotiated``, applies and checks the
+moves the robots negotiated (:mod:`.negotiated_world`), and moves the robots.  It
 publishes ``/clock`` (sim time = step), ``/markers`` and ``/episode_status``,
 stops at success or at the time limit (3 x the expert's makespan by default,
 paper section 5.3), runs one report round so repliers can tell what they served
@@ -27,10 +28,9 @@ one that started later stops with exit code 2 (:mod:`.domain_watch`, which also
 records robots publishing on the domain that are not in the case).
 
 Exit codes: 0 every robot reached its goal (lifelong: the horizon was run; serve
-mode: stopped by a signal), 1 a failed episode (time limit, the robots never showed
-up, or a signal stopped it mid-way: the partial result is still written), 2 bad input
-or another episode on the domain that started first.
-A signal before step 0 is a clean stop (0).
+mode: stopped by a signal; a signal before step 0), 1 a failed episode (time limit,
+the robots never showed up, or a signal stopped it mid-way: the partial result is
+still written), 2 bad input or another episode on the domain that started first.
 """
 
 from __future__ import annotations
@@ -415,9 +415,8 @@ class GridSimNode(DomainWatch, Node):
 
         seen = visible_neighbours(book.positions, self.fov)
         windows = self.windows(*zip(*book.positions)) if book.num_robots else []
-        timer = self._report_timer if book.final_round else self._deadline_timer
-        deadline = float(self.cfg["final_report_timeout_s"]) if book.final_round \
-            else self.deadline_s
+        timer, deadline = (self._report_timer, float(self.cfg["final_report_timeout_s"])) \
+            if book.final_round else (self._deadline_timer, self.deadline_s)
         parked = self.negotiated.parked(book.positions, book.goals) if self.negotiated else []
         for i, pub in enumerate(self.sense_pubs):
             msg = RobotSense(episode_id=self.episode_id)
@@ -431,10 +430,9 @@ class GridSimNode(DomainWatch, Node):
 
     def _refusal(self, msg: RobotAction, summary: dict) -> Optional[str]:
         """Return why this node refuses an action before the book sees it, or ``None``."""
-        if self.key is not None:
-            problem = self.key.check("action", msg, msg.signature)
-            if problem is not None:
-                return problem
+        problem = None if self.key is None else self.key.check("action", msg, msg.signature)
+        if problem is not None:
+            return problem
         if summary["episode_id"] != self.episode_id:
             return "other_episode"
         if self._state in ("preparing", "startup"):
