@@ -361,7 +361,9 @@ class NegotiationPeer:
             self._confirm()
         elif msg.kind in SEQUENCED:
             if self.active:
-                self._sequence(msg)
+                if msg.kind == RESERVE and msg.cluster == self.cluster:
+                    self._reservation(msg)  # at once too: a robot that answered late
+                self._sequence(msg)         # numbers its messages as another already did
             elif self.cluster is None:
                 self.early.append(msg)
 
@@ -386,25 +388,40 @@ class NegotiationPeer:
         mine = list(msg.receivers) == [self.robot]
         sender, cell = int(msg.sender), (int(msg.row), int(msg.col))
         if msg.kind == RESERVE:
-            if self.robot in msg.receivers:
-                self.negotiator.on_reserve(sender, cell)
-                self._confirm()
-            else:  # overheard: the sender is planned (whom the turn skips)
-                self.negotiator.planned.add(sender)
+            self._reservation(msg)
         elif msg.kind == REPLY and mine and self._reply is not None:
             self._settle(self._reply, bool(msg.ok))
         elif msg.kind == REQUEST and mine:
-            self._spawn(self._answer, self.step, self.negotiator, sender, cell)
+            self._spawn(self._answer, self.step, self.negotiator, int(msg.seq), sender, cell)
         elif msg.kind == PULL and mine:
             followed = self.negotiator.on_pull(sender, cell)
             self._send(REPLY, [sender], ok=followed)
             self.final = self.final or followed
             self._confirm()
         elif msg.kind == TURN and mine:
-            self._spawn(self._hold_turn, self.step, self.negotiator)
+            self._spawn(self._hold_turn, self.step, self.negotiator, int(msg.seq))
 
-    async def _answer(self, step: int, negotiator: Negotiator, asker: int,
+    def _reservation(self, msg: Negotiation) -> None:
+        """Take a reservation (idempotent: it may come once at once and once in order)."""
+        sender = int(msg.sender)
+        if self.robot in msg.receivers:
+            self.negotiator.on_reserve(sender, (int(msg.row), int(msg.col)))
+            self._confirm()
+        else:  # overheard: the sender is planned (whom the turn skips)
+            self.negotiator.planned.add(sender)
+
+    def _moved_on(self, seq: int) -> bool:
+        """Whether the cluster's sequence went on past ``seq`` without this robot.
+
+        The one it came from gave up waiting (this robot was stopped or slow): acting
+        now would number messages another robot has numbered already.
+        """
+        return self.next_seq != seq + 1
+
+    async def _answer(self, step: int, negotiator: Negotiator, seq: int, asker: int,
                       asker_cell: Cell) -> None:
+        if self._moved_on(seq):
+            return  # its asker counted it as unable to move: it stays, unplanned
         moved = await negotiator.on_request(asker, asker_cell)
         if step != self.step:
             return
@@ -412,7 +429,10 @@ class NegotiationPeer:
         self._send(REPLY, [asker], ok=moved)
         self._confirm()
 
-    async def _hold_turn(self, step: int, negotiator: Negotiator) -> None:
+    async def _hold_turn(self, step: int, negotiator: Negotiator,
+                         seq: Optional[int] = None) -> None:
+        if seq is not None and self._moved_on(seq):
+            return
         if not negotiator.is_planned():
             await negotiator.plan()
             if step != self.step:
