@@ -61,13 +61,14 @@ Written by hand: no package runs PIBT as a message protocol.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Dict, FrozenSet, List, Mapping, Optional, Sequence, Set, Tuple
 
 import numpy as np
 
 from .grid import DELTAS, STAY, Cell, GridMap, action_between
-from .pibt import rank_by_hindrance, first_cell, field_distance, swap_possible, swap_required
+from .pibt import (field_distance, first_cell, parked_dead_ends, rank_by_hindrance,
+                   swap_possible, swap_required)
 
 KINDS = ("hello", "turn", "request", "reply", "reserve", "pull", "probe", "left", "view")
 
@@ -125,9 +126,9 @@ class Negotiator:
 
         ``cluster`` is every hello heard (this robot's included), ``sensed`` the
         robots its sensor sees within two moves (silent ones too), ``walls`` the
-        parked bulletin.
+        parked dead ends (:func:`gatgs_ros.core.pibt.parked_dead_ends`).
         """
-        self.me, self.cell, self.order = me, me.cell, list(order)
+        self.cell, self.order = me.cell, list(order)
         self.cluster = dict(cluster)
         self.occupant = dict(sensed)
         self.occupant.update({h.cell: h.robot for h in cluster.values()})
@@ -258,8 +259,8 @@ class Negotiator:
 class Tally:
     """Messages one step of negotiation sent, by kind and by sender, and its rounds.
 
-    A broadcast to a robot's neighbours (hello, reserve) is one message, as it is
-    one publication on the wire; a relayed turn is one message per hop.
+    A broadcast to a robot's neighbours (hello, view, reserve) is one message, as it
+    is one publication on the wire.
     """
 
     sent: Dict[str, List[int]]
@@ -288,15 +289,14 @@ class LocalLink(Link):
     tally: Tally
     silent: FrozenSet[int] = frozenset()
     crashing: FrozenSet[int] = frozenset()
-    asking: Optional[Set[int]] = None  # the robots waiting for an answer
+    asking: Set[int] = field(default_factory=set)  # the robots waiting for an answer
     sequence: int = 0  # the messages of the current cluster that wait on each other
-    overheard: Optional[Set[int]] = None  # the current cluster's robots heard reserving
+    overheard: Set[int] = field(default_factory=set)  # the cluster's robots heard reserving
 
     def announce(self, sender: int, receivers: Sequence[int], cell: Cell) -> None:
         """Deliver a reservation to every listening neighbour: one broadcast, no round."""
         self.tally.sent["reserve"][sender] += 1 if receivers else 0
-        if self.overheard is not None:
-            self.overheard.add(sender)
+        self.overheard.add(sender)
         for r in receivers:
             if r not in self.silent:
                 self.robots[r].on_reserve(sender, cell)
@@ -407,10 +407,9 @@ def negotiate_step(gmap: GridMap, positions: Sequence[Cell], preferences: Sequen
         tally.sent["hello"][i] += 1 if near[i] else 0
         tally.sent["view"][i] += 1 if near[i] else 0  # and one of the cluster it made of them
     known = clusters_of(hellos)
-    walls = frozenset(p for p, g in zip(pos, goal_of)
-                      if p == g and len(ways.get(p, ())) == 1)  # the parked bulletin
+    walls = parked_dead_ends(ways, pos, goal_of)  # grid_sim's map update, over ROS
     robots = {i: Negotiator(i, gmap, field_of, swap, hindrance) for i in talking}
-    link = LocalLink(robots, tally, frozenset(silent), frozenset(crashing), set())
+    link = LocalLink(robots, tally, frozenset(silent), frozenset(crashing))
     for i in talking:
         robots[i].begin(hellos[i], preferences[i], known[i], {pos[r]: r for r in near[i]},
                         walls, link)
@@ -449,7 +448,7 @@ def _confirm(robots: Mapping[int, Negotiator], silent: FrozenSet[int],
     A robot moves only into a cell that was free at step start or whose occupant
     said it *left*; a robot says so once its own move stands.  Chains stand from
     their free front back; a rotation stands when the *probe* of the robot that
-    closed it (took an already planned robot's cell) comes back round to it.  A
+    closed it (took the cell of one still waiting for an answer) comes back round.  A
     silent robot says nothing, so whoever waits on it stays: safe whatever fails.
     """
     alive = {i: r for i, r in robots.items() if i not in silent}

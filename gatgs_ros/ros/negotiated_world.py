@@ -34,7 +34,7 @@ class NegotiatedWorld:
         self.node, self.gmap, self.vertex_tie, self.swap = node, gmap, vertex_tie, swap
         self.messages: Counter = Counter()
         self.refused: List[dict] = []
-        self.held_by_late = self._refused_before = 0
+        self.held_by_late = 0
         node.create_subscription(Negotiation, protocol.NEGOTIATION_TOPIC, self._count,
                                  wire_qos(), event_callbacks=protocol.lean_sub())
 
@@ -56,15 +56,14 @@ class NegotiatedWorld:
         ``reported[i]``: robot ``i``'s action came in time (else it stays).
         """
         safe = shield(self.gmap, positions, actions, self.vertex_tie)
-        for robot in conflicting(positions, actions, safe, reported):
+        bugs = conflicting(positions, actions, safe, reported)
+        for robot in bugs:
             self.refused.append({"step": int(step), "robot": robot,
                                  "action": int(actions[robot])})
             self.node.get_logger().error(
                 f"step {step}: robot {robot}'s negotiated move {actions[robot]} conflicts "
                 "with another robot's: refused (a bug of the negotiation)")
-        self.held_by_late += sum(1 for w, d in zip(actions, safe) if w != d) - \
-            (len(self.refused) - self._refused_before)
-        self._refused_before = len(self.refused)
+        self.held_by_late += sum(w != d for w, d in zip(actions, safe)) - len(bugs)
         return apply_actions(positions, safe)
 
     def summary(self) -> dict:

@@ -205,10 +205,7 @@ class NegotiationPeer:
                                      hindrance)  # one a step: a past step's tasks keep theirs
         self._priority(cell, goal)
         self._reset(step)
-        self.cell, self.goal_cell, self.prefs = cell, goal, list(order)
-        self.parked = frozenset(parked)
         near = tuple(within_two_moves(self.ways, cell, seen))
-        self.sensed = {c: r for c, r in seen.items() if r in near}
         self.said[self.robot] = (Hello(self.robot, cell, goal, self.waiting, self.base), near)
         if near:
             self._send(HELLO, near, cell=cell)
@@ -226,7 +223,8 @@ class NegotiationPeer:
         me = self.known[self.robot]
         self.order = [h.robot for h in sorted(self.known.values(), key=lambda h: h.rank)]
         self.cluster = self.order[0]
-        self.negotiator.begin(me, self.prefs, self.known, self.sensed, self.parked,
+        sensed = {c: r for c, r in seen.items() if r in near}
+        self.negotiator.begin(me, order, self.known, sensed, frozenset(parked),
                               _StepLink(self, step))
         self.active = True
         early, self.early = self.early, []
@@ -449,7 +447,8 @@ class NegotiationPeer:
     def _confirm(self) -> None:
         """Send what this robot's standing move owes (module doc); wake the step."""
         if self.gave_up or self._disagree():
-            return  # it stays: it owes nobody anything
+            self._poke()  # it stays: it owes nobody anything
+            return
         if self.final and self.negotiator.moves():
             neg = self.negotiator
             occupant = neg.leaves_for()
